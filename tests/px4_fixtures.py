@@ -8,7 +8,7 @@ import time
 import numpy as np
 
 from flightops.fly.links.px4_frames import quaternion_to_euler
-from flightops.sim.px4.faults import FaultPlan
+from flightops.sim.faults import FaultPlan
 from flightops.sim.px4.server import Px4PeerConfig, SimulatedPx4, find_free_port
 from flightops.sim.px4.vehicle_model import build_simulated_quadrotor
 

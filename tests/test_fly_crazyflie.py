@@ -33,6 +33,7 @@ from crazyflie_flights import (LOADED_MACHINE, SimulatedVehicle, fly_command, in
                                write_hold_rich_trajectory)
 from flightops.flightlog import read_log
 from flightops.sim.crazyflie import FaultPlan
+from flightops.sim.faults import BatterySag, Push, Window
 from flightops.sim.crazyflie.setpoint import SetpointKind
 from flightops.sim.crazyflie.supervisor import SupervisorState
 
@@ -122,7 +123,7 @@ def _ends_landed(result, code: int = 5):
 
 def test_stale_state_holds_then_lands(lab, tmp_path):
     # the log blocks stop for 2.5 s while the link keeps answering pings: stale, not lost
-    result, truth, states = _fly_with_fault(lab, tmp_path, FaultPlan(log_stall_at=0.0, log_stall_duration=2.5))
+    result, truth, states = _fly_with_fault(lab, tmp_path, FaultPlan(stalls=(Window(0.0, 2.5),)))
     assert result.failsafes[:2] == ["stale_state", "stale_state_persists"]
     assert "link_lost" not in result.failsafes
     phases = result.phases
@@ -133,7 +134,7 @@ def test_stale_state_holds_then_lands(lab, tmp_path):
 
 def test_link_loss_the_vehicle_levels_then_the_executor_reconnects_and_lands(lab, tmp_path):
     # a 1.2 s cut: the vehicle's watchdog levels it after 0.5 s; the link is back before its 2 s cut-off
-    result, truth, states = _fly_with_fault(lab, tmp_path, FaultPlan(cut_at=0.0, cut_duration=1.2))
+    result, truth, states = _fly_with_fault(lab, tmp_path, FaultPlan(cuts=(Window(0.0, 1.2),)))
     assert "link_lost" in result.failsafes and "link_recovered" in result.failsafes
     assert result.failsafes.index("link_lost") < result.failsafes.index("link_recovered")
     level = states.index(SupervisorState.WARNING_LEVEL_OUT)
@@ -145,7 +146,7 @@ def test_link_loss_the_vehicle_levels_then_the_executor_reconnects_and_lands(lab
 def test_long_link_loss_the_vehicle_stops_its_motors_and_the_executor_ends_on_the_ground(lab, tmp_path):
     # a 3 s cut: the vehicle's own watchdog levels it, then stops the motors at 2 s; the executor
     # reconnects once the link is back, finds it on the ground and ends
-    result, truth, states = _fly_with_fault(lab, tmp_path, FaultPlan(cut_at=0.0, cut_duration=3.0))
+    result, truth, states = _fly_with_fault(lab, tmp_path, FaultPlan(cuts=(Window(0.0, 3.0),)))
     assert result.failsafes[result.failsafes.index("link_lost"):][:2] == ["link_lost", "link_recovered"]
     level = states.index(SupervisorState.WARNING_LEVEL_OUT)
     assert states[level + 1] == SupervisorState.EXCEPTION_FREE_FALL  # the watchdog's motors off
@@ -156,7 +157,7 @@ def test_tracking_error_holds_then_lands(lab, tmp_path):
     # a 0.15 N push along +x (half the vehicle's weight) for 0.5 s, into the workspace: more than the
     # 15 deg tilt envelope can hold (~2.6 m/s^2 of 5.5), so the error passes the bound, but short
     # enough that the vehicle is caught well inside the fence
-    faults = FaultPlan(disturbance=(0.15, 0.0, 0.0), disturbance_at=0.0, disturbance_duration=0.5)
+    faults = FaultPlan(pushes=(Push((0.15, 0.0, 0.0), start=0.0, duration=0.5),))
     result, truth, states = _fly_with_fault(lab, tmp_path, faults, "--tracking-bound", "0.3")
     assert result.failsafes[0] == "tracking_error" and "geofence" not in result.failsafes
     assert result.phases.index("HOLD") < result.phases.index("LAND")
@@ -165,7 +166,7 @@ def test_tracking_error_holds_then_lands(lab, tmp_path):
 
 def test_geofence_breach_lands(lab, tmp_path):
     # a 0.25 N push along -x for 1 s, out of the workspace (the fence is 0.3 m beyond it)
-    faults = FaultPlan(disturbance=(-0.25, 0.0, 0.0), disturbance_at=0.0, disturbance_duration=1.0)
+    faults = FaultPlan(pushes=(Push((-0.25, 0.0, 0.0), start=0.0, duration=1.0),))
     result, truth, states = _fly_with_fault(lab, tmp_path, faults, "--tracking-bound", "5")
     assert result.failsafes[0] == "geofence"
     assert "HOLD" not in result.phases  # straight to LAND
@@ -173,7 +174,7 @@ def test_geofence_breach_lands(lab, tmp_path):
 
 
 def test_battery_low_lands(lab, tmp_path):
-    faults = FaultPlan(battery_sag=1.0, battery_sag_at=0.0)
+    faults = FaultPlan(sags=(BatterySag(1.0, start=0.0),))
     result, truth, states = _fly_with_fault(lab, tmp_path, faults, "--battery-land", "3.3")
     assert result.failsafes[0] == "battery_low"
     assert "HOLD" not in result.phases
@@ -412,7 +413,7 @@ def test_the_simulated_crazyflie_command_line_takes_a_start_a_log_stall_and_a_me
     args = parser.parse_args(["--start=-0.8,-0.8", "--log-stall", "1.5:2", "--trajectory-memory", "792"])
     assert args.start == "-0.8,-0.8" and args.trajectory_memory == 792
     plan = fault_plan_from_args(args)
-    assert (plan.log_stall_at, plan.log_stall_duration) == (1.5, 2.0)
+    assert plan.stalls == (Window(1.5, 2.0),)
     injector = FaultInjector(plan, now=100.0)
     assert [injector.log_stalled(100.0 + t) for t in (1.4, 1.5, 3.4, 3.5)] == [False, True, True, False]
     assert injector.admit_outbound(101.6)  # a stalled log is not a cut link

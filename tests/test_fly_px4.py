@@ -28,7 +28,7 @@ import pytest
 
 from flightops.fly.phases import Failsafe, Outcome, Phase
 from flightops.fly.session import FlightRequest, prepare_flight, run_flight
-from flightops.sim.px4.faults import BatterySag, FaultPlan, LinkCut, Push
+from flightops.sim.faults import BatterySag, FaultPlan, Push, Window
 from flightops.sim.px4.telemetry import ID_LOCAL_POSITION_NED
 from px4_flights import (
     CLI_STALE_BOUND,
@@ -204,7 +204,7 @@ def test_a_link_that_never_returns_during_auto_mission_ends_as_link_lost(hop_pla
     from flightops.fly.mission_flight import MissionRequest, fly_mission_file
 
     peer = start_vehicle(start=HOP_START, params=(("MPC_XY_CRUISE", 3.0), ("MPC_TKO_SPEED", 3.0)),
-                         faults=FaultPlan(cuts=(LinkCut(1.5, 600.0),)))
+                         faults=FaultPlan(cuts=(Window(1.5, 600.0),)))
     watch = TruthWatch(peer)
     try:
         report = fly_mission_file(MissionRequest(plan=str(hop_plan), link=link_spec("mavlink", peer),
@@ -354,7 +354,7 @@ def test_geofence_breach_lands(paper_sil, tmp_path):
     fence 1.05 m away: it lands where it is."""
     arming_to_takeoff = 1.2  # s: the OFFBOARD priming between arming (the fault clock's zero) and TAKEOFF
     peer = start_vehicle(start=PAPER_SIL_START,
-                         faults=FaultPlan(pushes=(Push(arming_to_takeoff + 1.5, 1.0, (-15.0, 0.0, 0.0)),)))
+                         faults=FaultPlan(pushes=(Push((-15.0, 0.0, 0.0), start=arming_to_takeoff + 1.5, duration=1.0),)))
     watch = TruthWatch(peer)
     try:
         report = _fly(paper_sil, "mavlink", peer, tmp_path, limits=quick(geofence_margin=0.05))
@@ -372,7 +372,7 @@ def test_geofence_breach_lands(paper_sil, tmp_path):
 
 
 def test_battery_sag_lands(paper_sil, tmp_path):
-    peer = start_vehicle(start=PAPER_SIL_START, faults=FaultPlan(sags=(BatterySag(2.5, 3.0, 0.3),)))
+    peer = start_vehicle(start=PAPER_SIL_START, faults=FaultPlan(sags=(BatterySag(3.0, start=2.5, ramp=0.3),)))
     watch = TruthWatch(peer)
     try:
         report = _fly(paper_sil, "px4", peer, tmp_path, limits=quick(battery_min_v=15.0, battery_land_v=14.0))

@@ -16,7 +16,7 @@ import pytest
 from flightops.fly.link import FullStateSetpoint, LinkError, VehicleLink
 from flightops.fly.links.px4_frames import quaternion_to_euler
 from flightops.fly.links.px4_mission import MissionItem, waypoint
-from flightops.sim.px4.faults import FaultPlan
+from flightops.sim.faults import FaultPlan
 from px4_fixtures import LINKS, angle_error, fly_to, hover_attitude, open_link, start_vehicle, wait_for, yaw_of
 
 pytestmark = pytest.mark.timeout(60)
@@ -268,9 +268,9 @@ def test_wire_faults_parameters_and_message_intervals():
 
 
 def test_link_cut_and_battery_sag_reach_the_ground_station():
-    from flightops.sim.px4.faults import BatterySag, LinkCut
+    from flightops.sim.faults import BatterySag, Window
 
-    plan = FaultPlan(cuts=(LinkCut(1.0, 1.5),), sags=(BatterySag(0.0, 2.0),))
+    plan = FaultPlan(cuts=(Window(1.0, 1.5),), sags=(BatterySag(2.0, start=0.0),))
     peer = start_vehicle(faults=plan, params=(("COM_DISARM_PRFLT", 0.0),))
     link = open_link("pymavlink", peer)
     try:

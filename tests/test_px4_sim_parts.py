@@ -14,7 +14,8 @@ from flightops.errors import InputError
 from flightops.fly.links.px4_mission import NAV_WAYPOINT, read_qgc_plan
 from flightops.sim.px4 import modes
 from flightops.sim.px4.commander import _datalink_loss_action, _offboard_loss_action
-from flightops.sim.px4.faults import FaultPlan, parse_cut, parse_push, parse_sag
+from flightops.sim.faults import FaultPlan
+from flightops.sim.peer_options import parse_push, parse_sag, parse_window
 from flightops.sim.px4.flight_tasks import LineMove
 from flightops.sim.px4.heartbeat import FLAG_ARMED, FLAG_CUSTOM, heartbeat_fields
 from flightops.sim.px4.parameters import PARAM_INT32, PARAM_REAL32, ParameterTable, decode_value, encode_value
@@ -70,16 +71,16 @@ def test_line_move_trapezoid():
 
 
 def test_fault_plan_parsing_and_timing():
-    plan = FaultPlan(cuts=(parse_cut("5:2"),), sags=(parse_sag("1:3:2"),), pushes=(parse_push("2:1:3,0,-1"),))
-    assert not plan.link_cut_at(None) and not plan.link_cut_at(4.9) and plan.link_cut_at(6.0)
+    plan = FaultPlan(cuts=(parse_window("5:2"),), sags=(parse_sag("1:3:2"),), pushes=(parse_push("2:1:3,0,-1"),))
+    assert not plan.is_cut(None) and not plan.is_cut(4.9) and plan.is_cut(6.0)
     assert plan.voltage_drop_at(2.0) == pytest.approx(1.5) and plan.voltage_drop_at(9) == pytest.approx(3.0)
     assert plan.push_at(2.5).tolist() == [3.0, 0.0, -1.0] and plan.push_at(3.5).tolist() == [0, 0, 0]
     rng = np.random.default_rng(0)
     lossy = FaultPlan(loss=0.25)
-    assert 0.2 < np.mean([lossy.drops(rng) for _ in range(4000)]) < 0.3
+    assert 0.2 < np.mean([lossy.drops(0.0, rng) for _ in range(4000)]) < 0.3
     for bad in ("5", "a:b", "-1:2"):
         with pytest.raises(InputError):
-            parse_cut(bad)
+            parse_window(bad)
     with pytest.raises(InputError):
         FaultPlan(loss=1.5)
 
@@ -166,12 +167,12 @@ def test_battery_failsafe_lands_and_the_strongest_failsafe_wins():
     """Offline, on a synthetic clock: take off (AUTO.TAKEOFF), a battery sag below the emergency
     level lands the vehicle (COM_LOW_BAT_ACT 2) and a Hold failsafe does not override it."""
     from flightops.sim.px4.commander import ACCEPTED
-    from flightops.sim.px4.faults import BatterySag
+    from flightops.sim.faults import BatterySag
 
     params = [("COM_LOW_BAT_ACT", 2), ("COM_FAIL_ACT_T", 0.0), ("MIS_TAKEOFF_ALT", 1.0), ("MPC_TKO_SPEED", 3.0),
               ("MPC_LAND_SPEED", 1.5), ("LNDMC_TRIG_TIME", 0.3), ("COM_DISARM_LAND", 0.3), ("NAV_DLL_ACT", 1),
               ("COM_DL_LOSS_T", 0)]
-    peer = _offline_vehicle(params, FaultPlan(sags=(BatterySag(2.0, 4.0),)))
+    peer = _offline_vehicle(params, FaultPlan(sags=(BatterySag(4.0, start=2.0),)))
     commander = peer.commander
     now = 100.0
     peer.heartbeats.last_gcs = now + 1.2  # the "ground station" goes silent after 1.2 s: a Hold failsafe

@@ -24,6 +24,7 @@ from cflib.utils.encoding import decompress_quaternion as cflib_decompress
 
 from crazyflie_helpers import Recorder, init_cflib, start_peer, wait_until, wait_vehicle_time
 from flightops.sim.crazyflie import FaultPlan, SimulatedCrazyflie
+from flightops.sim.faults import BatterySag, Push, Window
 from flightops.sim.crazyflie.generic_commander import decompress_quaternion
 from flightops.sim.crazyflie.high_level_commander import PlannerState
 from flightops.sim.crazyflie.setpoint import SetpointKind
@@ -389,7 +390,7 @@ def test_fault_loss_rate_is_what_was_asked():
             config.data_received_cb.add_callback(lambda ts, data, conf: stamps.append(ts))
             config.start()
             assert wait_until(lambda: len(stamps) > 5, 10.0)
-            peer.set_faults(FaultPlan(loss_rate=0.25, seed=11))
+            peer.set_faults(FaultPlan(loss=0.25, seed=11))
             before = len(stamps)
             wait_vehicle_time(peer, 3.0)
             measured = _downlink_loss(stamps[before:])
@@ -412,7 +413,7 @@ def test_fault_cut_is_a_cut_and_the_stream_resumes():
             config.start()
             assert wait_until(lambda: len(arrivals) > 5, 10.0)
             received_before = peer.link_counters().received
-            peer.set_faults(FaultPlan(cut_at=0.2, cut_duration=1.0))
+            peer.set_faults(FaultPlan(cuts=(Window(0.2, 1.0),)))
             time.sleep(0.5)
             during = peer.link_counters()
             time.sleep(0.3)
@@ -430,8 +431,8 @@ def test_fault_cut_is_a_cut_and_the_stream_resumes():
 
 
 def test_fault_battery_sag_and_disturbance_reach_the_vehicle():
-    peer, double = start_peer(faults=FaultPlan(battery_sag=0.9, battery_sag_at=0.1, disturbance=(0.01, -0.02, 0.0),
-                                               disturbance_at=0.1, disturbance_duration=60.0))
+    peer, double = start_peer(faults=FaultPlan(sags=(BatterySag(0.9, start=0.1),),
+                                               pushes=(Push((0.01, -0.02, 0.0), start=0.1, duration=60.0),)))
     try:
         wait_vehicle_time(peer, 0.3)
         assert peer.snapshot().battery_voltage == pytest.approx(3.1, abs=1e-6)

@@ -7,10 +7,11 @@ import pytest
 
 from flightops.control.nlhinf import nlhinf_outer_loop
 from flightops.fly.executor import ExecutorConfig, FlightExecutor
-from flightops.fly.links.sim_link import InProcessSimLink, SimFaults
+from flightops.fly.links.sim_link import InProcessSimLink
 from flightops.fly.phases import Failsafe, Outcome
 from flightops.fly.preflight import FlightLimits
 from flightops.setpoints import SetpointMeta, SetpointTable
+from flightops.sim.faults import BatterySag, FaultPlan
 from flightops.vehicle.profiles import get_profile
 
 
@@ -45,7 +46,7 @@ def test_flies_and_lands_in_the_simulator(control):
 
 
 def test_battery_sag_lands_early():
-    report, link = _fly(faults=SimFaults(battery_sag=(5.0, 5.0)),
+    report, link = _fly(faults=FaultPlan(sags=(BatterySag(5.0, start=5.0),)),
                         limits=FlightLimits(battery_land_v=9.0, tracking_error_bound=0.6))
     assert Failsafe.BATTERY_LOW in [e.failsafe for e in report.failsafes]
     assert report.outcome == Outcome.LANDED_EARLY

@@ -9,13 +9,13 @@ as a real flight.
 What a real link's vehicle would do on its own, this link's "firmware" does: it publishes the
 measured state at ``state_rate_hz`` (motion-capture-like noise and latency from the profile's
 sensor model), and flies an onboard landing (a descending full-state setpoint, then motors off)
-when asked to land. Faults (a stale estimate, a cut link, battery sag, a push) are injected
-from :class:`SimFaults`.
+when asked to land. Faults come from the :class:`~flightops.sim.faults.FaultPlan` every simulated
+vehicle takes, in simulated seconds from the start of the link; of it this link models what an
+in-process vehicle can have: stalls (the estimate stops updating, the link stays alive), cuts
+(nothing arrives and nothing is delivered), battery sags and pushes.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -23,26 +23,11 @@ from flightops.errors import InputError
 from flightops.fly.link import (CAP_ATTITUDE, CAP_FULL_STATE, AttitudeSetpoint, FullStateSetpoint, LinkError,
                                 LinkState, LinkStats)
 from flightops.setpoints import Setpoint
+from flightops.sim.faults import FaultPlan
 
 
-@dataclass(frozen=True)
-class SimFaults:
-    """Faults of the in-process link, in simulated seconds from the start of the link.
-
-    stale: (start, end) while which the estimate stops updating but the link is alive.
-    cut: (start, end) while which nothing arrives and nothing is delivered (a lost link).
-    battery_sag: (time, volts) an extra voltage drop from that time on.
-    push: (time, duration, force (3,) N) an extra world-frame disturbance force.
-    """
-
-    stale: tuple[float, float] | None = None
-    cut: tuple[float, float] | None = None
-    battery_sag: tuple[float, float] | None = None
-    push: tuple[float, float, tuple[float, float, float]] | None = None
-
-    @staticmethod
-    def _within(window, t: float) -> bool:
-        return window is not None and window[0] <= t < window[1]
+#: What the in-process link models of a fault plan.
+SIM_LINK_FAULTS = ("cuts", "stalls", "sags", "pushes")
 
 
 class SimClock:
@@ -74,13 +59,16 @@ class InProcessSimLink:
         ``flightops.sim.uncertainty.UncertaintyModel`` (Table I).
     state_rate_hz
         How often the estimate is published, Hz.
+    faults
+        What goes wrong, and when (s of simulated time); InputError for a fault this link does not
+        model (see :data:`SIM_LINK_FAULTS`).
     """
 
     name = "in-process simulator"
     capabilities = frozenset({CAP_ATTITUDE, CAP_FULL_STATE})
 
     def __init__(self, profile, seed: int = 0, start=(0.0, 0.0, 0.0), uncertainty=None, state_rate_hz: float = 100.0,
-                 physics_rate_hz: float = 500.0, faults: SimFaults | None = None, landing_speed: float = 0.3):
+                 physics_rate_hz: float = 500.0, faults: FaultPlan | None = None, landing_speed: float = 0.3):
         from flightops.sim.quadrotor import SimulatedQuadrotor
 
         self.profile = profile
@@ -88,7 +76,8 @@ class InProcessSimLink:
                                           uncertainty=uncertainty, start=start)
         self.clock = SimClock(self)
         self.physics_dt = 1.0 / physics_rate_hz
-        self.faults = faults or SimFaults()
+        self.faults = faults or FaultPlan()
+        self.faults.require_only(SIM_LINK_FAULTS, "the in-process simulator")
         self.state_period = 1.0 / state_rate_hz
         self.landing_speed = landing_speed
         self._latest: LinkState | None = None
@@ -100,7 +89,8 @@ class InProcessSimLink:
         self._states = 0
         self._commands = 0
         self._reported_crash = False
-        self._push_applied = False
+        self._sag_applied = 0.0
+        self._push_applied = np.zeros(3)
 
     # ---------------------------------------------------------------- the vehicle's side
 
@@ -125,14 +115,16 @@ class InProcessSimLink:
 
     def _apply_faults(self, t: float) -> None:
         faults = self.faults
-        if faults.battery_sag is not None and t >= faults.battery_sag[0]:
-            self.vehicle.set_battery_sag(faults.battery_sag[1])
-        if faults.push is not None:
-            start, duration, force = faults.push
-            active = start <= t < start + duration
-            if active != self._push_applied:
-                self.vehicle.set_disturbance(force if active else (0.0, 0.0, 0.0))
-                self._push_applied = active
+        if faults.sags:
+            sag = faults.voltage_drop_at(t)
+            if sag != self._sag_applied:
+                self.vehicle.set_battery_sag(sag)
+                self._sag_applied = sag
+        if faults.pushes:
+            force = faults.push_at(t)
+            if not np.array_equal(force, self._push_applied):
+                self.vehicle.set_disturbance(force)
+                self._push_applied = force
 
     def _fly_onboard_landing(self) -> None:
         if self._landing_from is None:
@@ -152,10 +144,10 @@ class InProcessSimLink:
     def _publish(self) -> None:
         t = self.vehicle.t
         faults = self.faults
-        if SimFaults._within(faults.cut, t):
+        if faults.is_cut(t):
             return
         self._last_heard = t
-        if SimFaults._within(faults.stale, t):
+        if faults.is_stalled(t):
             return
         state = self.vehicle.state
         position, velocity = self.vehicle.measure()
@@ -166,12 +158,12 @@ class InProcessSimLink:
         self._states += 1
 
     def _delivered(self) -> bool:
-        return self._connected and not SimFaults._within(self.faults.cut, self.vehicle.t)
+        return self._connected and not self.faults.is_cut(self.vehicle.t)
 
     # ---------------------------------------------------------------- VehicleLink
 
     def connect(self, timeout: float) -> None:
-        if SimFaults._within(self.faults.cut, self.vehicle.t):
+        if self.faults.is_cut(self.vehicle.t):
             self.advance_to(self.vehicle.t + min(timeout, 0.5))
             raise LinkError("the simulated vehicle does not answer (link cut by fault injection)")
         self._connected = True

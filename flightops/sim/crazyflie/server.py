@@ -10,7 +10,8 @@ this module owns the socket, the threads and the clock:
   say: loss, latency, a cut);
 - a physics thread runs the stabilizer step (:mod:`.stabilizer`) and advances the physics core in
   fixed steps at ``physics_rate_hz``, in real time, then sends the log blocks that are due;
-- a delivery thread holds delayed datagrams when the fault plan adds latency.
+- a delivery thread (:class:`~flightops.sim.delivery_line.DeliveryLine`) holds delayed datagrams
+  when the fault plan adds latency.
 
 The vehicle's clock (log timestamps, setpoint ages, the high-level planner) is the physics time: the
 number of steps taken times the step. It follows the host's monotonic clock; if the host stalls for
@@ -23,8 +24,6 @@ that caused it and kept in :meth:`SimulatedCrazyflie.errors`.
 
 from __future__ import annotations
 
-import heapq
-import itertools
 import logging
 import socket
 import threading
@@ -36,7 +35,7 @@ import numpy as np
 
 from flightops.sim.crazyflie.commander import LegacyCommander
 from flightops.sim.crazyflie.crtp import SCAN_PROBE, CrtpPacket, Port
-from flightops.sim.crazyflie.faults import FaultInjector, FaultPlan, LinkCounters
+from flightops.sim.crazyflie.faults import FaultInjector, LinkCounters
 from flightops.sim.crazyflie.generic_commander import GenericCommander, UnsupportedSetpoint
 from flightops.sim.crazyflie.high_level_commander import EstimatedState, HighLevelCommander, PlannerState
 from flightops.sim.crazyflie.link import LinkControlPort
@@ -51,6 +50,8 @@ from flightops.sim.crazyflie.supervisor import Supervisor, SupervisorState
 from flightops.sim.crazyflie.thrust_map import ThrustMap, crazyflie_thrust_map
 from flightops.sim.crazyflie.variables import ParameterHooks, Telemetry, log_variables, parameters
 from flightops.sim.crazyflie.vehicle import QuadrotorPhysics, default_physics
+from flightops.sim.delivery_line import DeliveryLine
+from flightops.sim.faults import FaultPlan
 
 logger = logging.getLogger(__name__)
 
@@ -74,40 +75,6 @@ class PeerSnapshot:
     thrust_command: float
     thrust_locked: bool
     overruns: int
-
-
-class _DeliveryLine:
-    """Runs callables at given monotonic times, in order (for the fault plan's latency)."""
-
-    def __init__(self) -> None:
-        self._heap: list[tuple[float, int, Callable[[], None]]] = []
-        self._counter = itertools.count()
-        self._condition = threading.Condition()
-        self._stopping = False
-        self._thread = threading.Thread(target=self._run, name="sim-crazyflie-delivery", daemon=True)
-        self._thread.start()
-
-    def schedule(self, due: float, action: Callable[[], None]) -> None:
-        with self._condition:
-            heapq.heappush(self._heap, (due, next(self._counter), action))
-            self._condition.notify()
-
-    def _run(self) -> None:
-        while True:
-            with self._condition:
-                while not self._stopping and (not self._heap or self._heap[0][0] > time.monotonic()):
-                    timeout = None if not self._heap else max(0.0, self._heap[0][0] - time.monotonic())
-                    self._condition.wait(timeout)
-                if self._stopping:
-                    return
-                _, _, action = heapq.heappop(self._heap)
-            action()
-
-    def stop(self) -> None:
-        with self._condition:
-            self._stopping = True
-            self._condition.notify()
-        self._thread.join(timeout=2.0)
 
 
 class SimulatedCrazyflie:
@@ -163,7 +130,7 @@ class SimulatedCrazyflie:
         self._stopping = threading.Event()
         self._socket: socket.socket | None = None
         self._threads: list[threading.Thread] = []
-        self._delivery: _DeliveryLine | None = None
+        self._delivery: DeliveryLine | None = None
         self._faults = FaultInjector(faults or FaultPlan(), time.monotonic())
         self._client: tuple[str, int] | None = None
         self._steps = 0
@@ -219,7 +186,7 @@ class SimulatedCrazyflie:
         self._stopping.clear()
         self._faults.replace(self._faults.plan, time.monotonic())
         self._wall_origin = time.monotonic() - self._steps * self._dt
-        self._delivery = _DeliveryLine()
+        self._delivery = DeliveryLine("sim-crazyflie-delivery")
         self._threads = [threading.Thread(target=self._receive_loop, name="sim-crazyflie-receive", daemon=True),
                          threading.Thread(target=self._physics_loop, name="sim-crazyflie-physics", daemon=True)]
         for thread in self._threads:
@@ -332,9 +299,9 @@ class SimulatedCrazyflie:
         now = time.monotonic()
         if not self._faults.admit_outbound(now):
             return
-        latency = self._faults.latency
-        if latency > 0.0 and self._delivery is not None:
-            self._delivery.schedule(now + latency, lambda: self._send(datagram, address))
+        delay = self._faults.delay(now)
+        if delay > 0.0 and self._delivery is not None:
+            self._delivery.schedule(now + delay, lambda: self._send(datagram, address))
         else:
             self._send(datagram, address)
 
@@ -355,9 +322,9 @@ class SimulatedCrazyflie:
                 continue
             if not self._faults.admit_inbound(now, datagram[0] >> 4):
                 continue
-            latency = self._faults.latency
-            if latency > 0.0 and self._delivery is not None:
-                self._delivery.schedule(now + latency, lambda d=datagram, a=address: self._dispatch(d, a))
+            delay = self._faults.delay(now)
+            if delay > 0.0 and self._delivery is not None:
+                self._delivery.schedule(now + delay, lambda d=datagram, a=address: self._dispatch(d, a))
             else:
                 self._dispatch(datagram, address)
 

@@ -2,7 +2,9 @@
 
 :func:`add_arguments` adds the options to a parser (the ``sim`` verb's ``px4`` sub-command, or
 this package's ``__main__``); :func:`serve_px4` runs the vehicle until ``--duration`` is over or
-Ctrl-C, then prints what happened (one JSON object with ``--json``).
+Ctrl-C, then prints what happened (one JSON object with ``--json``). The vehicle and fault options
+are the ones both simulated vehicles share (:mod:`flightops.sim.peer_options`; fault times in
+seconds after the first arming); the PX4's own faults are ``--refuse-arming`` and ``--refuse-mode``.
 """
 
 from __future__ import annotations
@@ -15,7 +17,9 @@ import time
 
 from flightops.atomic import write_atomic
 from flightops.errors import InputError
-from flightops.sim.px4.faults import FaultPlan, parse_cut, parse_push, parse_sag
+from flightops.sim.faults import FaultPlan
+from flightops.sim.peer_options import (add_fault_arguments, add_vehicle_arguments, check_duration,
+                                        fault_plan_from_args, parse_numbers, parse_xy)
 from flightops.sim.px4.geo import GeoOrigin
 from flightops.sim.px4.modes import mode_named
 from flightops.sim.px4.parameters import PX4_PARAMETERS
@@ -33,53 +37,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                       help="bind --port ourselves and answer whoever sends (for udpout:// clients); by default "
                            "the vehicle sends to --host:--port, as PX4 SITL does, for udpin:// clients")
     link.add_argument("--system-id", type=int, default=1, help="MAVLink system id (default 1)")
-    vehicle = parser.add_argument_group("vehicle")
+    vehicle = add_vehicle_arguments(parser)
     vehicle.add_argument("--profile", default="px4_x500", help="vehicle profile (default px4_x500)")
     vehicle.add_argument("--mission", metavar="SPEC",
-                         help="a mission spec (or 'default'): start on the ground below its start point, with "
-                              "the local origin at its home_geo")
-    vehicle.add_argument("--start", metavar="X,Y", help="start on the ground at X,Y (m, ENU); overrides --mission")
+                         help="a mission spec (or 'default'): start on the ground below its start point (--start "
+                              "overrides it), with the local origin at its home_geo")
     vehicle.add_argument("--origin", metavar="LAT,LON,ALT",
                          help="the local origin on Earth (deg, deg, m AMSL; default PX4 SITL's Zurich home)")
     vehicle.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                          help="set a PX4 parameter (repeatable), e.g. COM_OBL_RC_ACT=5")
-    vehicle.add_argument("--seed", type=int, default=0, help="seed of the sensor noise and the fault draws")
     vehicle.add_argument("--tick-hz", type=float, default=250.0, help="commander and physics tick (default 250)")
     vehicle.add_argument("--offboard-proof", type=float, default=1.0, metavar="S",
                          help="seconds of setpoint stream before OFFBOARD is granted (default 1.0)")
-    vehicle.add_argument("--uncertainty", choices=("none", "table1"), default="none",
-                         help="nominal vehicle (default) or the paper's Table I parameter spread, gusts and noise")
-    vehicle.add_argument("--physics-rate", type=float, default=500.0, metavar="HZ",
-                         help="physics integration rate (default 500)")
-    faults = parser.add_argument_group("fault injection (times are seconds after the first arming)")
-    faults.add_argument("--loss", type=float, default=0.0, help="fraction of datagrams lost each way")
-    faults.add_argument("--latency", type=float, default=0.0, metavar="S", help="one-way delay added (s)")
-    faults.add_argument("--jitter", type=float, default=0.0, metavar="S", help="uniform extra delay up to S (s)")
-    faults.add_argument("--cut", action="append", default=[], metavar="START:DURATION", help="cut the link")
-    faults.add_argument("--battery-sag", action="append", default=[], metavar="START:DROP_V[:RAMP_S]",
-                        help="take DROP_V volts off the pack")
-    faults.add_argument("--disturbance", action="append", default=[], metavar="START:DURATION:FX,FY,FZ",
-                        help="push the vehicle (N, world ENU)")
+    vehicle.add_argument("--record-setpoints", metavar="PATH",
+                         help="write every decoded setpoint (monotonic time, kind, tag) as JSON at exit")
+    faults = add_fault_arguments(parser, "the first arming")
     faults.add_argument("--refuse-arming", action="store_true", help="fail the pre-arm checks")
     faults.add_argument("--refuse-mode", action="append", default=[], metavar="MODE",
                         help="reject DO_SET_MODE to MODE (OFFBOARD, AUTO.MISSION, ...)")
-    run = parser.add_argument_group("run")
-    run.add_argument("--duration", type=float, default=math.inf, metavar="S", help="stop after S seconds")
-    run.add_argument("--record-setpoints", metavar="PATH",
-                     help="write every decoded setpoint (monotonic time, kind, tag) as JSON at exit")
-    if not any(action.dest == "json" for action in parser._actions):
-        run.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     return parser
-
-
-def _numbers(text: str, option: str, count: int) -> list[float]:
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        values = []
-    if len(values) != count or not all(math.isfinite(v) for v in values):
-        raise InputError(option, "", f"{count} comma-separated numbers", text)
-    return values
 
 
 def fault_plan_from(args) -> FaultPlan:
@@ -90,10 +66,7 @@ def fault_plan_from(args) -> FaultPlan:
         if mode is None:
             raise InputError("--refuse-mode", "", "a PX4 mode name such as OFFBOARD or AUTO.MISSION", name)
         refused.append(mode.name)
-    return FaultPlan(loss=args.loss, latency=args.latency, jitter=args.jitter,
-                     cuts=tuple(parse_cut(c) for c in args.cut), sags=tuple(parse_sag(s) for s in args.battery_sag),
-                     pushes=tuple(parse_push(d) for d in args.disturbance), refuse_arming=args.refuse_arming,
-                     refuse_modes=tuple(refused), seed=args.seed)
+    return fault_plan_from_args(args, refuse_arming=args.refuse_arming, refuse_modes=tuple(refused))
 
 
 def config_from(args) -> tuple[Px4PeerConfig, tuple[float, float, float]]:
@@ -108,10 +81,10 @@ def config_from(args) -> tuple[Px4PeerConfig, tuple[float, float, float]]:
         if spec.home_geo is not None:
             origin = GeoOrigin(spec.home_geo.latitude, spec.home_geo.longitude, spec.home_geo.altitude)
     if args.start:
-        x, y = _numbers(args.start, "--start", 2)
+        x, y = parse_xy(args.start)
         start = (x, y, 0.0)
     if args.origin:
-        origin = GeoOrigin(*_numbers(args.origin, "--origin", 3))
+        origin = GeoOrigin(*parse_numbers(args.origin, "--origin", "LAT,LON,ALT: three numbers", 3))
     known = {spec.name for spec in PX4_PARAMETERS}
     params = []
     for item in args.param:
@@ -135,6 +108,7 @@ def serve_px4(args, console=None) -> int:
     """Run the simulated PX4 the options describe until --duration or Ctrl-C."""
     faults = fault_plan_from(args)
     config, start = config_from(args)
+    duration = check_duration(args)
     if not (math.isfinite(args.physics_rate) and args.physics_rate >= 500):
         raise InputError("--physics-rate", "", "at least 500 Hz", args.physics_rate)
     model, profile = build_simulated_quadrotor(start=start, seed=args.seed, profile=args.profile,
@@ -147,8 +121,8 @@ def serve_px4(args, console=None) -> int:
         say(f"simulated PX4 ({getattr(profile, 'name', args.profile)}) {where}; Ctrl-C stops it")
         t0 = time.monotonic()
         try:
-            while time.monotonic() - t0 < args.duration:
-                time.sleep(min(0.2, max(0.0, args.duration - (time.monotonic() - t0))))
+            while time.monotonic() - t0 < duration:
+                time.sleep(min(0.2, max(0.0, duration - (time.monotonic() - t0))))
         except KeyboardInterrupt:
             say("stopping")
     if args.record_setpoints:

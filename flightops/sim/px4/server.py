@@ -34,10 +34,10 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported anywhere
 import numpy as np  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from flightops.sim.faults import WIRE_FAULTS, FaultPlan, Window  # noqa: E402
 from flightops.sim.px4 import modes  # noqa: E402
 from flightops.sim.px4.commander import Commander  # noqa: E402
 from flightops.sim.px4.commands import CommandHandler  # noqa: E402
-from flightops.sim.px4.faults import FaultClock, FaultPlan, LinkCut  # noqa: E402
 from flightops.sim.px4.flight_tasks import AttitudeCommand, MotorsOff, PositionCommand  # noqa: E402
 from flightops.sim.px4.geo import GeoOrigin  # noqa: E402
 from flightops.sim.px4.heartbeat import Heartbeats  # noqa: E402
@@ -50,6 +50,28 @@ from flightops.setpoints import Setpoint  # noqa: E402
 from flightops.sim.px4.vehicle_model import QuadrotorModel, estimate_of, normalised_thrust_of  # noqa: E402
 
 log = logging.getLogger(__name__)
+
+#: What the simulated PX4 models of a fault plan.
+PX4_FAULTS = (*WIRE_FAULTS, "refuse_arming", "refuse_modes")
+
+
+@dataclass
+class FaultClock:
+    """The peer's fault time: seconds since the first arming (None before it).
+
+    A connection takes a variable time to come up on a loaded machine, so "five seconds into the
+    flight" is what a plan means. The link faults (loss, latency, jitter) read fault time 0 before
+    the first arming, so their default window (the whole run) holds from the start; the timed
+    events (cuts, stalls, sags, pushes) wait for the arming.
+    """
+
+    armed_at: float | None = None
+
+    def since_arming(self, now: float) -> float | None:
+        return None if self.armed_at is None else now - self.armed_at
+
+    def link_time(self, now: float) -> float:
+        return 0.0 if self.armed_at is None else now - self.armed_at
 
 
 @dataclass(frozen=True)
@@ -91,7 +113,8 @@ class SimulatedPx4:
         map turns SET_ATTITUDE_TARGET's normalised thrust into newtons, and its hover command is
         the MPC_THR_HOVER the vehicle reports.
     config, faults
-        :class:`Px4PeerConfig` and :class:`~flightops.sim.px4.faults.FaultPlan`.
+        :class:`Px4PeerConfig` and :class:`~flightops.sim.faults.FaultPlan` (its times count from
+        the first arming: :class:`FaultClock`).
     """
 
     def __init__(self, model: QuadrotorModel, profile, config: Px4PeerConfig | None = None,
@@ -100,6 +123,7 @@ class SimulatedPx4:
         self.profile = profile
         self.config = config or Px4PeerConfig()
         self.faults = faults or FaultPlan()
+        self.faults.require_only(PX4_FAULTS, "the simulated PX4")
         self.system_id = self.config.system_id
         self.component_id = self.config.component_id
         self.geo = self.config.origin
@@ -118,7 +142,7 @@ class SimulatedPx4:
         self._parser.robust_parsing = True
         self._boot = time.monotonic()
         self.fault_clock = FaultClock()
-        self._runtime_cuts: list[LinkCut] = []
+        self._runtime_cuts: list[Window] = []
         self.unknown_messages: collections.Counter = collections.Counter()
         self.received_messages: collections.Counter = collections.Counter()
         self._estimate = estimate_of(model)
@@ -156,7 +180,8 @@ class SimulatedPx4:
             return self
         self._running = True
         self.transport = UdpTransport(self.config.host, self.config.port, self.config.listen, self._on_datagram,
-                                      self.faults, self._rng, self._link_is_cut, self.config.local_port)
+                                      self.faults, self._rng, self._link_is_cut, self.config.local_port,
+                                      link_time=lambda: self.fault_clock.link_time(self.now()))
         self.wire = self.transport.counters
         self._thread = threading.Thread(target=self._physics_loop, name="px4-sim-physics", daemon=True)
         self._thread.start()
@@ -237,15 +262,19 @@ class SimulatedPx4:
 
     def _link_is_cut(self) -> bool:
         now = self.now()
-        if any(cut.active(now) for cut in self._runtime_cuts):
+        if any(cut.contains(now) for cut in self._runtime_cuts):
             return True
-        return self.faults.link_cut_at(self.fault_clock.since_arming(now))
+        return self.faults.is_cut(self.fault_clock.since_arming(now))
+
+    def state_stream_stalled(self, now: float) -> bool:
+        """Whether the fault plan stalls the estimate streams now (the link itself works)."""
+        return self.faults.is_stalled(self.fault_clock.since_arming(now))
 
     # ------------------------------------------------------------------ the Python API (tests, tools)
 
     def cut_link(self, duration: float) -> None:
         """Cut the link from now for ``duration`` seconds."""
-        self._runtime_cuts.append(LinkCut(self.now(), duration))
+        self._runtime_cuts.append(Window(self.now(), duration))
 
     def set_param(self, name: str, value: float) -> None:
         self.params.set(name, value)

@@ -29,6 +29,9 @@ ID_HEARTBEAT, ID_SYS_STATUS, ID_SYSTEM_TIME, ID_ATTITUDE, ID_ATTITUDE_QUATERNION
 ID_LOCAL_POSITION_NED, ID_GLOBAL_POSITION_INT, ID_MISSION_CURRENT = 32, 33, 42
 ID_BATTERY_STATUS, ID_AUTOPILOT_VERSION, ID_ODOMETRY = 147, 148, 331
 ID_HOME_POSITION, ID_EXTENDED_SYS_STATE = 242, 245
+#: The streams that carry the estimate: a stall of the state stream (the fault plan's ``stalls``) stops these
+ESTIMATE_STREAMS = frozenset({ID_ATTITUDE, ID_ATTITUDE_QUATERNION, ID_LOCAL_POSITION_NED, ID_ODOMETRY,
+                              ID_GLOBAL_POSITION_INT})
 
 # SYS_STATUS sensor bits PX4 reports for a healthy multicopter
 SENSORS = (1 | 2 | 4 | 8 | 32 | 1024 | 2048 | 4096 | 8192 | 16384 | 32768 | 2097152 | 33554432)
@@ -75,6 +78,7 @@ class Telemetry:
 
     def tick(self, now: float) -> None:
         due = []
+        stalled = self.peer.state_stream_stalled(now)
         with self._lock:
             for stream in self.streams.values():
                 if stream.interval is not None and now >= stream.next_due:
@@ -82,6 +86,8 @@ class Telemetry:
                     # keep the phase; after a stall, do not burst
                     stream.next_due = max(stream.next_due + stream.interval, now)
         for stream in due:
+            if stalled and stream.message_id in ESTIMATE_STREAMS:
+                continue  # a stalled estimator: its streams keep their phase and send nothing
             message = stream.build()
             if message is not None:
                 self.peer.send(message)

@@ -11,8 +11,6 @@ Two ways to meet a ground station, as PX4 SITL's MAVLink instances do:
 
 from __future__ import annotations
 
-import heapq
-import itertools
 import logging
 import socket
 import threading
@@ -22,7 +20,8 @@ from typing import Callable
 
 import numpy as np
 
-from flightops.sim.px4.faults import FaultPlan
+from flightops.sim.delivery_line import DeliveryLine
+from flightops.sim.faults import FaultPlan
 
 log = logging.getLogger(__name__)
 
@@ -39,18 +38,20 @@ class UdpTransport:
     """One UDP socket; ``send`` never blocks; received datagrams go to ``on_datagram``.
 
     ``is_cut`` is asked before every datagram in either direction; while it answers True nothing
-    passes. Loss and latency come from ``faults``, drawn from ``rng``.
+    passes. Loss and latency come from ``faults`` at the fault time ``link_time()`` (s), drawn
+    from ``rng``.
     """
 
     def __init__(self, host: str, port: int, listen: bool, on_datagram: Callable[[bytes, tuple], None],
                  faults: FaultPlan, rng: np.random.Generator, is_cut: Callable[[], bool] = lambda: False,
-                 local_port: int = 0):
+                 local_port: int = 0, link_time: Callable[[], float] = lambda: 0.0):
         self.faults = faults
         self.counters = WireCounters()
         self._rng = rng
         self._rng_lock = threading.Lock()
         self._on_datagram = on_datagram
         self._is_cut = is_cut
+        self._link_time = link_time
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         if listen:
             self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -62,27 +63,24 @@ class UdpTransport:
         self.listen = listen
         self._sock.settimeout(0.05)
         self._send_lock = threading.Lock()
-        self._queue: list = []
-        self._queue_cv = threading.Condition()
-        self._order = itertools.count()
         self._running = True
-        self._threads = [threading.Thread(target=self._receive_loop, name="px4-sim-rx", daemon=True)]
-        if faults.latency > 0 or faults.jitter > 0:
-            self._threads.append(threading.Thread(target=self._delivery_loop, name="px4-sim-delay", daemon=True))
-        for thread in self._threads:
-            thread.start()
+        self._delivery = DeliveryLine("px4-sim-delay") if faults.delays else None
+        self._thread = threading.Thread(target=self._receive_loop, name="px4-sim-rx", daemon=True)
+        self._thread.start()
 
     @property
     def local_address(self) -> tuple:
         return self._sock.getsockname()
 
     def _lost(self) -> bool:
+        t = self._link_time()
         with self._rng_lock:
-            return self.faults.drops(self._rng)
+            return self.faults.drops(t, self._rng)
 
     def _delay(self) -> float:
+        t = self._link_time()
         with self._rng_lock:
-            return self.faults.delay(self._rng)
+            return self.faults.delay(t, self._rng)
 
     def send(self, data: bytes) -> None:
         """Send one datagram to the ground station (dropped while cut, lost or unaddressed)."""
@@ -90,8 +88,9 @@ class UdpTransport:
             self.counters.dropped_out += 1
             return
         delay = self._delay()
-        if delay > 0:
-            self._enqueue(time.monotonic() + delay, "out", data, self.remote)
+        if delay > 0 and self._delivery is not None:
+            remote = self.remote
+            self._delivery.schedule(time.monotonic() + delay, lambda: self._sendto(data, remote))
         else:
             self._sendto(data, self.remote)
 
@@ -102,11 +101,6 @@ class UdpTransport:
             self.counters.sent += 1
         except OSError as exc:  # nobody listening (ICMP refused) is normal for UDP
             log.debug("send to %s failed: %s", address, exc)
-
-    def _enqueue(self, due: float, direction: str, data: bytes, address: tuple) -> None:
-        with self._queue_cv:
-            heapq.heappush(self._queue, (due, next(self._order), direction, data, address))
-            self._queue_cv.notify()
 
     def _receive_loop(self) -> None:
         while self._running:
@@ -126,8 +120,8 @@ class UdpTransport:
                 self.remote = address
             self.counters.received += 1
             delay = self._delay()
-            if delay > 0:
-                self._enqueue(time.monotonic() + delay, "in", data, address)
+            if delay > 0 and self._delivery is not None:
+                self._delivery.schedule(time.monotonic() + delay, lambda d=data, a=address: self._deliver(d, a))
             else:
                 self._deliver(data, address)
 
@@ -137,24 +131,9 @@ class UdpTransport:
         except Exception:  # a bug in a handler: say so, keep serving
             log.exception("the simulated PX4 failed to handle a datagram from %s", address)
 
-    def _delivery_loop(self) -> None:
-        while self._running:
-            with self._queue_cv:
-                while self._running and (not self._queue or self._queue[0][0] > time.monotonic()):
-                    timeout = 0.05 if not self._queue else max(0.0, self._queue[0][0] - time.monotonic())
-                    self._queue_cv.wait(timeout)
-                if not self._running:
-                    return
-                _, _, direction, data, address = heapq.heappop(self._queue)
-            if direction == "out":
-                self._sendto(data, address)
-            else:
-                self._deliver(data, address)
-
     def close(self) -> None:
         self._running = False
-        with self._queue_cv:
-            self._queue_cv.notify_all()
-        for thread in self._threads:
-            thread.join(timeout=1.0)
+        if self._delivery is not None:
+            self._delivery.stop(timeout=1.0)
+        self._thread.join(timeout=1.0)
         self._sock.close()
