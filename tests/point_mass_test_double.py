@@ -1,7 +1,8 @@
 """A TEST DOUBLE of the physics core: a point mass with an instantaneous attitude. Not the physics.
 
-The simulated Crazyflie drives ``flightops.sim.crazyflie.vehicle.QuadrotorPhysics``; the real one is
-the simulator's ``SimulatedQuadrotor`` (6-DOF, RK4, motors, the profile's inner loop). The tests of
+The simulated Crazyflie drives the simulator's ``SimulatedQuadrotor`` (6-DOF, RK4, motors, the
+profile's inner loop); this double has its methods (a test pins their signatures) and reports its state
+as the real ``VehicleState``. The tests of
 the CRTP protocol only need a vehicle whose response to a command is obvious and exact, so they use
 this double: the attitude is whatever was commanded, the acceleration is the thrust along the body z
 axis plus gravity plus the disturbance over the mass, and the position controller is an ideal PD law.
@@ -14,6 +15,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from flightops.sim.quadrotor import VehicleState
+from flightops.sim.vehicles import CrashReason
 
 GRAVITY = 9.81
 
@@ -28,21 +32,8 @@ def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 
 @dataclass
-class DoubleSample:
-    t: float
-    position: np.ndarray
-    velocity: np.ndarray
-    quaternion: np.ndarray
-    body_rates: np.ndarray
-    motor_thrusts: np.ndarray
-    battery_voltage: float
-    landed: bool
-    crashed: bool
-
-
-@dataclass
 class PointMassTestDouble:
-    """Implements QuadrotorPhysics for protocol tests; records every command it was given."""
+    """Stands in for SimulatedQuadrotor in protocol tests; records every command it was given."""
 
     mass: float = 0.030
     battery_voltage: float = 4.0
@@ -62,9 +53,9 @@ class PointMassTestDouble:
     commands: list = field(default_factory=list)
     time: float = 0.0
 
-    def command_attitude(self, roll, pitch, thrust, yaw=None, yaw_rate=None):
+    def command_attitude(self, roll, pitch, thrust_n, yaw=None, yaw_rate=None):
         self.mode = "attitude"
-        self.roll, self.pitch, self.thrust = float(roll), float(pitch), float(thrust)
+        self.roll, self.pitch, self.thrust = float(roll), float(pitch), float(thrust_n)
         self.yaw_rate = 0.0 if yaw_rate is None else float(yaw_rate)
         if yaw is not None:
             self.yaw = float(yaw)
@@ -92,7 +83,7 @@ class PointMassTestDouble:
         body_z = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
         return self.thrust * body_z
 
-    def advance(self, dt):
+    def advance(self, dt) -> int:
         on_ground = self.position[2] <= 0.0
         if self.mode == "position":
             position, velocity, acceleration, yaw = self.target
@@ -122,12 +113,13 @@ class PointMassTestDouble:
         return 1
 
     @property
-    def state(self) -> DoubleSample:
+    def state(self) -> VehicleState:
         rates = np.array([0.0, 0.0, self.yaw_rate if self.mode == "attitude" else 0.0])
         thrust = self.thrust if self.mode != "off" else 0.0
-        return DoubleSample(self.time, self.position.copy(), self.velocity.copy(),
+        return VehicleState(self.time, self.position.copy(), self.velocity.copy(),
                             quaternion_from_euler(self.roll, self.pitch, self.yaw), rates, np.full(4, thrust / 4.0),
-                            self.battery_voltage - self.battery_sag, bool(self.position[2] <= 0.0), False)
+                            self.battery_voltage - self.battery_sag, bool(self.position[2] <= 0.0), False,
+                            CrashReason.NONE, self.mode != "off")
 
     def measure(self):
         return self.position.copy(), self.velocity.copy()

@@ -10,7 +10,7 @@ import numpy as np
 from flightops.fly.links.px4_frames import quaternion_to_euler
 from flightops.sim.faults import FaultPlan
 from flightops.sim.px4.server import Px4PeerConfig, SimulatedPx4, find_free_port
-from flightops.sim.px4.vehicle_model import build_simulated_quadrotor
+from flightops.sim.quadrotor import build_quadrotor
 
 #: Parameters that make landings quick in tests (PX4's defaults: 0.7 m/s, 1 s, 2 s).
 QUICK = (("MPC_LAND_SPEED", 1.5), ("LNDMC_TRIG_TIME", 0.3), ("COM_DISARM_LAND", 0.3))
@@ -19,7 +19,8 @@ LINKS = ("mavsdk", "pymavlink")
 
 
 def start_vehicle(params=(), faults: FaultPlan | None = None, start=START, seed: int = 3, **config) -> SimulatedPx4:
-    model, profile = build_simulated_quadrotor(start=start, seed=seed)
+    model = build_quadrotor("px4_x500", seed, start=start)
+    profile = model.profile
     port = find_free_port()
     peer = SimulatedPx4(model, profile, Px4PeerConfig(port=port, params=QUICK + tuple(params), seed=seed, **config),
                         faults or FaultPlan(seed=seed))

@@ -147,10 +147,10 @@ def test_cli_serves_a_vehicle_pymavlink_can_talk_to():
 def _offline_vehicle(params, faults=None):
     """A simulated PX4 that is never started (no socket): ticked by hand on a synthetic clock."""
     from flightops.sim.px4.server import Px4PeerConfig, SimulatedPx4
-    from flightops.sim.px4.vehicle_model import build_simulated_quadrotor
+    from flightops.sim.quadrotor import build_quadrotor
 
-    model, profile = build_simulated_quadrotor(start=(0.0, 0.0, 0.0), seed=4)
-    return SimulatedPx4(model, profile, Px4PeerConfig(params=tuple(params)), faults or FaultPlan())
+    model = build_quadrotor("px4_x500", seed=4)
+    return SimulatedPx4(model, model.profile, Px4PeerConfig(params=tuple(params)), faults or FaultPlan())
 
 
 def _run(peer, start: float, seconds: float, until=None, dt: float = 0.004) -> float:

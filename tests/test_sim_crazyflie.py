@@ -442,6 +442,20 @@ def test_fault_battery_sag_and_disturbance_reach_the_vehicle():
         peer.stop()
 
 
+def test_the_point_mass_double_keeps_the_physics_core_s_methods():
+    """The peer is written against SimulatedQuadrotor and flown on the double here: same methods, same state."""
+    import inspect
+
+    from flightops.sim.quadrotor import SimulatedQuadrotor, VehicleState
+    from point_mass_test_double import PointMassTestDouble
+
+    for name in ("command_attitude", "command_position", "command_motors_off", "set_disturbance", "set_battery_sag",
+                 "advance", "measure"):
+        real = list(inspect.signature(getattr(SimulatedQuadrotor, name)).parameters)
+        assert list(inspect.signature(getattr(PointMassTestDouble, name)).parameters) == real, name
+    assert isinstance(PointMassTestDouble().state, VehicleState)
+
+
 def test_the_real_physics_core_takes_off_hovers_and_lands():
     """The same, with the simulator's SimulatedQuadrotor (crazyflie21) instead of the test double."""
     peer = SimulatedCrazyflie(port=0, seed=3).start()

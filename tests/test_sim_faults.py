@@ -79,10 +79,10 @@ def test_the_simulated_px4_stalls_its_estimate_streams_and_keeps_its_heartbeat()
     """Offline, on a synthetic clock: after the first arming, a 1 s stall of the state stream stops
     LOCAL_POSITION_NED and ATTITUDE while HEARTBEAT and SYS_STATUS carry on; then they resume."""
     from flightops.sim.px4.server import Px4PeerConfig, SimulatedPx4
-    from flightops.sim.px4.vehicle_model import build_simulated_quadrotor
+    from flightops.sim.quadrotor import build_quadrotor
 
-    model, profile = build_simulated_quadrotor(start=(0.0, 0.0, 0.0), seed=4)
-    peer = SimulatedPx4(model, profile, Px4PeerConfig(), FaultPlan(stalls=(Window(0.5, 1.0),)))
+    model = build_quadrotor("px4_x500", seed=4)
+    peer = SimulatedPx4(model, model.profile, Px4PeerConfig(), FaultPlan(stalls=(Window(0.5, 1.0),)))
     sent: list[tuple[float, str]] = []
     now = 100.0
     peer.send = lambda message: sent.append((now, message.get_type()))

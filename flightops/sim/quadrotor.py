@@ -169,3 +169,26 @@ class SimulatedQuadrotor:
     @property
     def events(self):
         return tuple(self._batch.events)
+
+
+def build_quadrotor(profile: VehicleProfile | str, seed: int = 0, physics_rate_hz: float = 500.0,
+                    uncertainty: UncertaintyModel | str | None = None, start=(0.0, 0.0, 0.0)) -> SimulatedQuadrotor:
+    """The simulated vehicle the protocol peers and the in-process link fly, built the one way.
+
+    Parameters
+    ----------
+    profile : a vehicle profile, or its name (``crazyflie21``, ``px4_x500``, ...).
+    seed : seeds its generator (parameters, gusts, sensor noise).
+    physics_rate_hz : integration rate, Hz.
+    uncertainty : None or ``"none"`` (the nominal vehicle with the profile's sensor noise),
+        ``"table1"`` (the paper's Table I parameter spread, gusts and noise), or an ``UncertaintyModel``.
+    start : where it rests on the ground, (x, y, z) m world ENU (z is ignored).
+    """
+    if isinstance(profile, str):
+        from flightops.vehicle.profiles import get_profile
+
+        profile = get_profile(profile)
+    if isinstance(uncertainty, str):
+        uncertainty = None if uncertainty == "none" else UncertaintyModel.named(uncertainty)
+    return SimulatedQuadrotor(profile, np.random.default_rng(seed), physics_rate_hz=physics_rate_hz,
+                              uncertainty=uncertainty, start=start)

@@ -69,11 +69,10 @@ class InProcessSimLink:
 
     def __init__(self, profile, seed: int = 0, start=(0.0, 0.0, 0.0), uncertainty=None, state_rate_hz: float = 100.0,
                  physics_rate_hz: float = 500.0, faults: FaultPlan | None = None, landing_speed: float = 0.3):
-        from flightops.sim.quadrotor import SimulatedQuadrotor
+        from flightops.sim.quadrotor import build_quadrotor
 
         self.profile = profile
-        self.vehicle = SimulatedQuadrotor(profile, np.random.default_rng(seed), physics_rate_hz=physics_rate_hz,
-                                          uncertainty=uncertainty, start=start)
+        self.vehicle = build_quadrotor(profile, seed, physics_rate_hz, uncertainty, start=start)
         self.clock = SimClock(self)
         self.physics_dt = 1.0 / physics_rate_hz
         self.faults = faults or FaultPlan()

@@ -29,7 +29,7 @@ import socket
 import threading
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
@@ -49,9 +49,11 @@ from flightops.sim.crazyflie.stabilizer import StabilizerBridge, yaw_of_wxyz
 from flightops.sim.crazyflie.supervisor import Supervisor, SupervisorState
 from flightops.sim.crazyflie.thrust_map import ThrustMap, crazyflie_thrust_map
 from flightops.sim.crazyflie.variables import ParameterHooks, Telemetry, log_variables, parameters
-from flightops.sim.crazyflie.vehicle import QuadrotorPhysics, default_physics
 from flightops.sim.delivery_line import DeliveryLine
 from flightops.sim.faults import FaultPlan
+
+if TYPE_CHECKING:
+    from flightops.sim.quadrotor import SimulatedQuadrotor
 
 logger = logging.getLogger(__name__)
 
@@ -83,8 +85,10 @@ class SimulatedCrazyflie:
     Parameters
     ----------
     physics
-        The physics core to fly (:class:`~flightops.sim.crazyflie.vehicle.QuadrotorPhysics`); None
-        builds the simulator's ``SimulatedQuadrotor`` with the ``crazyflie21`` profile.
+        The physics core to fly: the simulator's :class:`~flightops.sim.quadrotor.SimulatedQuadrotor`
+        (the peer is only the firmware's protocol side and never integrates motion itself), or a
+        test double with its methods; None builds it with the ``crazyflie21`` profile and its onboard
+        inner loop (:func:`~flightops.sim.quadrotor.build_quadrotor`, as the simulated PX4 does).
     port
         UDP port to listen on; 0 picks a free one (see :attr:`port`). cflib's scan looks at 19850-19859.
     host
@@ -109,7 +113,7 @@ class SimulatedCrazyflie:
         Longest stretch (s) of physics integrated at once after a stall of the host.
     """
 
-    def __init__(self, physics: QuadrotorPhysics | None = None, *, port: int = DEFAULT_PORT,
+    def __init__(self, physics: SimulatedQuadrotor | None = None, *, port: int = DEFAULT_PORT,
                  host: str = "127.0.0.1", physics_rate_hz: float = 500.0, faults: FaultPlan | None = None,
                  seed: int = 0, uncertainty: str = "none", start=(0.0, 0.0), auto_arming: bool = True,
                  thrust_map: ThrustMap | None = None, trajectory_memory_bytes: int = TRAJECTORY_MEMORY_BYTES,
@@ -117,8 +121,10 @@ class SimulatedCrazyflie:
         if not physics_rate_hz > 0:
             raise ValueError(f"physics_rate_hz must be > 0, got {physics_rate_hz}")
         if physics is None:
+            from flightops.sim.quadrotor import build_quadrotor
+
             ground = (float(start[0]), float(start[1]), 0.0)
-            physics = default_physics(seed, physics_rate_hz, uncertainty, start=ground)
+            physics = build_quadrotor("crazyflie21", seed, physics_rate_hz, uncertainty, start=ground)
         self._physics = physics
         self._host, self._requested_port = host, port
         self._dt = 1.0 / physics_rate_hz
@@ -253,7 +259,7 @@ class SimulatedCrazyflie:
                                 thrust_locked=self.legacy_commander.thrust_locked, overruns=self.overruns)
 
     @property
-    def physics(self) -> QuadrotorPhysics:
+    def physics(self) -> SimulatedQuadrotor:
         return self._physics
 
     # --- hooks the subsystems call -----------------------------------------------------------------

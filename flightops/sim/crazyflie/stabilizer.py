@@ -21,13 +21,16 @@ controller, from the ``crazyflie21`` profile); this module only translates:
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from flightops.setpoints import Setpoint as FullState
 from flightops.sim.crazyflie.setpoint import Setpoint, SetpointKind
 from flightops.sim.crazyflie.thrust_map import ThrustMap
-from flightops.sim.crazyflie.vehicle import QuadrotorPhysics
+
+if TYPE_CHECKING:
+    from flightops.sim.quadrotor import SimulatedQuadrotor
 
 
 def yaw_of_wxyz(quaternion: np.ndarray) -> float:
@@ -39,7 +42,7 @@ def yaw_of_wxyz(quaternion: np.ndarray) -> float:
 class StabilizerBridge:
     """Turns setpoints into commands on ``physics``; remembers whether the motors run."""
 
-    def __init__(self, physics: QuadrotorPhysics, thrust_map: ThrustMap):
+    def __init__(self, physics: SimulatedQuadrotor, thrust_map: ThrustMap):
         self._physics = physics
         self._thrust_map = thrust_map
         self.motors_running = False

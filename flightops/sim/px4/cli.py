@@ -24,7 +24,8 @@ from flightops.sim.px4.geo import GeoOrigin
 from flightops.sim.px4.modes import mode_named
 from flightops.sim.px4.parameters import PX4_PARAMETERS
 from flightops.sim.px4.server import Px4PeerConfig, SimulatedPx4
-from flightops.sim.px4.vehicle_model import build_simulated_quadrotor
+from flightops.sim.quadrotor import build_quadrotor
+from flightops.vehicle.profiles import get_profile
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -111,8 +112,8 @@ def serve_px4(args, console=None) -> int:
     duration = check_duration(args)
     if not (math.isfinite(args.physics_rate) and args.physics_rate >= 500):
         raise InputError("--physics-rate", "", "at least 500 Hz", args.physics_rate)
-    model, profile = build_simulated_quadrotor(start=start, seed=args.seed, profile=args.profile,
-                                               uncertainty=args.uncertainty, physics_rate_hz=args.physics_rate)
+    profile = get_profile(args.profile, "--profile")
+    model = build_quadrotor(profile, args.seed, args.physics_rate, args.uncertainty, start=start)
     peer = SimulatedPx4(model, profile, config, faults)
     say = console.say if console is not None else (lambda text: print(text, file=sys.stderr))
     with peer:

@@ -28,6 +28,7 @@ import os
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported anywhere
 
@@ -47,7 +48,10 @@ from flightops.sim.px4.parameters import ParameterProtocol, ParameterTable  # no
 from flightops.sim.px4.telemetry import Telemetry  # noqa: E402
 from flightops.sim.px4.transport import UdpTransport, WireCounters  # noqa: E402
 from flightops.setpoints import Setpoint  # noqa: E402
-from flightops.sim.px4.vehicle_model import QuadrotorModel, estimate_of, normalised_thrust_of  # noqa: E402
+from flightops.sim.px4.vehicle_model import estimate_of, normalised_thrust_of  # noqa: E402
+
+if TYPE_CHECKING:
+    from flightops.sim.quadrotor import SimulatedQuadrotor
 
 log = logging.getLogger(__name__)
 
@@ -106,8 +110,9 @@ class SimulatedPx4:
     Parameters
     ----------
     model
-        The physics core (:class:`~flightops.sim.px4.vehicle_model.QuadrotorModel`), already
-        placed at its starting point on the ground.
+        The physics core (:class:`~flightops.sim.quadrotor.SimulatedQuadrotor`, from
+        :func:`~flightops.sim.quadrotor.build_quadrotor`), already placed at its starting point on
+        the ground.
     profile
         Its vehicle profile (:class:`flightops.vehicle.profiles.VehicleProfile`): its PX4 thrust
         map turns SET_ATTITUDE_TARGET's normalised thrust into newtons, and its hover command is
@@ -117,7 +122,7 @@ class SimulatedPx4:
         the first arming: :class:`FaultClock`).
     """
 
-    def __init__(self, model: QuadrotorModel, profile, config: Px4PeerConfig | None = None,
+    def __init__(self, model: SimulatedQuadrotor, profile, config: Px4PeerConfig | None = None,
                  faults: FaultPlan | None = None):
         self.model = model
         self.profile = profile
