@@ -1,4 +1,8 @@
-"""Shared set-up for the Crazyflie tests: a simulated Crazyflie on a free loopback port, and waiting."""
+"""Shared set-up for the Crazyflie tests: a simulated Crazyflie on a free loopback port, its fixtures, and waiting.
+
+A test module takes the fixtures by importing them: ``cflib_drivers`` (autouse), ``recorder``, and
+``peer = peer_fixture(check_errors=...)``.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +11,7 @@ import time
 from typing import Callable
 
 import cflib.crtp
+import pytest
 
 from flightops.sim.crazyflie import FaultPlan, SimulatedCrazyflie
 from point_mass_test_double import PointMassTestDouble
@@ -27,6 +32,32 @@ def start_peer(faults: FaultPlan | None = None, observer=None, auto_arming: bool
     peer = SimulatedCrazyflie(double, port=port, physics_rate_hz=500.0, faults=faults, decode_observer=observer,
                               auto_arming=auto_arming)
     return peer.start(), double
+
+
+@pytest.fixture(autouse=True)
+def cflib_drivers():
+    init_cflib()
+
+
+@pytest.fixture
+def recorder():
+    return Recorder()
+
+
+def peer_fixture(check_errors: bool):
+    """A ``peer`` fixture: a started peer on the point-mass double (``peer.double``), observed by ``recorder``;
+    with ``check_errors``, the test also fails if the peer met an error (``peer.errors()``)."""
+
+    @pytest.fixture
+    def peer(recorder):
+        peer, double = start_peer(observer=recorder)
+        peer.double = double
+        yield peer
+        peer.stop()
+        if check_errors:
+            assert peer.errors() == []
+
+    return peer
 
 
 def wait_until(predicate: Callable[[], bool], timeout: float = 10.0, interval: float = 0.01) -> bool:

@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from crazyflie_helpers import Recorder, init_cflib, start_peer, wait_until, wait_vehicle_time
+from crazyflie_helpers import cflib_drivers, peer_fixture, recorder, start_peer, wait_until, wait_vehicle_time  # noqa: F401
 from flightops.errors import FlightopsError, InputError
 from flightops.fly.link import (AttitudeSetpoint, FullStateSetpoint, LinkError, TrajectoryPiece, VehicleLink)
 from flightops.fly.links import open_link, parse_link_spec
@@ -32,22 +32,7 @@ CFLIB_THREADS = ("UdpReceiveThread", "IncomingPacketHandlerThread", "ParamUpdate
                  "cflib-open-link", "cflib-cleanup")
 
 
-@pytest.fixture(autouse=True)
-def _drivers():
-    init_cflib()
-
-
-@pytest.fixture
-def recorder():
-    return Recorder()
-
-
-@pytest.fixture
-def peer(recorder):
-    peer, double = start_peer(observer=recorder)
-    peer.double = double
-    yield peer
-    peer.stop()
+peer = peer_fixture(check_errors=False)
 
 
 @pytest.fixture

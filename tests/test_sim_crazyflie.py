@@ -22,7 +22,7 @@ from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 from cflib.utils.encoding import compress_quaternion as cflib_compress
 from cflib.utils.encoding import decompress_quaternion as cflib_decompress
 
-from crazyflie_helpers import Recorder, init_cflib, start_peer, wait_until, wait_vehicle_time
+from crazyflie_helpers import cflib_drivers, peer_fixture, recorder, start_peer, wait_until, wait_vehicle_time  # noqa: F401
 from flightops.sim.crazyflie import FaultPlan, SimulatedCrazyflie
 from flightops.sim.faults import BatterySag, Push, Window
 from flightops.sim.crazyflie.generic_commander import decompress_quaternion
@@ -38,23 +38,7 @@ pytestmark = pytest.mark.timeout(120)
 GRAVITY = 9.81
 
 
-@pytest.fixture(autouse=True)
-def _drivers():
-    init_cflib()
-
-
-@pytest.fixture
-def recorder():
-    return Recorder()
-
-
-@pytest.fixture
-def peer(recorder):
-    peer, double = start_peer(observer=recorder)
-    peer.double = double
-    yield peer
-    peer.stop()
-    assert peer.errors() == []
+peer = peer_fixture(check_errors=True)
 
 
 def _sync(peer: SimulatedCrazyflie) -> SyncCrazyflie:
@@ -379,17 +363,23 @@ def _downlink_loss(stamps: list[int], period_ms: int = 10) -> float:
     return float((steps - 1).sum() / steps.sum())
 
 
+def _x_log_stamps(scf: SyncCrazyflie) -> list[int]:
+    """Start a 100 Hz log block of stateEstimate.x: the vehicle timestamps (ms) of its packets, as they arrive."""
+    config = LogConfig("x", 10)
+    config.add_variable("stateEstimate.x")
+    stamps: list[int] = []
+    scf.cf.log.add_config(config)
+    config.data_received_cb.add_callback(lambda ts, data, conf: stamps.append(ts))
+    config.start()
+    assert wait_until(lambda: len(stamps) > 5, 10.0)
+    return stamps
+
+
 def test_fault_loss_rate_is_what_was_asked():
     peer, _ = start_peer()
     try:
         with _sync(peer) as scf:
-            config = LogConfig("x", 10)
-            config.add_variable("stateEstimate.x")
-            stamps = []
-            scf.cf.log.add_config(config)
-            config.data_received_cb.add_callback(lambda ts, data, conf: stamps.append(ts))
-            config.start()
-            assert wait_until(lambda: len(stamps) > 5, 10.0)
+            stamps = _x_log_stamps(scf)
             peer.set_faults(FaultPlan(loss=0.25, seed=11))
             before = len(stamps)
             wait_vehicle_time(peer, 3.0)
@@ -405,13 +395,7 @@ def test_fault_cut_is_a_cut_and_the_stream_resumes():
     peer, _ = start_peer()
     try:
         with _sync(peer) as scf:
-            config = LogConfig("x", 10)
-            config.add_variable("stateEstimate.x")
-            arrivals = []
-            scf.cf.log.add_config(config)
-            config.data_received_cb.add_callback(lambda ts, data, conf: arrivals.append((time.monotonic(), ts)))
-            config.start()
-            assert wait_until(lambda: len(arrivals) > 5, 10.0)
+            arrivals = _x_log_stamps(scf)
             received_before = peer.link_counters().received
             peer.set_faults(FaultPlan(cuts=(Window(0.2, 1.0),)))
             time.sleep(0.5)
@@ -421,8 +405,7 @@ def test_fault_cut_is_a_cut_and_the_stream_resumes():
             assert during.dropped_in > 0  # cflib kept pinging into the cut
             count = len(arrivals)
             assert wait_until(lambda: len(arrivals) > count + 20, 10.0)  # it resumes
-            stamps = np.array([ts for _, ts in arrivals])
-            gaps = np.diff(stamps)
+            gaps = np.diff(np.array(arrivals))
         assert received_before > 0
         assert gaps.max() == pytest.approx(1000, abs=60)  # one gap of the cut's length, vehicle ms
         assert np.sum(gaps > 100) == 1

@@ -13,7 +13,7 @@ What it does on PX4's behalf
   flight mode and landed state feed the latest :class:`~flightops.fly.link.LinkState`;
   MPC_THR_HOVER is read for the thrust map.
 - arm: the way PX4 requires for OFFBOARD: a neutral setpoint (level, zero thrust) streams
-  first, the vehicle arms, and after ``OFFBOARD_PRIME`` s of stream ``offboard.start()``
+  first, the vehicle arms, and after ``OFFBOARD_PRIME`` s of stream (:mod:`.px4_sequences`) ``offboard.start()``
   switches to OFFBOARD. A refusal of either is a :class:`~flightops.fly.link.LinkError`
   (and a vehicle armed for a refused OFFBOARD is disarmed again).
 - MAVSDK re-sends the last offboard setpoint at 20 Hz by itself, so a stalled outer loop is
@@ -57,11 +57,12 @@ from flightops.fly.links.px4_frames import (
 )
 from flightops.fly.links.px4_link_state import HealthLog, Px4StateBuilder, SetpointClock
 from flightops.fly.links.px4_mission import MissionItem
+from flightops.fly.links.px4_sequences import (arm_and_start_mission, arm_then_enter_offboard, disarm_when_landed,
+                                               must_hold_before_arming, no_trajectory_memory, seconds_left)
 from flightops.fly.links.px4_thrust import ThrustMap, thrust_map_for
 
 log = logging.getLogger(__name__)
 
-OFFBOARD_PRIME = 1.2  # s of setpoint stream before asking for OFFBOARD (PX4 wants ~1 s of proof of life)
 MAVSDK_RESEND_HZ = 20.0  # MAVSDK repeats the last offboard setpoint at this rate on its own
 #: s without a new setpoint in OFFBOARD after which the adapter takes the executor for dead and lands
 #: the vehicle. MAVSDK's own re-sending hides a dead ground loop from PX4's COM_OF_LOSS_T; a loop that
@@ -394,49 +395,33 @@ class MavsdkLink:
         deadline = time.monotonic() + timeout
         self._require_open("arm")
         if self._mission_pending:
-            self._run(self._action.arm(), timeout, "arming")
+            self._arm_command(timeout, "arming")
             return
         state = self._state.latest()
-        if state is not None and state.mode in ("LAND", "RETURN_TO_LAUNCH", "MISSION", "TAKEOFF"):
-            self._run(self._action.hold(), _left(deadline), "switching to Hold before arming")
+        if must_hold_before_arming(state):
+            self._run(self._action.hold(), seconds_left(deadline), "switching to Hold before arming")
         primed_at = time.monotonic()
         if self._setpoints.last_given is None or self._setpoints.age() > 0.5:
             yaw = quaternion_to_euler(state.quaternion)[2] if state is not None else 0.0
             self.send_attitude(AttitudeSetpoint(0.0, 0.0, yaw, 0.0, 0.0))
         else:
             primed_at = min(primed_at, self._setpoints.last_given)
-        self._run(self._action.arm(), _left(deadline), "arming")
-        wait = OFFBOARD_PRIME - (time.monotonic() - primed_at)
-        if wait > 0:
-            if wait > _left(deadline):
-                raise LinkError(f"{self.name}: no time left to stream setpoints before OFFBOARD")
-            time.sleep(wait)
-        try:
-            self._run(self._offboard.start(), _left(deadline), "entering OFFBOARD")
-        except LinkError:
-            self._submit(self._action.disarm(), "disarming after a refused OFFBOARD")
-            raise
+        arm_then_enter_offboard(self.name, deadline, primed_at, self._arm_command,
+                                lambda seconds, what: self._run(self._offboard.start(), seconds, what),
+                                lambda: self._submit(self._action.disarm(), "disarming after a refused OFFBOARD"))
+
+    def _arm_command(self, timeout: float, what: str) -> None:
+        self._run(self._action.arm(), timeout, what)
+
+    def _disarm_command(self, timeout: float, what: str) -> None:
+        self._run(self._action.disarm(), timeout, what)
 
     def disarm(self, timeout: float) -> None:
         """Disarm on the ground. Waits (up to ``timeout`` s) for PX4's land detector, which
         refuses a disarm until it has seen the landing; a vehicle that disarms itself meanwhile
         (COM_DISARM_LAND) is fine. LinkError if it is still armed and refusing at the end."""
         self._require_open("disarm")
-        deadline = time.monotonic() + timeout
-        refusal: LinkError | None = None
-        while True:
-            if not self._state.armed:
-                return  # already disarmed (PX4 may have done it itself: COM_DISARM_LAND)
-            landed = self._state.landed is not False
-            if landed or refusal is None:
-                try:
-                    self._run(self._action.disarm(), min(1.0, _left(deadline)), "disarming")
-                    return
-                except LinkError as exc:
-                    refusal = exc
-            if time.monotonic() >= deadline:
-                raise refusal
-            time.sleep(0.1)
+        disarm_when_landed(self._state, self._disarm_command, timeout)
 
     def takeoff(self, height: float, duration: float) -> None:
         self._require_open("take-off")
@@ -460,10 +445,10 @@ class MavsdkLink:
             self._health.report(str(exc))
 
     def upload_trajectory(self, pieces: Sequence[TrajectoryPiece], timeout: float) -> None:
-        raise LinkError(f"{self.name}: PX4 has no trajectory memory; fly --control nlhinf or onboard")
+        raise no_trajectory_memory(self.name)
 
     def start_trajectory(self) -> None:
-        raise LinkError(f"{self.name}: PX4 has no trajectory memory; fly --control nlhinf or onboard")
+        raise no_trajectory_memory(self.name)
 
     # ------------------------------------------------------------------ missions
 
@@ -484,18 +469,9 @@ class MavsdkLink:
         self._require_open("mission start")
         if not self._mission_pending:
             raise LinkError(f"{self.name}: no mission uploaded")
-        armed_here = not self._state.armed
-        if armed_here:
-            self._run(self._action.arm(), _left(deadline), "arming")
-        try:
-            self._run(self._mission.start_mission(), _left(deadline), "starting the mission (AUTO.MISSION)")
-        except LinkError:
-            if armed_here:  # do not leave a vehicle armed on the ground for a mission that did not start
-                try:
-                    self._run(self._action.disarm(), 2.0, "disarming after a refused AUTO.MISSION")
-                except LinkError as exc:
-                    self._health.report(str(exc))
-            raise
+        arm_and_start_mission(self._state.armed, deadline, self._arm_command,
+                              lambda seconds, what: self._run(self._mission.start_mission(), seconds, what),
+                              self._disarm_command, self._health)
         self._mission_pending = False
 
     # ------------------------------------------------------------------ stats, health, close
@@ -541,10 +517,6 @@ class MavsdkLink:
     def _require_open(self, what: str) -> None:
         if self._system is None or self._closed:
             raise LinkError(f"{self.name}: {what}: not connected")
-
-
-def _left(deadline: float) -> float:
-    return max(0.05, deadline - time.monotonic())
 
 
 def _describe(exc: BaseException) -> str:

@@ -51,12 +51,14 @@ from flightops.fly.links.px4_frames import (  # noqa: E402
 )
 from flightops.fly.links.px4_link_state import HealthLog, Px4StateBuilder, SetpointClock  # noqa: E402
 from flightops.fly.links.px4_mission import MissionItem  # noqa: E402
+from flightops.fly.links.px4_sequences import (arm_and_start_mission, arm_then_enter_offboard,  # noqa: E402
+                                               disarm_when_landed, must_hold_before_arming, no_trajectory_memory,
+                                               seconds_left)
 from flightops.fly.links.px4_thrust import ThrustMap, thrust_map_for  # noqa: E402
 
 log = logging.getLogger(__name__)
 
 M = mavutil.mavlink
-OFFBOARD_PRIME = 1.2  # s of setpoint stream before asking for OFFBOARD
 PRIME_RATE = 20.0  # Hz of the priming stream
 COMMAND_TRY = 0.5  # s per COMMAND_LONG try, as MAVSDK
 FORCE_DISARM = 21196
@@ -124,12 +126,12 @@ class PymavlinkLink:
             raise LinkError(f"{self.name}: no PX4 autopilot heartbeat within {timeout:.1f} s "
                             f"(is the vehicle or simulator sending to {self.url}?)")
         if self.hover_from_vehicle is None:
-            hover = self.read_param("MPC_THR_HOVER", min(2.0, _left(deadline)))
+            hover = self.read_param("MPC_THR_HOVER", min(2.0, seconds_left(deadline)))
             if hover is not None and 0.0 < hover < 1.0:
                 self.hover_from_vehicle = hover
                 self.thrust_map = self.thrust_map.with_hover(hover)
         fresh = self._wait(lambda: (self._state.latest() is not None
-                                    and self._state.latest().age(time.monotonic()) < 0.5), _left(deadline))
+                                    and self._state.latest().age(time.monotonic()) < 0.5), seconds_left(deadline))
         if not fresh:
             raise LinkError(f"{self.name}: the autopilot answered but sent no fresh local position and "
                             f"attitude within {timeout:.1f} s")
@@ -329,7 +331,7 @@ class PymavlinkLink:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             self._send(lambda mav: mav.param_request_read_send(self.target[0], self.target[1], name.encode(), -1))
-            if self._wait(lambda: name in self._params, min(0.5, _left(deadline))):
+            if self._wait(lambda: name in self._params, min(0.5, seconds_left(deadline))):
                 return self._params[name]
         return None
 
@@ -343,7 +345,7 @@ class PymavlinkLink:
             with self._cv:
                 self._params.pop(name, None)
             self._send(lambda mav: mav.param_set_send(self.target[0], self.target[1], name.encode(), wire, kind))
-            if self._wait(lambda: name in self._params, min(0.5, _left(deadline))):
+            if self._wait(lambda: name in self._params, min(0.5, seconds_left(deadline))):
                 if abs(self._params[name] - value) > 1e-4 * max(1.0, abs(value)):
                     raise LinkError(f"{self.name}: the vehicle kept {name} = {self._params[name]:g}")
                 return
@@ -411,50 +413,38 @@ class PymavlinkLink:
         if self.target is None:
             raise LinkError(f"{self.name}: arm: not connected")
         if self._mission_pending:
-            self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0], timeout, "arming")
+            self._arm_command(timeout, "arming")
             return
         state = self._state.latest()
-        if state is not None and state.mode in ("LAND", "RETURN_TO_LAUNCH", "MISSION", "TAKEOFF"):
-            self.set_mode(PX4_MAIN["AUTO"], PX4_AUTO_SUB["LOITER"], _left(deadline))
+        if must_hold_before_arming(state):
+            self.set_mode(PX4_MAIN["AUTO"], PX4_AUTO_SUB["LOITER"], seconds_left(deadline))
         yaw = quaternion_to_euler(state.quaternion)[2] if state is not None else 0.0
         primed_at = time.monotonic()
         stop = self._prime(yaw)
         try:
-            self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0], _left(deadline), "arming")
-            wait = OFFBOARD_PRIME - (time.monotonic() - primed_at)
-            if wait > _left(deadline):
-                raise LinkError(f"{self.name}: no time left to stream setpoints before OFFBOARD")
-            if wait > 0:
-                time.sleep(wait)
-            try:
-                self.set_mode(PX4_MAIN["OFFBOARD"], 0, _left(deadline))
-            except LinkError:
-                try:
-                    self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [0, 0], 1.0, "disarming after a refused OFFBOARD")
-                except LinkError:
-                    pass
-                raise
+            arm_then_enter_offboard(self.name, deadline, primed_at, self._arm_command,
+                                    lambda seconds, what: self.set_mode(PX4_MAIN["OFFBOARD"], 0, seconds),
+                                    self._disarm_after_refused_offboard)
         finally:
             stop.set()
+
+    def _arm_command(self, timeout: float, what: str) -> None:
+        self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0], timeout, what)
+
+    def _disarm_command(self, timeout: float, what: str) -> None:
+        self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [0, 0], timeout, what)
+
+    def _disarm_after_refused_offboard(self) -> None:
+        try:
+            self._disarm_command(1.0, "disarming after a refused OFFBOARD")
+        except LinkError:
+            pass
 
     def disarm(self, timeout: float) -> None:
         """Disarm on the ground. Waits (up to ``timeout`` s) for PX4's land detector, which
         refuses a disarm until it has seen the landing; a vehicle that disarms itself meanwhile
         (COM_DISARM_LAND) is fine. LinkError if it is still armed and refusing at the end."""
-        deadline = time.monotonic() + timeout
-        refusal: LinkError | None = None
-        while True:
-            if not self._state.armed:
-                return  # already disarmed (PX4 may have done it itself: COM_DISARM_LAND)
-            if self._state.landed is not False or refusal is None:
-                try:
-                    self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [0, 0], min(1.0, _left(deadline)), "disarming")
-                    return
-                except LinkError as exc:
-                    refusal = exc
-            if time.monotonic() >= deadline:
-                raise refusal
-            time.sleep(0.1)
+        disarm_when_landed(self._state, self._disarm_command, timeout)
 
     def takeoff(self, height: float, duration: float) -> None:
         self.write_param("MIS_TAKEOFF_ALT", float(height), 2.0)
@@ -473,10 +463,10 @@ class PymavlinkLink:
                                                          0, FORCE_DISARM, 0, 0, 0, 0, 0))
 
     def upload_trajectory(self, pieces: Sequence[TrajectoryPiece], timeout: float) -> None:
-        raise LinkError(f"{self.name}: PX4 has no trajectory memory; fly --control nlhinf or onboard")
+        raise no_trajectory_memory(self.name)
 
     def start_trajectory(self) -> None:
-        raise LinkError(f"{self.name}: PX4 has no trajectory memory; fly --control nlhinf or onboard")
+        raise no_trajectory_memory(self.name)
 
     # ------------------------------------------------------------------ missions
 
@@ -524,18 +514,9 @@ class PymavlinkLink:
         if not self._mission_pending:
             raise LinkError(f"{self.name}: no mission uploaded")
         self.mission_reached = []
-        armed_here = not self._state.armed
-        if armed_here:
-            self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0], _left(deadline), "arming")
-        try:
-            self.set_mode(PX4_MAIN["AUTO"], PX4_AUTO_SUB["MISSION"], _left(deadline))
-        except LinkError:
-            if armed_here:  # do not leave a vehicle armed on the ground for a mission that did not start
-                try:
-                    self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [0, 0], 2.0, "disarming after a refused AUTO.MISSION")
-                except LinkError as exc:
-                    self._health.report(str(exc))
-            raise
+        arm_and_start_mission(self._state.armed, deadline, self._arm_command,
+                              lambda seconds, what: self.set_mode(PX4_MAIN["AUTO"], PX4_AUTO_SUB["MISSION"], seconds),
+                              self._disarm_command, self._health)
         self._mission_pending = False
 
     # ------------------------------------------------------------------ stats, health, close
@@ -567,10 +548,6 @@ class PymavlinkLink:
             except OSError:
                 pass
             self._conn = None
-
-
-def _left(deadline: float) -> float:
-    return max(0.05, deadline - time.monotonic())
 
 
 def open_mavlink_link(url: str, profile) -> PymavlinkLink:
