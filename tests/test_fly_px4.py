@@ -361,7 +361,7 @@ def test_geofence_breach_lands(paper_sil, tmp_path):
         assert Failsafe.GEOFENCE in _failsafes(report)
         breach = next(e for e in report.failsafes if e.failsafe == Failsafe.GEOFENCE)
         x_at_breach = float(re.match(r"at \(([-\d.]+),", breach.detail).group(1))
-        assert -6.0 < x_at_breach < -5.05  # the fence: the workspace's x = -5 m side plus the 0.05 m margin
+        assert -6.0 < x_at_breach <= -5.05  # the fence: x = -5 m plus the 0.05 m margin (the detail rounds to cm)
         assert report.outcome == Outcome.LANDED_EARLY and report.outcome.exit_code == 5
         assert_on_the_ground(peer, watch)
         assert peer.truth().position[0] < -5.0  # landed outside, where the breach was

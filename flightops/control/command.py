@@ -7,6 +7,22 @@ for the commanded yaw (ZYX Euler angles, FLU body). Both outer loops share
 ``max_tilt`` by shortening its horizontal part (height first, as PX4 does), and the thrust to
 ``[thrust_min, thrust_max]``. The axes it had to cut are reported so the caller can stop its
 integrators there (anti-windup).
+
+**Yaw lead** (:func:`bounded_yaw`, not in the paper). The yaw both loops command is the setpoint's
+yaw, but never more than ``YAW_LEAD`` (30°) from the measured heading. When a yaw torque exceeds
+what the rotors can resist, the vehicle cannot hold an absolute yaw setpoint and turns away.
+Table I's d_eta, drawn at its 2-sigma tail, exceeds the paper vehicle's yaw authority at hover
+(0.11-0.15 N·m), and so does a strong real gust on a small vehicle. The onboard attitude loop
+then sees its yaw error sweep through ±180°, where the shortest-way rule flips its sign. Every
+half turn the yaw rate loop reverses from fighting the torque to helping it, and the rotor
+pairs swing between idle and full thrust. Through the motors' lag that upsets roll and pitch:
+the true tilt reached 40-80° under commands of 15°, and 2 of 50 Table I vehicles on paper_sil
+crashed with NLH∞.
+
+A command that leads the heading by at most 30° keeps the yaw demand on the side that fights the
+torque, always, and turns the vehicle back at the most the rotors allow. A vehicle that holds its
+yaw (the nominal case: errors of a few degrees) never meets the bound, and flies exactly as
+before. Measured in ``tools/compare_controllers.py`` and tested in ``tests/test_yaw_lead.py``.
 """
 
 from __future__ import annotations
@@ -46,6 +62,17 @@ class OuterLoop(Protocol):
 
     def update(self, t: float, position_meas, velocity_meas, yaw_meas: float, setpoint: Setpoint) -> AttitudeCommand:
         """One step: measurements (3,) m, (3,) m/s, yaw rad, and the setpoint at t."""
+
+
+#: The most the commanded yaw leads the measured heading, rad (see the module docstring).
+YAW_LEAD = float(np.radians(30.0))
+
+
+def bounded_yaw(yaw_setpoint, yaw_measured, lead: float = YAW_LEAD) -> np.ndarray:
+    """The yaw to command (rad, (N,)): the setpoint's, or the measured heading plus at most ``lead`` towards it."""
+    yaw_measured = np.asarray(yaw_measured, dtype=float)
+    error = np.angle(np.exp(1j * (np.asarray(yaw_setpoint, dtype=float) - yaw_measured)))  # wrapped to (-pi, pi]
+    return np.where(np.abs(error) <= lead, yaw_setpoint, yaw_measured + np.clip(error, -lead, lead))
 
 
 @dataclass(frozen=True)

@@ -50,7 +50,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.linalg import expm
 
-from flightops.control.command import AttitudeBatch, AttitudeCommand, Limits, force_to_attitude, setpoint_arrays
+from flightops.control.command import (AttitudeBatch, AttitudeCommand, Limits, bounded_yaw, force_to_attitude,
+                                      setpoint_arrays)
 from flightops.control.hinf import HinfController, HinfWeights, synthesise
 from flightops.control.inner_model import InnerModel, hold_delay, horizontal_model, vertical_model
 from flightops.setpoints import Setpoint
@@ -251,10 +252,12 @@ class NLHinfBatch:
         self.previous_acc = None
 
     def update(self, position: np.ndarray, velocity: np.ndarray, pos_d: np.ndarray, vel_d: np.ndarray,
-               acc_d: np.ndarray, yaw_d: np.ndarray) -> tuple[AttitudeBatch, np.ndarray, np.ndarray]:
+               acc_d: np.ndarray, yaw_d: np.ndarray, yaw_meas: np.ndarray | None = None
+               ) -> tuple[AttitudeBatch, np.ndarray, np.ndarray]:
         """One loop step for all vehicles: (command, error (N, 9), estimate (N, 9)).
 
-        position m, velocity m/s (N, 3) measured; pos_d, vel_d, acc_d (N, 3) and yaw_d (N,) the setpoint.
+        position m, velocity m/s (N, 3) measured; pos_d, vel_d, acc_d (N, 3) and yaw_d (N,) the setpoint;
+        yaw_meas (N,) rad the measured heading, which bounds the yaw commanded (:func:`bounded_yaw`; None: no bound).
         """
         e_p = position - pos_d
         e_v = velocity - vel_d
@@ -285,7 +288,7 @@ class NLHinfBatch:
         feedforward = m * acc_d + self.drag * velocity
         feedforward[:, 2] += m * GRAVITY
         force = feedforward + m * u
-        cmd = force_to_attitude(force, yaw_d, self.limits)
+        cmd = force_to_attitude(force, yaw_d if yaw_meas is None else bounded_yaw(yaw_d, yaw_meas), self.limits)
         self.u_applied = (cmd.force - feedforward) / m
         self.saturated = cmd.saturated
         for a in range(3):
@@ -299,6 +302,13 @@ class NLHinfBatch:
         error = np.concatenate([self.integral, e_p, e_v], axis=1)
         estimate = np.concatenate([self.xhat[:, :, 0], self.xhat[:, :, 1], self.xhat[:, :, 2]], axis=1)
         return cmd, error, estimate
+
+
+def measured_yaw(yaw_meas) -> np.ndarray | None:
+    """A single vehicle's measured yaw as the batch takes it: (1,), or None if it is unknown (None or NaN)."""
+    if yaw_meas is None or not np.isfinite(yaw_meas):
+        return None
+    return np.array([float(yaw_meas)])
 
 
 class SingleOuterLoop:
@@ -327,7 +337,7 @@ class SingleOuterLoop:
         pos_d, vel_d, acc_d, yaw_d = setpoint_arrays(setpoint, 1)
         cmd, error, estimate = self.batch.update(np.asarray(position_meas, dtype=float).reshape(1, 3),
                                                  np.asarray(velocity_meas, dtype=float).reshape(1, 3),
-                                                 pos_d, vel_d, acc_d, yaw_d)
+                                                 pos_d, vel_d, acc_d, yaw_d, measured_yaw(yaw_meas))
         return AttitudeCommand(t=float(t), roll=float(cmd.roll[0]), pitch=float(cmd.pitch[0]), yaw=float(cmd.yaw[0]),
                                yaw_rate=0.0, thrust=float(cmd.thrust[0]), error=error[0], estimate=estimate[0])
 

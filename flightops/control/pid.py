@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flightops.control.command import AttitudeBatch, Limits, force_to_attitude
+from flightops.control.command import AttitudeBatch, Limits, bounded_yaw, force_to_attitude
 from flightops.control.nlhinf import SingleOuterLoop, default_limits
 from flightops.vehicle.profiles import GRAVITY, VehicleProfile
 
@@ -59,7 +59,9 @@ class PIDBatch:
         self.previous_filtered = self.filtered_velocity.copy()
         self.saturated = np.zeros((self.n, 3), dtype=bool)
 
-    def update(self, position, velocity, pos_d, vel_d, acc_d, yaw_d) -> tuple[AttitudeBatch, np.ndarray, np.ndarray]:
+    def update(self, position, velocity, pos_d, vel_d, acc_d, yaw_d,
+               yaw_meas=None) -> tuple[AttitudeBatch, np.ndarray, np.ndarray]:
+        """One step; the arguments are :meth:`NLHinfBatch.update`'s (the same yaw bound)."""
         g = self.gains
         e_p = position - pos_d
         e_v = velocity - vel_d
@@ -73,7 +75,7 @@ class PIDBatch:
         acc_sp = acc_d + g.velocity_p * v_err + g.velocity_i * self.integral - g.velocity_d * accel
         force = self.mass * acc_sp
         force[:, 2] += self.mass * GRAVITY
-        cmd = force_to_attitude(force, yaw_d, self.limits)
+        cmd = force_to_attitude(force, yaw_d if yaw_meas is None else bounded_yaw(yaw_d, yaw_meas), self.limits)
         self.saturated = cmd.saturated
         self.position_integral += e_p * self.dt
         error = np.concatenate([self.position_integral, e_p, e_v], axis=1)

@@ -134,6 +134,11 @@ def make_outer_loop(controller: str, profile: VehicleProfile, n: int, rate_hz: f
     raise ValueError(f"unknown controller {controller!r}: expected one of {CONTROLLERS}")
 
 
+def heading(batch: VehicleBatch) -> np.ndarray:
+    """The vehicles' yaw (rad, (N,)) as the attitude estimate gives it (the true attitude: its error is small)."""
+    return dyn.euler_from_quaternion(batch.x[:, dyn.QUAT])[:, 2]
+
+
 def default_design(profile: VehicleProfile, table: SetpointTable, control_rate_hz: float,
                    arrival_distance: float) -> NLHinfDesign:
     """The NLH∞ design for flying ``table``: its largest horizontal acceleration is what the feed-forward
@@ -304,7 +309,7 @@ def fly_batch(tables: Sequence[SetpointTable], profile: VehicleProfile, rngs: Se
     outer.reset(0.0, p0, v0, p_first, v_first)
     still = np.zeros((n, 3))
     for _ in range(int(round(lead_in * control_rate_hz))):
-        cmd, _, _ = outer.update(p0, v0, p_first, still, still, yaw_first)
+        cmd, _, _ = outer.update(p0, v0, p_first, still, still, yaw_first, heading(batch))
         batch.set_attitude(cmd.roll, cmd.pitch, cmd.yaw, 0.0, True, cmd.thrust, mask=~batch.crashed)
         for _ in range(substeps):
             batch.step()
@@ -329,7 +334,7 @@ def fly_batch(tables: Sequence[SetpointTable], profile: VehicleProfile, rngs: Se
             p_meas, v_meas = batch.measure()
         else:
             p_meas, v_meas = p0, v0
-        cmd, error, estimate = outer.update(p_meas, v_meas, pos_d, vel_d, acc_d, yaw_d)
+        cmd, error, estimate = outer.update(p_meas, v_meas, pos_d, vel_d, acc_d, yaw_d, heading(batch))
         flying = ~batch.crashed
         batch.set_attitude(cmd.roll, cmd.pitch, cmd.yaw, 0.0, True, cmd.thrust, mask=flying)
         x = batch.x
