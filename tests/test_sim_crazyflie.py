@@ -22,8 +22,9 @@ from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 from cflib.utils.encoding import compress_quaternion as cflib_compress
 from cflib.utils.encoding import decompress_quaternion as cflib_decompress
 
-from crazyflie_helpers import Recorder, init_cflib, start_peer, wait_until, wait_vehicle_time
+from crazyflie_helpers import cflib_drivers, peer_fixture, recorder, start_peer, wait_until, wait_vehicle_time  # noqa: F401
 from flightops.sim.crazyflie import FaultPlan, SimulatedCrazyflie
+from flightops.sim.faults import BatterySag, Push, Window
 from flightops.sim.crazyflie.generic_commander import decompress_quaternion
 from flightops.sim.crazyflie.high_level_commander import PlannerState
 from flightops.sim.crazyflie.setpoint import SetpointKind
@@ -37,23 +38,7 @@ pytestmark = pytest.mark.timeout(120)
 GRAVITY = 9.81
 
 
-@pytest.fixture(autouse=True)
-def _drivers():
-    init_cflib()
-
-
-@pytest.fixture
-def recorder():
-    return Recorder()
-
-
-@pytest.fixture
-def peer(recorder):
-    peer, double = start_peer(observer=recorder)
-    peer.double = double
-    yield peer
-    peer.stop()
-    assert peer.errors() == []
+peer = peer_fixture(check_errors=True)
 
 
 def _sync(peer: SimulatedCrazyflie) -> SyncCrazyflie:
@@ -378,18 +363,24 @@ def _downlink_loss(stamps: list[int], period_ms: int = 10) -> float:
     return float((steps - 1).sum() / steps.sum())
 
 
+def _x_log_stamps(scf: SyncCrazyflie) -> list[int]:
+    """Start a 100 Hz log block of stateEstimate.x: the vehicle timestamps (ms) of its packets, as they arrive."""
+    config = LogConfig("x", 10)
+    config.add_variable("stateEstimate.x")
+    stamps: list[int] = []
+    scf.cf.log.add_config(config)
+    config.data_received_cb.add_callback(lambda ts, data, conf: stamps.append(ts))
+    config.start()
+    assert wait_until(lambda: len(stamps) > 5, 10.0)
+    return stamps
+
+
 def test_fault_loss_rate_is_what_was_asked():
     peer, _ = start_peer()
     try:
         with _sync(peer) as scf:
-            config = LogConfig("x", 10)
-            config.add_variable("stateEstimate.x")
-            stamps = []
-            scf.cf.log.add_config(config)
-            config.data_received_cb.add_callback(lambda ts, data, conf: stamps.append(ts))
-            config.start()
-            assert wait_until(lambda: len(stamps) > 5, 10.0)
-            peer.set_faults(FaultPlan(loss_rate=0.25, seed=11))
+            stamps = _x_log_stamps(scf)
+            peer.set_faults(FaultPlan(loss=0.25, seed=11))
             before = len(stamps)
             wait_vehicle_time(peer, 3.0)
             measured = _downlink_loss(stamps[before:])
@@ -404,15 +395,9 @@ def test_fault_cut_is_a_cut_and_the_stream_resumes():
     peer, _ = start_peer()
     try:
         with _sync(peer) as scf:
-            config = LogConfig("x", 10)
-            config.add_variable("stateEstimate.x")
-            arrivals = []
-            scf.cf.log.add_config(config)
-            config.data_received_cb.add_callback(lambda ts, data, conf: arrivals.append((time.monotonic(), ts)))
-            config.start()
-            assert wait_until(lambda: len(arrivals) > 5, 10.0)
+            arrivals = _x_log_stamps(scf)
             received_before = peer.link_counters().received
-            peer.set_faults(FaultPlan(cut_at=0.2, cut_duration=1.0))
+            peer.set_faults(FaultPlan(cuts=(Window(0.2, 1.0),)))
             time.sleep(0.5)
             during = peer.link_counters()
             time.sleep(0.3)
@@ -420,8 +405,7 @@ def test_fault_cut_is_a_cut_and_the_stream_resumes():
             assert during.dropped_in > 0  # cflib kept pinging into the cut
             count = len(arrivals)
             assert wait_until(lambda: len(arrivals) > count + 20, 10.0)  # it resumes
-            stamps = np.array([ts for _, ts in arrivals])
-            gaps = np.diff(stamps)
+            gaps = np.diff(np.array(arrivals))
         assert received_before > 0
         assert gaps.max() == pytest.approx(1000, abs=60)  # one gap of the cut's length, vehicle ms
         assert np.sum(gaps > 100) == 1
@@ -430,8 +414,8 @@ def test_fault_cut_is_a_cut_and_the_stream_resumes():
 
 
 def test_fault_battery_sag_and_disturbance_reach_the_vehicle():
-    peer, double = start_peer(faults=FaultPlan(battery_sag=0.9, battery_sag_at=0.1, disturbance=(0.01, -0.02, 0.0),
-                                               disturbance_at=0.1, disturbance_duration=60.0))
+    peer, double = start_peer(faults=FaultPlan(sags=(BatterySag(0.9, start=0.1),),
+                                               pushes=(Push((0.01, -0.02, 0.0), start=0.1, duration=60.0),)))
     try:
         wait_vehicle_time(peer, 0.3)
         assert peer.snapshot().battery_voltage == pytest.approx(3.1, abs=1e-6)
@@ -439,6 +423,20 @@ def test_fault_battery_sag_and_disturbance_reach_the_vehicle():
         np.testing.assert_allclose(double.disturbance, [0.01, -0.02, 0.0])
     finally:
         peer.stop()
+
+
+def test_the_point_mass_double_keeps_the_physics_core_s_methods():
+    """The peer is written against SimulatedQuadrotor and flown on the double here: same methods, same state."""
+    import inspect
+
+    from flightops.sim.quadrotor import SimulatedQuadrotor, VehicleState
+    from point_mass_test_double import PointMassTestDouble
+
+    for name in ("command_attitude", "command_position", "command_motors_off", "set_disturbance", "set_battery_sag",
+                 "advance", "measure"):
+        real = list(inspect.signature(getattr(SimulatedQuadrotor, name)).parameters)
+        assert list(inspect.signature(getattr(PointMassTestDouble, name)).parameters) == real, name
+    assert isinstance(PointMassTestDouble().state, VehicleState)
 
 
 def test_the_real_physics_core_takes_off_hovers_and_lands():

@@ -10,7 +10,8 @@ this module owns the socket, the threads and the clock:
   say: loss, latency, a cut);
 - a physics thread runs the stabilizer step (:mod:`.stabilizer`) and advances the physics core in
   fixed steps at ``physics_rate_hz``, in real time, then sends the log blocks that are due;
-- a delivery thread holds delayed datagrams when the fault plan adds latency.
+- a delivery thread (:class:`~flightops.sim.delivery_line.DeliveryLine`) holds delayed datagrams
+  when the fault plan adds latency.
 
 The vehicle's clock (log timestamps, setpoint ages, the high-level planner) is the physics time: the
 number of steps taken times the step. It follows the host's monotonic clock; if the host stalls for
@@ -23,20 +24,18 @@ that caused it and kept in :meth:`SimulatedCrazyflie.errors`.
 
 from __future__ import annotations
 
-import heapq
-import itertools
 import logging
 import socket
 import threading
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
 from flightops.sim.crazyflie.commander import LegacyCommander
 from flightops.sim.crazyflie.crtp import SCAN_PROBE, CrtpPacket, Port
-from flightops.sim.crazyflie.faults import FaultInjector, FaultPlan, LinkCounters
+from flightops.sim.crazyflie.faults import FaultInjector, LinkCounters
 from flightops.sim.crazyflie.generic_commander import GenericCommander, UnsupportedSetpoint
 from flightops.sim.crazyflie.high_level_commander import EstimatedState, HighLevelCommander, PlannerState
 from flightops.sim.crazyflie.link import LinkControlPort
@@ -50,7 +49,11 @@ from flightops.sim.crazyflie.stabilizer import StabilizerBridge, yaw_of_wxyz
 from flightops.sim.crazyflie.supervisor import Supervisor, SupervisorState
 from flightops.sim.crazyflie.thrust_map import ThrustMap, crazyflie_thrust_map
 from flightops.sim.crazyflie.variables import ParameterHooks, Telemetry, log_variables, parameters
-from flightops.sim.crazyflie.vehicle import QuadrotorPhysics, default_physics
+from flightops.sim.delivery_line import DeliveryLine
+from flightops.sim.faults import FaultPlan
+
+if TYPE_CHECKING:
+    from flightops.sim.quadrotor import SimulatedQuadrotor
 
 logger = logging.getLogger(__name__)
 
@@ -76,48 +79,16 @@ class PeerSnapshot:
     overruns: int
 
 
-class _DeliveryLine:
-    """Runs callables at given monotonic times, in order (for the fault plan's latency)."""
-
-    def __init__(self) -> None:
-        self._heap: list[tuple[float, int, Callable[[], None]]] = []
-        self._counter = itertools.count()
-        self._condition = threading.Condition()
-        self._stopping = False
-        self._thread = threading.Thread(target=self._run, name="sim-crazyflie-delivery", daemon=True)
-        self._thread.start()
-
-    def schedule(self, due: float, action: Callable[[], None]) -> None:
-        with self._condition:
-            heapq.heappush(self._heap, (due, next(self._counter), action))
-            self._condition.notify()
-
-    def _run(self) -> None:
-        while True:
-            with self._condition:
-                while not self._stopping and (not self._heap or self._heap[0][0] > time.monotonic()):
-                    timeout = None if not self._heap else max(0.0, self._heap[0][0] - time.monotonic())
-                    self._condition.wait(timeout)
-                if self._stopping:
-                    return
-                _, _, action = heapq.heappop(self._heap)
-            action()
-
-    def stop(self) -> None:
-        with self._condition:
-            self._stopping = True
-            self._condition.notify()
-        self._thread.join(timeout=2.0)
-
-
 class SimulatedCrazyflie:
     """A Crazyflie 2.1 behind the real CRTP protocol, on a UDP port.
 
     Parameters
     ----------
     physics
-        The physics core to fly (:class:`~flightops.sim.crazyflie.vehicle.QuadrotorPhysics`); None
-        builds the simulator's ``SimulatedQuadrotor`` with the ``crazyflie21`` profile.
+        The physics core to fly: the simulator's :class:`~flightops.sim.quadrotor.SimulatedQuadrotor`
+        (the peer is only the firmware's protocol side and never integrates motion itself), or a
+        test double with its methods; None builds it with the ``crazyflie21`` profile and its onboard
+        inner loop (:func:`~flightops.sim.quadrotor.build_quadrotor`, as the simulated PX4 does).
     port
         UDP port to listen on; 0 picks a free one (see :attr:`port`). cflib's scan looks at 19850-19859.
     host
@@ -142,7 +113,7 @@ class SimulatedCrazyflie:
         Longest stretch (s) of physics integrated at once after a stall of the host.
     """
 
-    def __init__(self, physics: QuadrotorPhysics | None = None, *, port: int = DEFAULT_PORT,
+    def __init__(self, physics: SimulatedQuadrotor | None = None, *, port: int = DEFAULT_PORT,
                  host: str = "127.0.0.1", physics_rate_hz: float = 500.0, faults: FaultPlan | None = None,
                  seed: int = 0, uncertainty: str = "none", start=(0.0, 0.0), auto_arming: bool = True,
                  thrust_map: ThrustMap | None = None, trajectory_memory_bytes: int = TRAJECTORY_MEMORY_BYTES,
@@ -150,8 +121,10 @@ class SimulatedCrazyflie:
         if not physics_rate_hz > 0:
             raise ValueError(f"physics_rate_hz must be > 0, got {physics_rate_hz}")
         if physics is None:
+            from flightops.sim.quadrotor import build_quadrotor
+
             ground = (float(start[0]), float(start[1]), 0.0)
-            physics = default_physics(seed, physics_rate_hz, uncertainty, start=ground)
+            physics = build_quadrotor("crazyflie21", seed, physics_rate_hz, uncertainty, start=ground)
         self._physics = physics
         self._host, self._requested_port = host, port
         self._dt = 1.0 / physics_rate_hz
@@ -163,7 +136,7 @@ class SimulatedCrazyflie:
         self._stopping = threading.Event()
         self._socket: socket.socket | None = None
         self._threads: list[threading.Thread] = []
-        self._delivery: _DeliveryLine | None = None
+        self._delivery: DeliveryLine | None = None
         self._faults = FaultInjector(faults or FaultPlan(), time.monotonic())
         self._client: tuple[str, int] | None = None
         self._steps = 0
@@ -219,7 +192,7 @@ class SimulatedCrazyflie:
         self._stopping.clear()
         self._faults.replace(self._faults.plan, time.monotonic())
         self._wall_origin = time.monotonic() - self._steps * self._dt
-        self._delivery = _DeliveryLine()
+        self._delivery = DeliveryLine("sim-crazyflie-delivery")
         self._threads = [threading.Thread(target=self._receive_loop, name="sim-crazyflie-receive", daemon=True),
                          threading.Thread(target=self._physics_loop, name="sim-crazyflie-physics", daemon=True)]
         for thread in self._threads:
@@ -286,7 +259,7 @@ class SimulatedCrazyflie:
                                 thrust_locked=self.legacy_commander.thrust_locked, overruns=self.overruns)
 
     @property
-    def physics(self) -> QuadrotorPhysics:
+    def physics(self) -> SimulatedQuadrotor:
         return self._physics
 
     # --- hooks the subsystems call -----------------------------------------------------------------
@@ -332,9 +305,9 @@ class SimulatedCrazyflie:
         now = time.monotonic()
         if not self._faults.admit_outbound(now):
             return
-        latency = self._faults.latency
-        if latency > 0.0 and self._delivery is not None:
-            self._delivery.schedule(now + latency, lambda: self._send(datagram, address))
+        delay = self._faults.delay(now)
+        if delay > 0.0 and self._delivery is not None:
+            self._delivery.schedule(now + delay, lambda: self._send(datagram, address))
         else:
             self._send(datagram, address)
 
@@ -355,9 +328,9 @@ class SimulatedCrazyflie:
                 continue
             if not self._faults.admit_inbound(now, datagram[0] >> 4):
                 continue
-            latency = self._faults.latency
-            if latency > 0.0 and self._delivery is not None:
-                self._delivery.schedule(now + latency, lambda d=datagram, a=address: self._dispatch(d, a))
+            delay = self._faults.delay(now)
+            if delay > 0.0 and self._delivery is not None:
+                self._delivery.schedule(now + delay, lambda d=datagram, a=address: self._dispatch(d, a))
             else:
                 self._dispatch(datagram, address)
 
