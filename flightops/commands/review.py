@@ -16,6 +16,8 @@ _ROWS = (
     ("ISE z (m^2 s)", lambda m: m.get("ise_m2s", {}).get("z"), "{:.4f}"),
     ("RMS error (m)", lambda m: m.get("rms_error_m"), "{:.4f}"),
     ("max error (m)", lambda m: m.get("max_error_m"), "{:.4f}"),
+    ("MISSION: RMS error (m)", lambda m: m.get("mission_phase", {}).get("rms_error_m"), "{:.4f}"),
+    ("MISSION: max error (m)", lambda m: m.get("mission_phase", {}).get("max_error_m"), "{:.4f}"),
     ("IADU thrust (N)", lambda m: m.get("iadu", {}).get("thrust_N"), "{:.3f}"),
     ("IADU roll (rad)", lambda m: m.get("iadu", {}).get("roll_rad"), "{:.3f}"),
     ("IADU pitch (rad)", lambda m: m.get("iadu", {}).get("pitch_rad"), "{:.3f}"),

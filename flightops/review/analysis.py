@@ -41,6 +41,23 @@ def _arrival(log: FlightLog, geometry: PlanGeometry | None) -> tuple[float, floa
     return d, dwell, rs
 
 
+def mission_window(log: FlightLog) -> tuple[float, float] | None:
+    """The MISSION phase (s, log time): from the first MISSION mode to the next other mode (or the log's end).
+
+    A flight's whole-log error includes take-off and landing, where a vehicle that lands itself (PX4's
+    AUTO.LAND, the Crazyflie's watchdog) leaves the executor's landing reference behind; the MISSION
+    window is what the flight was planned for. None for logs without flight modes (``flightops sim``).
+    """
+    modes = [str(x) for x in log.mode.mode]
+    if "MISSION" not in modes:
+        return None
+    k = modes.index("MISSION")
+    start = float(log.mode.t[k])
+    later = [float(t) for t, mode in zip(log.mode.t[k + 1:], modes[k + 1:]) if mode != "MISSION"]
+    end = later[0] if later else float(log.state.t[-1]) if len(log.state) else start
+    return start, end
+
+
 def analyse(log: FlightLog, name: str | None = None) -> FlightAnalysis:
     """Derived arrays and metrics of one flight.
 
@@ -81,6 +98,15 @@ def analyse(log: FlightLog, name: str | None = None) -> FlightAnalysis:
                 "max_error_m": float(norm.max()),
             })
             error_scale = float(max(np.percentile(norm, 99), 1e-3))
+            window = mission_window(log)
+            inside = valid & (t >= window[0]) & (t <= window[1]) if window is not None else None
+            if inside is not None and inside.sum() > 1:
+                mission_norm = error_norm[inside]
+                mission_ise = m.ise(t[inside], error[inside])
+                result["mission_phase"] = {"start_s": window[0], "end_s": window[1],
+                                     "ise_m2s": {a: float(mission_ise[k]) for k, a in enumerate("xyz")},
+                                     "rms_error_m": float(np.sqrt(np.mean(mission_norm ** 2))),
+                                     "max_error_m": float(mission_norm.max())}
     if len(command) > 1:
         u = np.column_stack([command.thrust, command.roll, command.pitch, command.yaw_rate])
         iadu = m.iadu(u)
