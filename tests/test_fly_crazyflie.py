@@ -97,7 +97,25 @@ def test_flies_the_lab_mission_to_the_end_in_each_control_mode(lab, tmp_path, co
     assert review.rrd is not None and review.rrd.stat().st_size > 0
     metrics = review.metrics[0]
     assert metrics["complete_log"] and metrics["samples"] > 0
+    assert metrics["mission_phase"]["rms_error_m"] == pytest.approx(rms, abs=0.01)  # the review's MISSION window
 
+
+
+def test_a_crazyflie_set_down_turned_away_flies_the_mission_and_turns_to_the_plan(lab, tmp_path):
+    """Set down at 120° from the plan's yaw. The firmware applies roll and pitch at its own heading, so
+    the link re-expresses them there, and steers the heading to the plan's yaw through the yaw rate.
+    Without that, every force would be turned by 120° and the loop would diverge."""
+    with SimulatedVehicle(lab.first, heading=np.radians(120.0)) as vehicle:
+        result = run_fly(fly_command(lab.setpoints, f"crazyflie:{vehicle.uri}", tmp_path / "logs", "--control", "nlhinf",
+                                     "--duration", MISSION_SECONDS, *LOADED_MACHINE))
+        assert result.returncode == 0, result.stderr
+        assert result.report["failsafes"] == []
+        _assert_landed_and_safe(vehicle)
+        q = vehicle.peer.physics.state.quaternion
+        final_heading = np.degrees(np.arctan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2)))
+    rms, _ = tracking_rms_from_log(result.report["log"])
+    assert rms < RMS_BOUND["nlhinf"], rms
+    assert abs(final_heading) < 10.0  # the plan's yaw is 0: 120° turned at <= 45°/s in the flight's ~9 s
 
 # --- 2. every failsafe, by fault injection on the peer -----------------------------------------------
 def _fly_with_fault(lab, tmp_path, faults: FaultPlan, *options: str, **peer_options):

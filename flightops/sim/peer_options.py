@@ -31,8 +31,19 @@ class _Occurrences(argparse.Action):
         setattr(namespace, self.dest, [*(getattr(namespace, self.dest) or []), (option_string, values)])
 
 
+def finite_number(text: str) -> float:
+    """An argparse type: a finite number (argparse names the option and exits 2 otherwise)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
 def add_vehicle_arguments(parser: argparse.ArgumentParser, title: str = "vehicle"):
-    """The physics core and the run: --seed, --uncertainty, --start, --physics-rate, --duration, --json.
+    """The physics core and the run: --seed, --uncertainty, --start, --heading, --physics-rate, --duration, --json.
 
     Returns the argument group, for the peer's own vehicle options.
     """
@@ -45,6 +56,8 @@ def add_vehicle_arguments(parser: argparse.ArgumentParser, title: str = "vehicle
     group.add_argument("--start", default=None, metavar="X,Y",
                        help="where the vehicle rests on the ground, m world ENU (default 0,0; write --start=-1,2 "
                             "for a negative X)")
+    group.add_argument("--heading", type=finite_number, default=0.0, metavar="DEG",
+                       help="the vehicle's yaw on the ground, degrees from +x (east) towards +y (default 0)")
     group.add_argument("--physics-rate", type=float, default=500.0, metavar="HZ",
                        help="physics steps per second (default 500)")
     group.add_argument("--duration", type=float, default=None, metavar="S",

@@ -61,17 +61,19 @@ class SimulatedQuadrotor:
         but the profile's sensor noise).
     start : where it rests on the ground, (x, y, 0) m (z is ignored: it starts on the ground).
     position_rate_hz : rate of the onboard position controller, Hz.
+    heading : its yaw on the ground, rad.
     """
 
     def __init__(self, profile: VehicleProfile, rng: np.random.Generator, physics_rate_hz: float = 500.0,
-                 uncertainty: UncertaintyModel | None = None, start=(0.0, 0.0, 0.0), position_rate_hz: float = 100.0):
+                 uncertainty: UncertaintyModel | None = None, start=(0.0, 0.0, 0.0), position_rate_hz: float = 100.0,
+                 heading: float = 0.0):
         self.profile = profile
         start = np.asarray(start, dtype=float).reshape(3)
         model = uncertainty if uncertainty is not None else UncertaintyModel.none()
         s = profile.sensor
         sensor = model.sensor(profile) if uncertainty is not None else SensorModel(s.position_sigma, s.velocity_sigma,
                                                                                    s.latency)
-        self._batch = VehicleBatch(profile, [rng], dyn.ground_state(profile, start), physics_rate_hz, model, sensor)
+        self._batch = VehicleBatch(profile, [rng], dyn.ground_state(profile, start, yaw=float(heading)), physics_rate_hz, model, sensor)
         self._remainder = 0.0
         self._mode = "off"
         self._position_every = max(int(round(physics_rate_hz / position_rate_hz)), 1)
@@ -172,7 +174,8 @@ class SimulatedQuadrotor:
 
 
 def build_quadrotor(profile: VehicleProfile | str, seed: int = 0, physics_rate_hz: float = 500.0,
-                    uncertainty: UncertaintyModel | str | None = None, start=(0.0, 0.0, 0.0)) -> SimulatedQuadrotor:
+                    uncertainty: UncertaintyModel | str | None = None, start=(0.0, 0.0, 0.0),
+                    heading: float = 0.0) -> SimulatedQuadrotor:
     """The simulated vehicle the protocol peers and the in-process link fly, built the one way.
 
     Parameters
@@ -183,6 +186,7 @@ def build_quadrotor(profile: VehicleProfile | str, seed: int = 0, physics_rate_h
     uncertainty : None or ``"none"`` (the nominal vehicle with the profile's sensor noise),
         ``"table1"`` (the paper's Table I parameter spread, gusts and noise), or an ``UncertaintyModel``.
     start : where it rests on the ground, (x, y, z) m world ENU (z is ignored).
+    heading : its yaw on the ground, rad.
     """
     if isinstance(profile, str):
         from flightops.vehicle.profiles import get_profile
@@ -191,4 +195,4 @@ def build_quadrotor(profile: VehicleProfile | str, seed: int = 0, physics_rate_h
     if isinstance(uncertainty, str):
         uncertainty = None if uncertainty == "none" else UncertaintyModel.named(uncertainty)
     return SimulatedQuadrotor(profile, np.random.default_rng(seed), physics_rate_hz=physics_rate_hz,
-                              uncertainty=uncertainty, start=start)
+                              uncertainty=uncertainty, start=start, heading=heading)

@@ -54,6 +54,8 @@ import numpy as np
 from flightops.errors import InputError
 from flightops.fly.link import (CAP_ATTITUDE, CAP_FULL_STATE, CAP_TRAJECTORY, AttitudeSetpoint, FullStateSetpoint,
                                 LinkError, LinkState, LinkStats, TrajectoryPiece)
+from flightops.fly.links.heading import heading_rate, tilt_at_heading
+from flightops.fly.references import yaw_of
 from flightops.sim.crazyflie.thrust_map import PWM_MAX_ACCEPTED, crazyflie_thrust_map
 
 logger = logging.getLogger(__name__)
@@ -528,9 +530,16 @@ class CflibLink:
         values = (setpoint.roll, setpoint.pitch, setpoint.yaw_rate, setpoint.thrust)
         if not all(math.isfinite(v) for v in values):
             raise LinkError(f"{self.name}: refusing a non-finite attitude setpoint {values}")
+        roll, pitch, yaw_rate = setpoint.roll, setpoint.pitch, setpoint.yaw_rate
+        state = self._latest
+        if state is not None and math.isfinite(setpoint.yaw):
+            # the firmware applies roll and pitch at its own heading, and takes yaw as a rate (heading.py)
+            heading = yaw_of(state.quaternion)
+            roll, pitch = tilt_at_heading(roll, pitch, setpoint.yaw, heading)
+            yaw_rate += heading_rate(setpoint.yaw, heading)
         cf = self._crazyflie()
-        cf.commander.send_setpoint(math.degrees(setpoint.roll), math.degrees(setpoint.pitch),
-                                   math.degrees(setpoint.yaw_rate), self.thrust_command(setpoint.thrust))
+        cf.commander.send_setpoint(math.degrees(roll), math.degrees(pitch), math.degrees(yaw_rate),
+                                   self.thrust_command(setpoint.thrust))
         self._command_window.add(time.monotonic())
 
     def send_full_state(self, setpoint: FullStateSetpoint) -> None:

@@ -60,6 +60,7 @@ def serve_crazyflie(args: argparse.Namespace, console: Console | None = None) ->
     start = parse_xy(args.start) if args.start else (0.0, 0.0)
     peer = SimulatedCrazyflie(port=args.port, host=args.host, physics_rate_hz=args.physics_rate, faults=plan,
                               seed=args.seed, uncertainty=args.uncertainty, start=start,
+                              heading=math.radians(args.heading),
                               trajectory_memory_bytes=getattr(args, "trajectory_memory", 4096),
                               auto_arming=not args.require_arming)
     try:

@@ -101,6 +101,8 @@ class SimulatedCrazyflie:
         Seed the physics core when it is built here, choose its uncertainty (``"none"``: the
         nominal Crazyflie with its sensor noise; ``"table1"``: the paper's Table I), and where it
         rests on the ground (x, y m world ENU; a mission's first setpoint must be above it).
+    heading
+        Its yaw on the ground, rad (when the physics core is built here).
     auto_arming
         Arm when the pre-flight checks pass (a brushed Crazyflie 2.x); False needs an arming request.
     trajectory_memory_bytes
@@ -115,7 +117,7 @@ class SimulatedCrazyflie:
 
     def __init__(self, physics: SimulatedQuadrotor | None = None, *, port: int = DEFAULT_PORT,
                  host: str = "127.0.0.1", physics_rate_hz: float = 500.0, faults: FaultPlan | None = None,
-                 seed: int = 0, uncertainty: str = "none", start=(0.0, 0.0), auto_arming: bool = True,
+                 seed: int = 0, uncertainty: str = "none", start=(0.0, 0.0), heading: float = 0.0, auto_arming: bool = True,
                  thrust_map: ThrustMap | None = None, trajectory_memory_bytes: int = TRAJECTORY_MEMORY_BYTES,
                  decode_observer: Callable[[float, Setpoint], None] | None = None, max_catch_up: float = 0.1):
         if not physics_rate_hz > 0:
@@ -124,7 +126,8 @@ class SimulatedCrazyflie:
             from flightops.sim.quadrotor import build_quadrotor
 
             ground = (float(start[0]), float(start[1]), 0.0)
-            physics = build_quadrotor("crazyflie21", seed, physics_rate_hz, uncertainty, start=ground)
+            physics = build_quadrotor("crazyflie21", seed, physics_rate_hz, uncertainty, start=ground,
+                                      heading=heading)
         self._physics = physics
         self._host, self._requested_port = host, port
         self._dt = 1.0 / physics_rate_hz

@@ -113,7 +113,8 @@ def serve_px4(args, console=None) -> int:
     if not (math.isfinite(args.physics_rate) and args.physics_rate >= 500):
         raise InputError("--physics-rate", "", "at least 500 Hz", args.physics_rate)
     profile = get_profile(args.profile, "--profile")
-    model = build_quadrotor(profile, args.seed, args.physics_rate, args.uncertainty, start=start)
+    model = build_quadrotor(profile, args.seed, args.physics_rate, args.uncertainty, start=start,
+                            heading=math.radians(args.heading))
     peer = SimulatedPx4(model, profile, config, faults)
     say = console.say if console is not None else (lambda text: print(text, file=sys.stderr))
     with peer:
