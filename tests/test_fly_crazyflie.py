@@ -8,7 +8,7 @@ flight-log reader, reviewed with ``review_logs``), and the peer's TRUE vehicle s
 supervisor (never the link's report of them).
 
 The mission is ``missions/crazyflie_lab.yaml`` planned into a temporary folder, flown shortened
-with ``--duration`` (the whole 29.6 s mission is ``tools/bench_executor.py --full``). The peers run
+with ``--duration`` (the whole 35.6 s mission is ``tools/bench_executor.py --full``). The peers run
 in real time on a shared machine, so the flights use ``LOADED_MACHINE`` bounds (a cycle may start
 1 s late, a state may be 0.3 s old before a failsafe fires) and the assertions are on outcomes and
 bounds, never on timing.

@@ -84,7 +84,7 @@ def test_the_setpoints_start_at_the_start_hold_each_target_and_end_at_home(plann
     assert held == list(range(len(planned.targets)))
     for k, point in enumerate(planned.targets.points):
         rows = table.target == k
-        assert rows.sum() >= round(spec.dwell_time * spec.setpoint_rate) - 1
+        assert rows.sum() >= round((spec.dwell_time + spec.hold_margin) * spec.setpoint_rate) - 1
         assert np.allclose(table.position[rows], point, rtol=0, atol=1e-9)
     assert np.all(table.yaw == 0.0)
     dt = np.diff(table.t)
@@ -179,3 +179,16 @@ def test_progress_reports_each_stage():
     seen = []
     plan(load_mission("default"), progress=seen.append)
     assert seen == ["risk", "roadmap", "targets", "tour", "trajectory", "setpoints"]
+
+
+def test_the_hold_margin_lengthens_every_hold_and_zero_reproduces_the_paper():
+    """Each target is held delta t_DA + arrival.hold_margin; with 0 the plan holds exactly delta t_DA."""
+    spec = load_mission(MISSIONS / "crazyflie_lab.yaml")
+    assert spec.hold_margin == 1.0  # the default
+    tables = {margin: plan(replace(spec, hold_margin=margin)).setpoints for margin in (0.0, 0.5)}
+    for margin, table in tables.items():
+        for k in sorted(set(table.target[table.target >= 0].tolist())):
+            held = (table.target == k).sum() / spec.setpoint_rate
+            assert held == pytest.approx(spec.dwell_time + margin, abs=1.5 / spec.setpoint_rate)
+    extra = tables[0.5].duration - tables[0.0].duration
+    assert extra == pytest.approx(0.5 * len(set(tables[0.5].target[tables[0.5].target >= 0].tolist())), abs=0.05)

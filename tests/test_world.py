@@ -168,3 +168,12 @@ def test_bad_radius_margin_or_shortcut_names_the_field(field, value):
     section, key = field.split(".")
     doc[section][key] = value
     assert _error(doc).field == field
+
+
+def test_hold_margin_defaults_and_is_checked():
+    doc = _doc()
+    assert parse_mission(doc, "m.yaml").hold_margin == 1.0
+    doc["arrival"]["hold_margin"] = 0
+    assert parse_mission(doc, "m.yaml").hold_margin == 0.0
+    doc["arrival"]["hold_margin"] = -1
+    assert _error(doc).field == "arrival.hold_margin"

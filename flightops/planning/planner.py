@@ -199,7 +199,7 @@ def plan(spec: MissionSpec, seed: int | None = None, progress: Callable[[str], N
     end("tour")
 
     begin("trajectory")
-    trajectory = plan_trajectory(tour.waypoints, tour.waypoint_targets >= 0, spec.dwell_time,
+    trajectory = plan_trajectory(tour.waypoints, tour.waypoint_targets >= 0, spec.dwell_time + spec.hold_margin,
                                  spec.trajectory.effort_weight, spec.vehicle.max_speed, spec.vehicle.max_acceleration,
                                  clearance_check(spec, inflated), tour.waypoint_targets)
     end("trajectory")
@@ -328,7 +328,7 @@ def plan_document(p: Plan) -> dict:
         "segments": segments,
         "limits": {"max_speed": spec.vehicle.max_speed, "max_acceleration": spec.vehicle.max_acceleration},
         "sensor_radius": spec.sensor_radius,
-        "arrival": {"distance": spec.arrival_distance, "dwell": spec.dwell_time},
+        "arrival": {"distance": spec.arrival_distance, "dwell": spec.dwell_time, "hold_margin": spec.hold_margin},
         "return_home": spec.planner.return_home,
         "ga_history": p.tour.result.history.tolist(),
         "repaired_waypoints": list(p.trajectory.repaired_waypoints),
