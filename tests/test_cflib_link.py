@@ -141,6 +141,27 @@ def test_connect_streams_state_at_100_hz_with_vehicle_timestamps(link, peer):
 
 
 # --- commands ----------------------------------------------------------------------------------------
+def test_a_second_connect_reads_the_tocs_from_the_cache(peer, tmp_path, monkeypatch):
+    """cflib's TOC cache, keyed by CRC: the first connect downloads every TOC item, the next one none."""
+    from flightops.fly.links.cflib_link import default_toc_cache
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert default_toc_cache() == str(tmp_path / "flightops" / "cflib-toc")
+    served = []
+    for _ in range(2):
+        before = peer.log.toc.items_served + peer.param.toc.items_served
+        link = open_link(f"crazyflie:{peer.uri}", "crazyflie21")
+        try:
+            link.connect(10.0)
+            assert wait_until(lambda: link.latest_state() is not None)
+        finally:
+            link.close()
+        served.append(peer.log.toc.items_served + peer.param.toc.items_served - before)
+    assert served[0] == len(peer.log.toc) + len(peer.param.toc)
+    assert served[1] == 0
+    assert len(list((tmp_path / "flightops" / "cflib-toc").iterdir())) == 2  # the log and the param TOC
+
+
 def test_send_attitude_units_pitch_sign_and_thrust(link, peer, recorder):
     link.arm(5.0)
     thrust_map = ThrustMap()

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import re
 import statistics
 import struct
@@ -789,6 +790,25 @@ class CflibLink:
             extra=extra)
 
 
+def default_toc_cache() -> str | None:
+    """The folder cflib caches TOCs in: ``$XDG_CACHE_HOME/flightops/cflib-toc`` (``~/.cache`` by default).
+
+    cflib keys each cached TOC by the CRC the vehicle reports, so a firmware with other variables is
+    downloaded afresh. With the cache, a connect (and a reconnect over the radio after an outage)
+    skips the TOC download: hundreds of packets, seconds on a busy channel, longer than the
+    firmware's 2 s commander watchdog. None (no cache) if the folder cannot be made.
+    """
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    folder = os.path.join(base, "flightops", "cflib-toc")
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as exc:
+        logger.warning("no TOC cache (%s): every connect downloads the TOCs", exc)
+        return None
+    return folder
+
+
 def open_cflib_link(uri: str, profile: object = None) -> CflibLink:
-    """A (not yet connected) :class:`CflibLink` for a cflib URI; InputError for a malformed one."""
-    return CflibLink(uri, profile)
+    """A (not yet connected) :class:`CflibLink` for a cflib URI, caching TOCs (:func:`default_toc_cache`);
+    InputError for a malformed one."""
+    return CflibLink(uri, profile, cache_dir=default_toc_cache())

@@ -60,6 +60,7 @@ class Toc:
         content = b"".join(bytes((e.type_byte,)) + e.group.encode() + b"\0" + e.name.encode() + b"\0"
                            for e in entries)
         self.crc = zlib.crc32(content) & 0xFFFFFFFF
+        self.items_served = 0  # item replies sent (a client with a TOC cache asks for none)
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -77,6 +78,7 @@ class Toc:
         if command == CMD_ITEM_V2 and len(request) >= 3:
             ident = struct.unpack_from("<H", request, 1)[0]
             if ident < len(self.entries):
+                self.items_served += 1
                 return self.entries[ident].item_payload()
             # The firmware answers an unknown id with the bare command and id (no type, no names).
             return struct.pack("<BH", CMD_ITEM_V2, ident)
