@@ -214,9 +214,10 @@ def fly_command(setpoints, link: str, log_dir, *options: str) -> list[str]:
             "--json", *options]
 
 
-def _environment() -> dict:
+def _environment(**overrides: str) -> dict:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(REPO) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env.update(overrides)
     return env
 
 
@@ -244,10 +245,11 @@ def _result(returncode: int, stdout: str, stderr: str, elapsed: float) -> FlyRes
     return result
 
 
-def run_fly(command: list[str], timeout: float = 150.0) -> FlyResult:
-    """Run ``flightops fly`` to its end (timeout generous: the machine may be loaded)."""
+def run_fly(command: list[str], timeout: float = 150.0, **env: str) -> FlyResult:
+    """Run ``flightops fly`` to its end (timeout generous: the machine may be loaded); ``env`` adds variables."""
     started = time.monotonic()
-    done = subprocess.run(command, cwd=REPO, env=_environment(), capture_output=True, text=True, timeout=timeout)
+    done = subprocess.run(command, cwd=REPO, env=_environment(**env), capture_output=True, text=True,
+                          timeout=timeout)
     return _result(done.returncode, done.stdout, done.stderr, time.monotonic() - started)
 
 

@@ -102,7 +102,8 @@ def test_connect_to_a_closed_port_fails_with_cflibs_reason():
     link.close()
 
 
-def test_connect_to_a_peer_that_stops_answering_mid_connect_fails_within_the_timeout():
+def test_connect_to_a_peer_that_stops_answering_mid_connect_fails_within_the_timeout(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))  # an empty TOC cache: the peer dies mid-download
     peer, _ = start_peer(faults=FaultPlan(silent_after=40))
     try:
         link = open_link(f"crazyflie:{peer.uri}")

@@ -274,9 +274,10 @@ def test_connect_to_a_port_where_nothing_answers_fails_within_the_timeout(lab, t
 
 def test_connect_to_a_peer_that_stops_answering_fails_within_the_timeout(lab, tmp_path):
     with SimulatedVehicle(lab.first, faults=None, auto_arming=False) as vehicle:
-        vehicle.peer.set_faults(FaultPlan(silent_after=40))  # dies part-way through the TOC download
+        vehicle.peer.set_faults(FaultPlan(silent_after=40))  # dies part-way through the TOC download ...
         result = run_fly(fly_command(lab.setpoints, f"crazyflie:{vehicle.uri}", tmp_path / "logs",
-                                     "--connect-timeout", "3"), timeout=60.0)
+                                     "--connect-timeout", "3"), timeout=60.0,
+                         XDG_CACHE_HOME=str(tmp_path / "empty-cache"))  # ... which an empty TOC cache needs
         counters = vehicle.peer.link_counters()
         armed = vehicle.peer.supervisor.armed
     assert result.returncode == 3
