@@ -198,3 +198,23 @@ def test_reset_with_a_setpoint_starts_the_estimate_at_the_true_error():
     assert estimate[2, 1] == 0.5 and estimate[2, 2] == -0.9  # z error and its rate
     loop.reset(0.0, np.array([0.0, 0.0, 1.5]), np.array([0.0, 0.0, -0.9]))
     assert not loop.batch.xhat.any()  # without a setpoint: zero error
+
+
+def test_the_estimate_follows_the_error_while_the_integral_is_held():
+    """A vehicle held 0.5 m off its setpoint for 10 s: the error integral reaches its limit (and is
+    frozen while the command saturates). The estimator's copy of the integral is reset with it, so
+    its estimate of the error stays the measured one; before, it explained the stalled integral
+    by a smaller error (0.15 m too small in a Monte Carlo flight)."""
+    from flightops.control.nlhinf import nlhinf_outer_loop
+    from flightops.setpoints import Setpoint
+    from flightops.vehicle.profiles import get_profile
+
+    loop = nlhinf_outer_loop(get_profile("paper"), 100.0)
+    setpoint = Setpoint(0.0, np.array([0.0, 0.0, 1.0]), np.zeros(3), np.zeros(3), 0.0, -1)
+    held = np.array([0.5, 0.0, 1.0])
+    loop.reset(0.0, held, np.zeros(3), setpoint)
+    for k in range(1000):
+        command = loop.update(k * 0.01, held, np.zeros(3), 0.0, setpoint)
+    assert command.error[0] == pytest.approx(loop.batch.integral_limit)  # the integral is at its limit
+    assert command.estimate[3] == pytest.approx(0.5, abs=0.02)  # x error estimated as measured
+    assert command.estimate[0] == pytest.approx(command.error[0], abs=0.05)  # and its integral too

@@ -40,7 +40,8 @@ sample of delay) and the setpoint's jerk constant over the period; the hold's ow
 (half a period) is part of the inner-loop model. The control fed back into the estimator is the
 one actually applied after saturation, so the estimate stays consistent when the tilt or thrust
 limit cuts the command; the integral of the measured error is frozen on a saturated axis
-(anti-windup) and bounded by ``integral_limit``.
+(anti-windup) and bounded by ``integral_limit``, and what it does not take is taken out of the
+estimator's copy of it too (a reset of both), so the estimate of the error stays the measured one.
 """
 
 from __future__ import annotations
@@ -261,10 +262,20 @@ class NLHinfBatch:
         """
         e_p = position - pos_d
         e_v = velocity - vel_d
-        self.integral = np.where(self.saturated, self.integral, self.integral + e_p * self.dt)
-        np.clip(self.integral, -self.integral_limit, self.integral_limit, out=self.integral)
+        raw = self.integral + e_p * self.dt
+        kept = np.clip(np.where(self.saturated, self.integral, raw), -self.integral_limit, self.integral_limit)
+        # What the integral did not take (frozen on a saturated axis, or clipped) is taken out of the
+        # estimator's copy of it too, as a reset of both: otherwise the estimator, whose model keeps
+        # integrating e, explains the stalled integral by a smaller e and under-reports the error.
+        cut = raw - kept
+        self.integral = kept
         y = np.stack([self.integral, e_p, e_v], axis=2)  # (N, 3 axes, 3)
-        y0 = y if self.previous_y is None else self.previous_y
+        if self.previous_y is None:
+            y0 = y
+        else:
+            y0 = self.previous_y.copy()
+            y0[:, :, 0] -= cut
+            self.xhat[:, :, 0] -= cut
         acc_d = np.asarray(acc_d, dtype=float)
         jerk = np.zeros((self.n, 3)) if self.previous_acc is None else (acc_d - self.previous_acc) / self.dt
         xhat = np.empty_like(self.xhat)
