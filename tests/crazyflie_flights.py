@@ -35,6 +35,9 @@ LAB_MISSION = REPO / "missions" / "crazyflie_lab.yaml"
 #: Bounds that keep a loaded test machine from tripping failsafes nobody injected: a cycle may
 #: start up to 1 s late and a state may be 0.3 s old before the executor reacts (defaults 0.1 s).
 LOADED_MACHINE = ("--stall-bound", "1.0", "--stale-bound", "0.3")
+#: for the flights that must fire no failsafe at all: with 4 test workers on 2 cores a process may be
+#: starved for 0.3 s now and then (seen once in a CI run), which is not what these flights test
+QUIET_FLIGHT = ("--stall-bound", "1.0", "--stale-bound", "0.5")
 
 
 @dataclass(frozen=True)
@@ -263,7 +266,11 @@ def run_fly_with_signals(command: list[str], vehicle: SimulatedVehicle, signals:
         deadline = time.monotonic() + timeout
         while vehicle.max_height() <= after_height:
             if process.poll() is not None or time.monotonic() > deadline:
-                raise AssertionError(f"the flight ended or stalled before reaching {after_height} m")
+                if process.poll() is None:
+                    process.kill()
+                _, stderr = process.communicate()
+                raise AssertionError(f"the flight ended (exit {process.returncode}) or stalled before reaching "
+                                     f"{after_height} m; its stderr:\n{stderr}")
             time.sleep(0.02)
         for k, sig in enumerate(signals):
             if k:

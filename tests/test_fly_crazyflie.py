@@ -9,9 +9,9 @@ supervisor (never the link's report of them).
 
 The mission is ``missions/crazyflie_lab.yaml`` planned into a temporary folder, flown shortened
 with ``--duration`` (the whole 35.6 s mission is ``tools/bench_executor.py --full``). The peers run
-in real time on a shared machine, so the flights use ``LOADED_MACHINE`` bounds (a cycle may start
-1 s late, a state may be 0.3 s old before a failsafe fires) and the assertions are on outcomes and
-bounds, never on timing.
+in real time on a shared machine, so the failsafe flights use ``LOADED_MACHINE`` bounds (a cycle may
+start 1 s late, a state may be 0.3 s old before a failsafe fires), the flights that must fire none
+``QUIET_FLIGHT`` (0.5 s), and the assertions are on outcomes and bounds, never on timing.
 
 Tracking bounds (RMS of the true-vs-reference distance over the MISSION phase, computed from the
 log): what the three loops achieve today on the first 6 s of the lab mission (a 1.1 m climb, a
@@ -28,9 +28,9 @@ import socket
 import numpy as np
 import pytest
 
-from crazyflie_flights import (LOADED_MACHINE, SimulatedVehicle, fly_command, interrupt, logged_failsafes,
-                               logged_phases, plan_lab_mission, run_fly, run_fly_with_signals, tracking_rms_from_log,
-                               write_hold_rich_trajectory)
+from crazyflie_flights import (LOADED_MACHINE, QUIET_FLIGHT, SimulatedVehicle, fly_command, interrupt,
+                               logged_failsafes, logged_phases, plan_lab_mission, run_fly, run_fly_with_signals,
+                               tracking_rms_from_log, write_hold_rich_trajectory)
 from flightops.flightlog import read_log
 from flightops.sim.crazyflie import FaultPlan
 from flightops.sim.faults import BatterySag, Push, Window
@@ -65,7 +65,7 @@ def test_flies_the_lab_mission_to_the_end_in_each_control_mode(lab, tmp_path, co
 
     with SimulatedVehicle(lab.first) as vehicle:
         result = run_fly(fly_command(lab.setpoints, f"crazyflie:{vehicle.uri}", tmp_path / "logs", "--control", control,
-                                     "--duration", MISSION_SECONDS, *LOADED_MACHINE))
+                                     "--duration", MISSION_SECONDS, *QUIET_FLIGHT))
         assert result.returncode == 0, result.stderr
         report = result.report
         assert report["outcome"] == "completed" and report["failsafes"] == []
@@ -106,8 +106,8 @@ def test_a_crazyflie_set_down_turned_away_flies_the_mission_and_turns_to_the_pla
     the link re-expresses them there, and steers the heading to the plan's yaw through the yaw rate.
     Without that, every force would be turned by 120° and the loop would diverge."""
     with SimulatedVehicle(lab.first, heading=np.radians(120.0)) as vehicle:
-        result = run_fly(fly_command(lab.setpoints, f"crazyflie:{vehicle.uri}", tmp_path / "logs", "--control", "nlhinf",
-                                     "--duration", MISSION_SECONDS, *LOADED_MACHINE))
+        result = run_fly(fly_command(lab.setpoints, f"crazyflie:{vehicle.uri}", tmp_path / "logs",
+                                     "--control", "nlhinf", "--duration", MISSION_SECONDS, *QUIET_FLIGHT))
         assert result.returncode == 0, result.stderr
         assert result.report["failsafes"] == []
         _assert_landed_and_safe(vehicle)
@@ -202,7 +202,7 @@ def test_battery_low_lands(lab, tmp_path):
 def test_interrupt_lands_and_exits_cleanly(lab, tmp_path):
     with SimulatedVehicle(lab.first) as vehicle:
         result = run_fly_with_signals(fly_command(lab.setpoints, f"crazyflie:{vehicle.uri}", tmp_path / "logs",
-                                                  "--duration", "8", *LOADED_MACHINE), vehicle, interrupt("SIGINT"))
+                                                  "--duration", "8", *QUIET_FLIGHT), vehicle, interrupt("SIGINT"))
         _assert_landed_and_safe(vehicle)
     assert result.failsafes == ["interrupt"]
     _ends_landed(result)
@@ -214,7 +214,7 @@ def test_sigterm_lands_and_a_second_interrupt_stops_the_motors(lab, tmp_path):
     # SIGTERM is handled as Ctrl-C is (the landing starts), and the next one is the emergency stop
     with SimulatedVehicle(lab.first) as vehicle:
         result = run_fly_with_signals(fly_command(lab.setpoints, f"crazyflie:{vehicle.uri}", tmp_path / "logs",
-                                                  "--duration", "8", *LOADED_MACHINE), vehicle,
+                                                  "--duration", "8", *QUIET_FLIGHT), vehicle,
                                       interrupt("SIGTERM", "SIGINT"))
         truth = vehicle.wait_at_rest_on_ground()  # it fell: the motors were stopped in the air
         states = vehicle.supervisor_states()
@@ -231,7 +231,7 @@ def test_uploaded_trajectory_longer_than_the_memory_flies_double_buffered(lab, t
     mission = write_hold_rich_trajectory(tmp_path / "mission", lab.first)
     with SimulatedVehicle(mission.first, trajectory_memory_bytes=6 * 132) as vehicle:
         result = run_fly(fly_command(mission.setpoints, f"crazyflie:{vehicle.uri}", tmp_path / "logs",
-                                     "--control", "uploaded", *LOADED_MACHINE))
+                                     "--control", "uploaded", *QUIET_FLIGHT))
         _assert_landed_and_safe(vehicle)
         flown = [len(t.pieces) for t in vehicle.trajectories if len(t.pieces) > 1]
         streamed = vehicle.streamed_setpoints()
@@ -246,7 +246,7 @@ def test_uploaded_trajectory_that_cannot_be_split_is_refused_before_arming(lab, 
     # the lab mission's first leg and dwell (3 pieces) against a two-piece memory: no chunk fits
     with SimulatedVehicle(lab.first, trajectory_memory_bytes=2 * 132, auto_arming=False) as vehicle:
         result = run_fly(fly_command(lab.setpoints, f"crazyflie:{vehicle.uri}", tmp_path / "logs",
-                                     "--control", "uploaded", "--duration", "6", *LOADED_MACHINE))
+                                     "--control", "uploaded", "--duration", "6", *QUIET_FLIGHT))
         armed = vehicle.peer.supervisor.armed
     assert result.returncode == 3, result.stderr
     assert "cannot be split" in result.stderr and "--control onboard" in result.stderr
