@@ -69,6 +69,17 @@ def hover_attitude(link, mass: float, height: float, yaw: float, duration: float
         time.sleep(0.01)
 
 
+def stream_position(link, goal, seconds: float) -> None:
+    """One full-state setpoint (``goal`` m ENU, at rest, yaw 0) streamed at ~50 Hz for ``seconds``."""
+    from flightops.fly.link import FullStateSetpoint
+
+    setpoint = FullStateSetpoint(np.asarray(goal, dtype=float), np.zeros(3), np.zeros(3), 0.0)
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        link.send_full_state(setpoint)
+        time.sleep(0.02)
+
+
 def fly_to(link, start, goal, yaw: float, move: float, hold: float):
     """Full-state setpoints at ~100 Hz: a smooth (cubic) move from ``start`` to ``goal`` in ``move`` s, then hold."""
     from flightops.fly.link import FullStateSetpoint

@@ -13,11 +13,12 @@ import time
 import numpy as np
 import pytest
 
-from flightops.fly.link import FullStateSetpoint, LinkError, VehicleLink
+from flightops.fly.link import LinkError, VehicleLink
 from flightops.fly.links.px4_frames import quaternion_to_euler
 from flightops.fly.links.px4_mission import MissionItem, waypoint
 from flightops.sim.faults import FaultPlan
-from px4_fixtures import LINKS, angle_error, fly_to, hover_attitude, open_link, start_vehicle, wait_for, yaw_of
+from px4_fixtures import (LINKS, angle_error, fly_to, hover_attitude, open_link, start_vehicle, stream_position,
+                          wait_for, yaw_of)
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -182,11 +183,7 @@ def test_offboard_loss_lands_when_the_stream_stops():
     try:
         link.connect(10.0)
         link.arm(10.0)
-        goal = np.array([1.0, -2.0, 1.0])
-        end = time.monotonic() + 1.6
-        while time.monotonic() < end:
-            link.send_full_state(FullStateSetpoint(goal, np.zeros(3), np.zeros(3), 0.0))
-            time.sleep(0.02)
+        stream_position(link, [1.0, -2.0, 1.0], 1.6)
         assert peer.truth().position[2] > 0.7
         stopped = time.monotonic()
         assert wait_for(lambda: peer.mode_name == "AUTO.LAND", 3.0)
@@ -206,10 +203,7 @@ def test_mavsdk_hides_a_stalled_loop_but_a_link_cut_triggers_the_offboard_failsa
         link.connect(10.0)
         link.arm(10.0)
         goal = np.array([1.0, -2.0, 1.0])
-        end = time.monotonic() + 1.6
-        while time.monotonic() < end:
-            link.send_full_state(FullStateSetpoint(goal, np.zeros(3), np.zeros(3), 0.0))
-            time.sleep(0.02)
+        stream_position(link, goal, 1.6)
         time.sleep(1.2)  # the "outer loop" stalls: MAVSDK keeps re-sending the last setpoint
         assert peer.mode_name == "OFFBOARD"
         assert peer.offboard.age(time.monotonic()) < 0.2
@@ -318,11 +312,7 @@ def test_mavsdk_link_lands_the_vehicle_when_the_executor_stops_for_good():
     try:
         link.connect(10.0)
         link.arm(10.0)
-        goal = np.array([1.0, -2.0, 1.0])
-        end = time.monotonic() + 2.0
-        while time.monotonic() < end:
-            link.send_full_state(FullStateSetpoint(goal, np.zeros(3), np.zeros(3), 0.0))
-            time.sleep(0.02)
+        stream_position(link, [1.0, -2.0, 1.0], 2.0)
         stopped = time.monotonic()
         assert wait_for(lambda: peer.mode_name == "AUTO.LAND", DEAD_LOOP_S + 3.0)
         assert time.monotonic() - stopped > DEAD_LOOP_S - 0.2  # not before the bound

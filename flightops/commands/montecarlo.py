@@ -16,6 +16,7 @@ import os
 import time
 from pathlib import Path
 
+from flightops.commands.rates import check_loop_rates
 from flightops.console import Console, to_json
 from flightops.errors import InputError
 
@@ -62,13 +63,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
 def _options(args):
     from flightops.montecarlo.studies import StudyOptions
 
-    for name, value in (("--physics-rate", args.physics_rate), ("--control-rate", args.control_rate)):
-        if not (math.isfinite(value) and value > 0):
-            raise InputError(name, "", "a positive rate in Hz", value)
-    ratio = args.physics_rate / args.control_rate
-    if args.physics_rate < 500 or abs(ratio - round(ratio)) > 1e-9:
-        raise InputError("--physics-rate", "", "at least 500 Hz and a whole multiple of --control-rate",
-                         f"{args.physics_rate:g} Hz with --control-rate {args.control_rate:g}")
+    check_loop_rates(args.physics_rate, args.control_rate, "--control-rate")
     if not (0.0 < args.target_probability < 1.0):
         raise InputError("--target-probability", "", "a probability between 0 and 1", args.target_probability)
     risks = None

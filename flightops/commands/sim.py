@@ -12,9 +12,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import io
-import math
 from pathlib import Path
 
+from flightops.commands.rates import check_loop_rates
 from flightops.console import Console
 from flightops.errors import InputError
 
@@ -100,13 +100,7 @@ def fly_file(args, console: Console) -> int:
         raise InputError(str(path), "metadata vehicle", f"a vehicle profile ({', '.join(PROFILE_NAMES)}) or --vehicle",
                          vehicle)
     profile = get_profile(vehicle)
-    for option, value in (("--rate", args.rate), ("--physics-rate", args.physics_rate)):
-        if not (math.isfinite(value) and value > 0):
-            raise InputError(option, "", "a positive rate in Hz", value)
-    ratio = args.physics_rate / args.rate
-    if args.physics_rate < 500 or abs(ratio - round(ratio)) > 1e-9:
-        raise InputError("--physics-rate", "", "at least 500 Hz and a whole multiple of --rate",
-                         f"{args.physics_rate:g} Hz with --rate {args.rate:g}")
+    check_loop_rates(args.physics_rate, args.rate, "--rate")
     mission = load_mission(args.mission) if args.mission else _find_mission(table.meta.mission, path)
     if mission is None:
         console.warn(f"no mission spec for '{table.meta.mission}' (missions/{table.meta.mission}.yaml): "

@@ -58,6 +58,13 @@ def mission_window(log: FlightLog) -> tuple[float, float] | None:
     return start, end
 
 
+def _error_figures(t: np.ndarray, error: np.ndarray, norm: np.ndarray, rows: np.ndarray) -> dict:
+    """ISE per axis, RMS and max of the tracking error over the samples ``rows`` (bool, (N,))."""
+    ise = m.ise(t[rows], error[rows])
+    return {"ise_m2s": {a: float(ise[k]) for k, a in enumerate("xyz")},
+            "rms_error_m": float(np.sqrt(np.mean(norm[rows] ** 2))), "max_error_m": float(norm[rows].max())}
+
+
 def analyse(log: FlightLog, name: str | None = None) -> FlightAnalysis:
     """Derived arrays and metrics of one flight.
 
@@ -88,25 +95,15 @@ def analyse(log: FlightLog, name: str | None = None) -> FlightAnalysis:
         error_norm = np.linalg.norm(error, axis=1)
         valid = ~outside
         if valid.sum() > 1:
-            ev, tv = error[valid], t[valid]
-            ise = m.ise(tv, ev)
-            norm = error_norm[valid]
-            result.update({
-                "ise_m2s": {"x": float(ise[0]), "y": float(ise[1]), "z": float(ise[2])},
-                "rms_error_m": float(np.sqrt(np.mean(norm ** 2))),
-                "rms_error_axis_m": {a: float(np.sqrt(np.mean(ev[:, k] ** 2))) for k, a in enumerate("xyz")},
-                "max_error_m": float(norm.max()),
-            })
-            error_scale = float(max(np.percentile(norm, 99), 1e-3))
+            ev = error[valid]
+            result.update(_error_figures(t, error, error_norm, valid))
+            result["rms_error_axis_m"] = {a: float(np.sqrt(np.mean(ev[:, k] ** 2))) for k, a in enumerate("xyz")}
+            error_scale = float(max(np.percentile(error_norm[valid], 99), 1e-3))
             window = mission_window(log)
             inside = valid & (t >= window[0]) & (t <= window[1]) if window is not None else None
             if inside is not None and inside.sum() > 1:
-                mission_norm = error_norm[inside]
-                mission_ise = m.ise(t[inside], error[inside])
                 result["mission_phase"] = {"start_s": window[0], "end_s": window[1],
-                                     "ise_m2s": {a: float(mission_ise[k]) for k, a in enumerate("xyz")},
-                                     "rms_error_m": float(np.sqrt(np.mean(mission_norm ** 2))),
-                                     "max_error_m": float(mission_norm.max())}
+                                           **_error_figures(t, error, error_norm, inside)}
     if len(command) > 1:
         u = np.column_stack([command.thrust, command.roll, command.pitch, command.yaw_rate])
         iadu = m.iadu(u)
