@@ -11,7 +11,6 @@ when the vehicle is up, and reads the flight log the executor wrote.
 from __future__ import annotations
 
 import json
-import math
 import os
 import signal
 import subprocess
@@ -28,6 +27,7 @@ from flightops.setpoints import SetpointMeta, SetpointTable, read_setpoints, wri
 from flightops.sim.crazyflie import FaultPlan, SimulatedCrazyflie
 from flightops.sim.crazyflie.setpoint import SetpointKind
 from flightops.sim.crazyflie.supervisor import SupervisorState
+from log_figures import mission_rms_at_setpoints
 
 REPO = Path(__file__).resolve().parents[1]
 LAB_MISSION = REPO / "missions" / "crazyflie_lab.yaml"
@@ -285,29 +285,13 @@ def run_fly_with_signals(command: list[str], vehicle: SimulatedVehicle, signals:
 
 
 # --- what the log says -------------------------------------------------------------------------------
-def mission_window(log) -> tuple[float, float]:
-    """Start and end (s, log time) of the MISSION phase from the log's mode channel."""
-    modes = list(log.mode.mode)
-    start = log.mode.t[modes.index("MISSION")]
-    later = [t for t, m in zip(log.mode.t, modes) if t > start and m != "MISSION"]
-    return float(start), float(later[0]) if later else float(log.state.t[-1])
-
-
 def tracking_rms_from_log(path) -> tuple[float, int]:
-    """RMS (m) of |true-vs-reference position| over the MISSION phase, computed from the log alone.
+    """RMS (m) of |true-vs-reference position| over the MISSION phase at the logged setpoints, from the log alone.
 
-    The logged state positions are interpolated (linearly, per axis) at the logged setpoint times
-    inside the MISSION window; an independent check of the executor's own running figure, which
-    pairs each setpoint with the newest state it had.
+    The pairing of the executor's own running figure (each setpoint with the state it had), so the
+    two can be compared; :func:`log_figures.mission_rms_at_states` is the review's pairing.
     """
-    log = read_log(path)
-    start, end = mission_window(log)
-    sp = log.setpoint
-    inside = (sp.t >= start) & (sp.t <= end) & (sp.t >= log.state.t[0]) & (sp.t <= log.state.t[-1])
-    times = sp.t[inside]
-    state = np.column_stack([np.interp(times, log.state.t, log.state.position[:, k]) for k in range(3)])
-    error = np.linalg.norm(state - sp.position[inside], axis=1)
-    return float(math.sqrt(np.mean(error**2))), int(inside.sum())
+    return mission_rms_at_setpoints(read_log(path))
 
 
 def logged_failsafes(path) -> list[str]:

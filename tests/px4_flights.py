@@ -8,7 +8,6 @@ against :class:`flightops.sim.px4.server.SimulatedPx4` on a loopback port, in re
 from __future__ import annotations
 
 import json
-import math
 import subprocess
 import sys
 import threading
@@ -20,6 +19,7 @@ import numpy as np
 
 from flightops.fly.preflight import FlightLimits
 from flightops.sim.px4.server import SimulatedPx4
+from log_figures import mission_rms_at_states, phase_interval
 from px4_fixtures import start_vehicle, wait_for
 
 REPO = Path(__file__).resolve().parents[1]
@@ -149,34 +149,11 @@ def read_and_review(path) -> tuple[object, dict]:
     return log, metrics
 
 
-def phase_interval(log, phase: str) -> tuple[float, float]:
-    """[start, end) of the first ``phase`` in the log's mode series (s, the log's flight time)."""
-    modes = list(log.mode.mode)
-    k = modes.index(phase)
-    end = log.mode.t[k + 1] if k + 1 < len(modes) else math.inf
-    return float(log.mode.t[k]), float(end)
-
-
-def mission_rms_from_log(log) -> tuple[float, int]:
-    """RMS (m) of |state - setpoint| over the MISSION phase, and the number of states used.
-
-    Computed here from the log's arrays alone, independently of the executor's own figure and of
-    ``flightops.review.metrics``: the setpoints the executor sent are linearly interpolated (per axis,
-    ``np.interp``) at each received state's time.
-    """
-    t0, t1 = phase_interval(log, "MISSION")
-    s, sp = log.state, log.setpoint
-    inside = (s.t >= t0) & (s.t < t1) & (s.t >= sp.t[0]) & (s.t <= sp.t[-1])
-    reference = np.column_stack([np.interp(s.t[inside], sp.t, sp.position[:, k]) for k in range(3)])
-    error = np.linalg.norm(s.position[inside] - reference, axis=1)
-    return float(np.sqrt(np.mean(error ** 2))), int(inside.sum())
-
-
 def quick(**changes) -> FlightLimits:
     return replace(QUICK_LIMITS, **changes)
 
 
 __all__ = ["CLI_STALE_BOUND", "HOP_SPEC", "HOP_START", "PAPER_SIL_START", "QUICK_LIMITS", "REPO", "TruthWatch",
-           "assert_on_the_ground", "disarmed_after_landing_detected", "link_spec", "mission_rms_from_log",
+           "assert_on_the_ground", "disarmed_after_landing_detected", "link_spec", "mission_rms_at_states",
            "peer_events", "phase_interval", "quick", "read_and_review", "report_of", "run_cli", "start_vehicle",
            "wait_for"]

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +13,7 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import make_reader
 
 from flightops.errors import InputError
-from flightops.flightlog import FlightLogWriter, read_log, write_flight
+from flightops.flightlog import FlightLogWriter, read_log
 from flightops.flightlog import channels as ch
 from flightops.flightlog.synthetic import synthetic_flight
 

@@ -14,7 +14,6 @@ import pytest
 from mcap.reader import make_reader
 
 from flightops.flightlog import read_log, recover_log
-from flightops.flightlog import channels as ch
 
 ROOT = Path(__file__).resolve().parents[1]
 RATE = 200.0  # Hz, state + setpoint + command per step

@@ -32,6 +32,7 @@ from crazyflie_flights import (LOADED_MACHINE, QUIET_FLIGHT, SimulatedVehicle, f
                                logged_failsafes, logged_phases, plan_lab_mission, run_fly, run_fly_with_signals,
                                tracking_rms_from_log, write_hold_rich_trajectory)
 from flightops.flightlog import read_log
+from log_figures import mission_rms_at_states
 from flightops.sim.crazyflie import FaultPlan
 from flightops.sim.faults import BatterySag, Push, Window
 from flightops.sim.crazyflie.setpoint import SetpointKind
@@ -97,7 +98,10 @@ def test_flies_the_lab_mission_to_the_end_in_each_control_mode(lab, tmp_path, co
     assert review.rrd is not None and review.rrd.stat().st_size > 0
     metrics = review.metrics[0]
     assert metrics["complete_log"] and metrics["samples"] > 0
-    assert metrics["mission_phase"]["rms_error_m"] == pytest.approx(rms, abs=0.01)  # the review's MISSION window
+    # the review's MISSION window, against the same pairing (setpoints at the states' times): the
+    # pairing at the setpoints above weights a stalled loop differently (0.052 against 0.042 m once)
+    at_states, _ = mission_rms_at_states(read_log(log_path))
+    assert metrics["mission_phase"]["rms_error_m"] == pytest.approx(at_states, abs=0.002)
 
 
 
@@ -216,7 +220,7 @@ def test_sigterm_lands_and_a_second_interrupt_stops_the_motors(lab, tmp_path):
         result = run_fly_with_signals(fly_command(lab.setpoints, f"crazyflie:{vehicle.uri}", tmp_path / "logs",
                                                   "--duration", "8", *QUIET_FLIGHT), vehicle,
                                       interrupt("SIGTERM", "SIGINT"))
-        truth = vehicle.wait_at_rest_on_ground()  # it fell: the motors were stopped in the air
+        vehicle.wait_at_rest_on_ground()  # it fell: the motors were stopped in the air
         states = vehicle.supervisor_states()
     assert result.returncode == 6 and result.report["outcome"] == "emergency_stop", result.stderr
     assert result.failsafes == ["interrupt", "second_interrupt"]

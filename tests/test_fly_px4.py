@@ -41,7 +41,7 @@ from px4_flights import (
     assert_on_the_ground,
     disarmed_after_landing_detected,
     link_spec,
-    mission_rms_from_log,
+    mission_rms_at_states,
     peer_events,
     phase_interval,
     quick,
@@ -143,11 +143,11 @@ def test_paper_sil_flies_to_the_end_and_reviews_cleanly(paper_sil, tmp_path, kin
         assert disarmed_after_landing_detected(peer)
 
         log, metrics = read_and_review(report["log"])
-        rms, used = mission_rms_from_log(log)
+        rms, used = mission_rms_at_states(log)
         assert used > 20  # 50 Hz of states over the 2 s flown, fewer on a loaded machine
         assert rms < RMS_BOUND
         assert abs(rms - report["tracking_rms_m"]) < 0.05  # the executor's own figure agrees
-        assert metrics["mission_phase"]["rms_error_m"] == pytest.approx(rms, abs=0.02)  # the review's MISSION window
+        assert metrics["mission_phase"]["rms_error_m"] == pytest.approx(rms, abs=0.002)  # the review's MISSION window
         assert metrics["failsafes"]["count"] == 0 and set(metrics["ise_m2s"]) == {"x", "y", "z"}
         assert metrics["peak_tilt_deg"] < 35.0
         assert log.vehicle["profile"] == "px4_x500" and log.vehicle["link"].startswith(kind + ":")

@@ -116,7 +116,7 @@ def test_the_plan_document_keeps_the_contract(planned):
     assert doc["plan_hash"] == plan_hash(doc)
     assert set(doc["timings"]) == {"risk", "roadmap", "targets", "tour", "trajectory", "setpoints"}
     # theta is eq. 8 centred on centre: f(prior point) ~ 0 on the boundary.
-    ob, model = doc["obstacles"][0], planned.models[0]
+    ob = doc["obstacles"][0]
     u, v = (np.asarray(planned.spec.obstacles[0].points) - ob["centre"]).T
     f = np.column_stack([u * u, v * v, u * v, u, v]) @ np.array(ob["theta"]) + 1
     assert np.sqrt(np.mean(f**2)) < 0.3

@@ -1,7 +1,5 @@
 """The executor over the in-process simulator link: the real physics and outer loops, lock-step."""
 
-import math
-
 import numpy as np
 import pytest
 

@@ -46,7 +46,7 @@ make that it made, so a node with few eligible neighbours counts as weak too (th
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
