@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flightops.angles import wrap_angle
 from flightops.atomic import write_atomic
 from flightops.errors import InputError
 
@@ -122,17 +123,13 @@ class SetpointTable:
             return v[a] + w * (v[b] - v[a])
 
         return Setpoint(float(t), mix(self.position), mix(self.velocity), mix(self.acceleration),
-                        float(self.yaw[a] + w * _wrap(self.yaw[b] - self.yaw[a])), int(self.target[a]))
+                        float(self.yaw[a] + w * wrap_angle(self.yaw[b] - self.yaw[a])), int(self.target[a]))
 
     def truncated(self, duration: float) -> "SetpointTable":
         """The first ``duration`` seconds (for short test flights)."""
         n = min(len(self), int(math.floor(duration * self.meta.rate_hz)) + 1)
         return SetpointTable(self.t[:n], self.position[:n], self.velocity[:n], self.acceleration[:n], self.yaw[:n],
                              self.target[:n], self.meta)
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 # --------------------------------------------------------------------------------------------

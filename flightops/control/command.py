@@ -32,6 +32,7 @@ from typing import Protocol
 
 import numpy as np
 
+from flightops.angles import wrap_angle
 from flightops.setpoints import Setpoint
 
 
@@ -71,7 +72,7 @@ YAW_LEAD = float(np.radians(30.0))
 def bounded_yaw(yaw_setpoint, yaw_measured, lead: float = YAW_LEAD) -> np.ndarray:
     """The yaw to command (rad, (N,)): the setpoint's, or the measured heading plus at most ``lead`` towards it."""
     yaw_measured = np.asarray(yaw_measured, dtype=float)
-    error = np.angle(np.exp(1j * (np.asarray(yaw_setpoint, dtype=float) - yaw_measured)))  # wrapped to (-pi, pi]
+    error = wrap_angle(np.asarray(yaw_setpoint, dtype=float) - yaw_measured)
     return np.where(np.abs(error) <= lead, yaw_setpoint, yaw_measured + np.clip(error, -lead, lead))
 
 

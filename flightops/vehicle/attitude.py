@@ -31,14 +31,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from flightops.angles import wrap_angle
 from flightops.vehicle.dynamics import euler_from_quaternion, row_times_matrix
 from flightops.vehicle.profiles import VehicleProfile
-
-_TWO_PI = 2.0 * np.pi
-
-
-def _wrap(angle):
-    return (angle + np.pi) % _TWO_PI - np.pi
 
 
 class InnerLoop:
@@ -93,7 +88,7 @@ class InnerLoop:
             err = np.empty((q.shape[0], 3))
             err[:, 0] = roll - eul[:, 0]
             err[:, 1] = pitch - eul[:, 1]
-            err[:, 2] = np.where(yaw_absolute, _wrap(yaw - eul[:, 2]), 0.0)
+            err[:, 2] = np.where(yaw_absolute, wrap_angle(yaw - eul[:, 2]), 0.0)
             self.att_integral = np.clip(self.att_integral + err * dt, -self.att_i_limit, self.att_i_limit)
             self.att_integral[:, 2] = np.where(yaw_absolute, self.att_integral[:, 2], 0.0)
             rates = self.att_p * err + self.att_i * self.att_integral

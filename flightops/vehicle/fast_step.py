@@ -21,6 +21,8 @@ import math
 
 import numpy as np
 
+from flightops.angles import wrap_angle
+
 try:
     import numba
 
@@ -87,9 +89,7 @@ def _derivative(x, speed_cmd, kf, torque_matrix, tau_up, tau_down, mass, inertia
         dx[13 + r] = err / (tau_up if err > 0.0 else tau_down)
 
 
-@_jit
-def _wrap(angle):
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+_wrap = _jit(wrap_angle)
 
 
 @_jit

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 
+from flightops.angles import wrap_angle
+
 #: 1/s: the yaw rate per radian of heading error (a turn of 1 rad takes a few seconds)
 HEADING_GAIN = 1.0
 #: rad/s: the fastest turn towards the commanded yaw
@@ -42,5 +44,5 @@ def tilt_at_heading(roll: float, pitch: float, yaw: float, heading: float) -> tu
 
 def heading_rate(yaw: float, heading: float, gain: float = HEADING_GAIN, limit: float = MAX_HEADING_RATE) -> float:
     """The yaw rate (rad/s) that turns ``heading`` towards ``yaw`` the short way round, at most ``limit``."""
-    error = math.remainder(yaw - heading, math.tau)
+    error = wrap_angle(yaw - heading)
     return max(-limit, min(limit, gain * error))

@@ -22,6 +22,8 @@ import math
 
 import numpy as np
 
+from flightops.angles import wrap_angle
+
 #: ENU -> NED as a rotation (a half turn about (x + y)/sqrt(2)): R = [[0,1,0],[1,0,0],[0,0,-1]].
 _Q_ENU_TO_NED = np.array([0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0])
 #: FLU -> FRD as a rotation (a half turn about body x).
@@ -114,11 +116,6 @@ def quaternion_to_euler(q) -> tuple[float, float, float]:
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return roll, pitch, yaw
-
-
-def wrap_angle(angle: float) -> float:
-    """An angle (rad) wrapped to [-pi, pi)."""
-    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 def yaw_enu_to_ned(yaw: float) -> float:
