@@ -218,3 +218,39 @@ def test_the_estimate_follows_the_error_while_the_integral_is_held():
     assert command.error[0] == pytest.approx(loop.batch.integral_limit)  # the integral is at its limit
     assert command.estimate[3] == pytest.approx(0.5, abs=0.02)  # x error estimated as measured
     assert command.estimate[0] == pytest.approx(command.error[0], abs=0.05)  # and its integral too
+
+
+def _fall_caught_low(profile_name: str, height: float, speed: float, seconds: float = 5.0):
+    """A vehicle 'height' m below its hover setpoint and falling at 'speed' m/s, flown as a point mass
+    with the commanded force (an instant inner loop) and the profile's drag. (highest z, time at full thrust)."""
+    from flightops.control.nlhinf import NLHinfBatch
+    from flightops.vehicle.profiles import GRAVITY
+
+    profile = PROFILES[profile_name]
+    loop = NLHinfBatch(profile, 1, 100.0)
+    position, velocity = np.array([[0.0, 0.0, -height]]), np.array([[0.0, 0.0, -speed]])
+    zero = np.zeros((1, 3))
+    loop.reset(0.0, position, velocity, zero, zero)
+    highest, at_full = -np.inf, 0
+    for _ in range(int(seconds * 100)):
+        command, _, _ = loop.update(position, velocity, zero, zero, zero, np.zeros(1))
+        at_full += command.thrust[0] >= loop.limits.thrust_max - 1e-9
+        acceleration = (command.force[0] - np.asarray(profile.drag_translational) * velocity[0]) / profile.mass
+        acceleration[2] -= GRAVITY
+        for _ in range(10):  # 1 ms steps
+            velocity = velocity + acceleration * 1e-3
+            position = position + velocity * 1e-3
+        highest = max(highest, float(position[0, 2]))
+    return highest, at_full / 100.0
+
+
+@pytest.mark.parametrize("name", ["paper", "crazyflie21", "px4_x500"])
+@pytest.mark.parametrize("speed", [1.5, 3.0])
+def test_a_fall_caught_at_full_thrust_does_not_fly_away(name, speed):
+    """Full thrust catches the fall; the anti-windup must let the robust term come off the limit once
+    the vehicle rises. Stopping its rate both ways held full thrust while the drag feed-forward grew
+    with the climb: every profile flew 45-140 m up in 5 s (the e2e tracking-error flight once went to
+    14 m). Now the overshoot stays under 0.3 m and full thrust lasts the catch only."""
+    highest, at_full = _fall_caught_low(name, 0.3, speed)
+    assert highest < 0.3, highest
+    assert at_full < 1.5, at_full

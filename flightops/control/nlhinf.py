@@ -39,9 +39,13 @@ between samples (first-order hold: the newest sample enters the control computed
 sample of delay) and the setpoint's jerk constant over the period; the hold's own average delay
 (half a period) is part of the inner-loop model. The control fed back into the estimator is the
 one actually applied after saturation, so the estimate stays consistent when the tilt or thrust
-limit cuts the command; the integral of the measured error is frozen on a saturated axis
-(anti-windup) and bounded by ``integral_limit``, and what it does not take is taken out of the
-estimator's copy of it too (a reset of both), so the estimate of the error stays the measured one.
+limit cuts the command. Anti-windup is conditional: on a saturated axis the integral of the
+measured error, and the rate of the robust term where that is a state, stop only when they would
+drive the command further past its limit, and run when they lead it back (stopping them both ways
+let full thrust hold while the drag feed-forward grew with the climb: every profile flew away from
+a fall caught 0.3 m low, 50-140 m in 5 s; ``tests/test_hinf.py``). The integral is bounded by
+``integral_limit``, and what it does not take is taken out of the estimator's copy of it too (a
+reset of both), so the estimate of the error stays the measured one.
 """
 
 from __future__ import annotations
@@ -249,6 +253,7 @@ class NLHinfBatch:
         self.u_applied = np.zeros((self.n, 3))
         self.input = np.zeros((self.n, 3))  # what drives the estimator: u, or u_dot where u is a state
         self.saturated = np.zeros((self.n, 3), dtype=bool)
+        self.excess = np.zeros((self.n, 3))
         self.previous_y = None
         self.previous_acc = None
 
@@ -263,7 +268,9 @@ class NLHinfBatch:
         e_p = position - pos_d
         e_v = velocity - vel_d
         raw = self.integral + e_p * self.dt
-        kept = np.clip(np.where(self.saturated, self.integral, raw), -self.integral_limit, self.integral_limit)
+        # conditional integration: frozen only where the error would drive the command further past its limit
+        frozen = self.saturated & (self.F[:, 0] * e_p * self.excess > 0.0)
+        kept = np.clip(np.where(frozen, self.integral, raw), -self.integral_limit, self.integral_limit)
         # What the integral did not take (frozen on a saturated axis, or clipped) is taken out of the
         # estimator's copy of it too, as a reset of both: otherwise the estimator, whose model keeps
         # integrating e, explains the stalled integral by a smaller e and under-reports the error.
@@ -302,12 +309,17 @@ class NLHinfBatch:
         cmd = force_to_attitude(force, yaw_d if yaw_meas is None else bounded_yaw(yaw_d, yaw_meas), self.limits)
         self.u_applied = (cmd.force - feedforward) / m
         self.saturated = cmd.saturated
+        self.excess = force - cmd.force  # what the limits cut, signed
         for a in range(3):
             k = self.control_index[a]
             if k >= 0:
-                # the estimator carries the applied (saturated) u, and its rate starts from there
+                # The estimator carries the applied (saturated) u, and its rate starts from there. The
+                # rate is stopped only where it points further past the limit: stopped both ways, u
+                # could never leave a limit the feed-forward keeps moving (full thrust held while the
+                # drag term grows with the climb it causes: a fly-away).
                 self.xhat[:, a, k] = self.u_applied[:, a]
-                self.input[:, a] = np.where(self.saturated[:, a], 0.0, drive[:, a])
+                into_limit = self.saturated[:, a] & (drive[:, a] * self.excess[:, a] > 0.0)
+                self.input[:, a] = np.where(into_limit, 0.0, drive[:, a])
             else:
                 self.input[:, a] = self.u_applied[:, a]
         error = np.concatenate([self.integral, e_p, e_v], axis=1)
