@@ -189,7 +189,8 @@ class PymavlinkLink:
                 next_heartbeat = now + 1.0
                 self._send_heartbeat()
             if now >= next_sync and self.target is not None:
-                next_sync = now + 1.0
+                # every 0.25 s until the first answer (a lossy link can drop several round trips), then 1 s
+                next_sync = now + (1.0 if math.isfinite(self._rtt) else 0.25)
                 self._send(lambda mav: mav.timesync_send(0, time.monotonic_ns()))
             time.sleep(0.05)
 
