@@ -72,6 +72,7 @@ class PointMassVehicle:
                 target = FullStateSetpoint(np.array([self.p[0], self.p[1], -0.1]), np.array([0, 0, -0.3]), np.zeros(3))
             acc = target.acceleration + 6.0 * (target.position - self.p) + 4.0 * (target.velocity - self.v)
             acc = acc + np.array([0, 0, G])
+            acc[2] = max(acc[2], 0.2 * G)  # rotors push, never pull: at least a fifth of the weight
             thrust = self.mass * np.linalg.norm(acc)
             roll = math.asin(np.clip(-acc[1] / max(np.linalg.norm(acc), 1e-6), -1, 1))
             pitch = math.atan2(acc[0], acc[2])

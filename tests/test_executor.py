@@ -13,7 +13,8 @@ from flightops.fly.executor import ExecutorConfig, FlightExecutor
 from flightops.fly.phases import Failsafe, Outcome, Phase
 from flightops.fly.preflight import FlightLimits, PreflightRefused, check_plan
 from flightops.setpoints import SetpointMeta, SetpointTable
-from tests.executor_doubles import Faults, PDOuterLoop, PointMassLink, PointMassVehicle
+from flightops.fly.link import LinkError
+from tests.executor_doubles import Faults, PDCommand, PDOuterLoop, PointMassLink, PointMassVehicle
 
 
 def _table(duration=6.0, rate=50.0):
@@ -192,3 +193,49 @@ def test_an_error_in_the_flight_loop_hands_the_landing_to_the_vehicle():
         ex.run()
     assert vehicle.landing and link.closed
     assert any(kind == "executor" and "lands itself" in text for _, _, kind, text in recorder.events)
+
+
+class _ClimbsWhenLanding(PDOuterLoop):
+    """An outer loop gone wrong in the landing: it commands a climb (as a wound-up loop once did)."""
+
+    def update(self, t, position, velocity, yaw, setpoint):
+        command = super().update(t, position, velocity, yaw, setpoint)
+        if setpoint.velocity[2] < 0:  # the landing reference descends
+            return PDCommand(t, 0.0, 0.0, 0.0, 0.0, 1.5 * self.mass * 9.81)
+        return command
+
+
+def _fly_with_loop(loop, link_class=PointMassLink):
+    vehicle = PointMassVehicle()
+    link = link_class(vehicle)
+    recorder = ListRecorder()
+    config = ExecutorConfig(rate_hz=100, limits=FlightLimits(tracking_error_bound=0.5))
+    report = FlightExecutor(link, _table(), config, controller=loop, recorder=recorder).run()
+    return report, vehicle, recorder
+
+
+def test_a_landing_that_leaves_its_reference_is_handed_to_the_vehicle():
+    report, vehicle, recorder = _fly_with_loop(_ClimbsWhenLanding())
+    handed = [text for _, _, kind, text in recorder.events if kind == "landing" and "lands itself" in text]
+    assert len(handed) == 1 and "m off its reference" in handed[0], recorder.events
+    assert vehicle.landing and vehicle.p[2] < 0.05 and report.phases[-1][1] == "DONE"
+    assert report.outcome == Outcome.COMPLETED  # the mission itself was flown to the end
+
+
+def test_a_refused_own_landing_is_asked_again_once_a_second_and_our_loop_keeps_landing():
+    class RefusesLanding(PointMassLink):
+        def land(self, duration):
+            raise LinkError("no landing here")
+
+    class ClimbsBriefly(_ClimbsWhenLanding):  # wrong for the landing's first 0.6 s only
+        def update(self, t, position, velocity, yaw, setpoint):
+            if setpoint.velocity[2] < 0 and getattr(self, "landing_from", None) is None:
+                self.landing_from = t
+            if setpoint.velocity[2] < 0 and t - self.landing_from < 0.6:
+                return super().update(t, position, velocity, yaw, setpoint)
+            return PDOuterLoop.update(self, t, position, velocity, yaw, setpoint)
+
+    report, vehicle, recorder = _fly_with_loop(ClimbsBriefly(), RefusesLanding)
+    refused = [t for t, _, kind, text in recorder.events if kind == "landing" and "refused" in text]
+    assert len(refused) >= 1 and np.all(np.diff(refused) >= 0.99)  # not once per cycle
+    assert not vehicle.landing and vehicle.p[2] < 0.05 and report.phases[-1][1] == "DONE"  # ours landed it

@@ -37,6 +37,8 @@ from flightops.setpoints import Setpoint, SetpointTable
 CONTROL_MODES = ("nlhinf", "onboard", "uploaded")
 #: s past a landing's expected end after which the executor hands the landing to the vehicle
 LANDING_GRACE = 3.0
+#: how far (x the tracking-error bound) our landing may leave its reference before the vehicle lands itself
+LANDING_DIVERGENCE = 2.0
 
 
 class OuterLoopLike(Protocol):
@@ -200,6 +202,7 @@ class FlightExecutor:
         self._link_lost = False
         self._last_stats_log = -math.inf
         self._landing_commanded = False
+        self._own_landing_refused_at = -math.inf  # clock time the link last refused the vehicle's own landing
         self._handed_over = False  # the vehicle's own controller holds while our state is stale
         self._final_state: LinkState | None = None
         self._flight_stats = None  # the newest LinkStats taken while flying
@@ -550,6 +553,15 @@ class FlightExecutor:
             # We cannot close the loop on the ground, or the vehicle's controller holds already.
             self._vehicle_lands_itself("state stale" if stale else "after holding on its own controller")
             return
+        if self.phase == Phase.LAND:
+            # Defence in depth: a landing is the last thing our loop flies, so if the vehicle moves
+            # away from the landing reference instead of following it (an outer loop gone wrong: a
+            # wound-up loop once climbed to 14 m through a landing), the vehicle's own controller,
+            # with its own estimate, lands it.
+            off = float(np.linalg.norm(state.position - reference.position))
+            if off > LANDING_DIVERGENCE * self.limits.tracking_error_bound:
+                if self._vehicle_lands_itself(f"the landing is {off:.2f} m off its reference"):
+                    return
         if self.phase == Phase.LAND and t - self._reference.t0 > self._reference.expected_duration + LANDING_GRACE:
             # Our landing has not reached the ground: the vehicle may have left the mode that takes our
             # commands (a PX4 failsafe switched it to Hold). Hand the landing to the vehicle.
@@ -578,17 +590,24 @@ class FlightExecutor:
         self.recorder.command(t, self._log_ns(t), command.thrust, command.roll, command.pitch, command.yaw,
                               command.yaw_rate, getattr(command, "error", None), getattr(command, "estimate", None))
 
-    def _vehicle_lands_itself(self, why: str) -> None:
-        """Command the vehicle's own landing (once); if the link refuses, our loop keeps landing it."""
+    def _vehicle_lands_itself(self, why: str) -> bool:
+        """Command the vehicle's own landing (once); if the link refuses, our loop keeps landing it.
+
+        True once the vehicle owns the landing. A refused landing is asked again at most once a second.
+        """
         if self._landing_commanded:
-            return
+            return True
+        if self.clock.now() - self._own_landing_refused_at < 1.0:
+            return False
         try:
             self.link.land(max(2.0, self._reference.expected_duration))
         except LinkError as exc:
+            self._own_landing_refused_at = self.clock.now()
             self._event("warning", "landing", f"{why}: the vehicle's own landing was refused ({exc}); landing it")
-            return
+            return False
         self._landing_commanded = True
         self._event("warning", "landing", f"{why}: the vehicle lands itself")
+        return True
 
     def _handle_link_loss(self, t: float, age: float) -> None:
         if not self._link_lost:
