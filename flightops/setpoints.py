@@ -12,11 +12,14 @@ and the exports read it, nothing else. A file looks like::
     # workspace_half_extents: 5 5 2.25
     # max_speed: 2
     # max_acceleration: 2
+    # max_tilt_deg: 25
     t,x,y,z,vx,vy,vz,ax,ay,az,yaw,target
     0.000000,-4.000000,-4.000000,1.000000,0.000000,...,-1
 
 SI units throughout (m, m/s, m/s^2, rad), world ENU. ``target`` is the index of the target point
-being held for data acquisition at that sample, or -1 while travelling. More metadata lines and
+being held for data acquisition at that sample, or -1 while travelling. ``max_tilt_deg`` (optional,
+(0, 80]) is the mission's tilt limit: the executor's ground outer loop never commands more (files
+without it get the profile default, 25°). More metadata lines and
 more trailing columns may follow; a reader keeps the metadata it does not know in ``extra``.
 
 :func:`read_setpoints` validates a file (format version, constant step, finite values, inside the
@@ -55,6 +58,7 @@ class SetpointMeta:
     workspace_half_extents: tuple[float, float, float] | None = None
     max_speed: float | None = None  # m/s
     max_acceleration: float | None = None  # m/s^2
+    max_tilt_deg: float | None = None  # the mission's tilt limit (deg), the ceiling of the ground outer loop
     extra: dict[str, str] = field(default_factory=dict)
 
 
@@ -162,6 +166,8 @@ def format_setpoints(table: SetpointTable) -> str:
         out.write(f"# max_speed: {meta.max_speed:g}\n")
     if meta.max_acceleration is not None:
         out.write(f"# max_acceleration: {meta.max_acceleration:g}\n")
+    if meta.max_tilt_deg is not None:
+        out.write(f"# max_tilt_deg: {meta.max_tilt_deg:g}\n")
     for key, value in meta.extra.items():
         out.write(f"# {key}: {value}\n")
     out.write(",".join(COLUMNS + (TARGET_COLUMN,)) + "\n")
@@ -291,12 +297,17 @@ def _parse_meta(values: dict[str, tuple[str, int]], source: str) -> SetpointMeta
     mission, _ = need("mission")
     vehicle, _ = need("vehicle")
     known = {"format", "frame", "rate_hz", "mission", "vehicle", "workspace_center", "workspace_half_extents",
-             "max_speed", "max_acceleration"}
+             "max_speed", "max_acceleration", "max_tilt_deg"}
     extra = {k: v for k, (v, _) in values.items() if k not in known}
+    max_tilt_deg = number("max_tilt_deg")
+    if max_tilt_deg is not None and max_tilt_deg > 80.0:
+        raise InputError(source, f"line {values['max_tilt_deg'][1]}", "a tilt limit 'max_tilt_deg' in (0, 80] degrees",
+                         values["max_tilt_deg"][0])
     return SetpointMeta(mission=mission, vehicle=vehicle, rate_hz=float(rate), frame=frame,
                         workspace_center=triple("workspace_center", False),
                         workspace_half_extents=triple("workspace_half_extents", True),
-                        max_speed=number("max_speed"), max_acceleration=number("max_acceleration"), extra=extra)
+                        max_speed=number("max_speed"), max_acceleration=number("max_acceleration"),
+                        max_tilt_deg=max_tilt_deg, extra=extra)
 
 
 def _parse_rows(data_lines: list[str], width: int, header_line: int, source: str) -> np.ndarray:

@@ -1,5 +1,7 @@
 """The H∞ synthesis (eq. 26-29) checked by independent methods."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.linalg import expm
@@ -254,3 +256,58 @@ def test_a_fall_caught_at_full_thrust_does_not_fly_away(name, speed):
     highest, at_full = _fall_caught_low(name, 0.3, speed)
     assert highest < 0.3, highest
     assert at_full < 1.5, at_full
+
+
+def _hover_against_a_push(design, push_tilt_deg: float, seconds: float = 20.0, spin: float = 0.0):
+    """The paper vehicle as a point mass (instant inner loop) hovering at the origin while a steady
+    horizontal push needs ``push_tilt_deg`` of tilt, its heading turning at ``spin`` rad/s:
+    (largest horizontal error m, largest command tilt deg)."""
+    from flightops.control.nlhinf import NLHinfBatch, default_limits
+    from flightops.vehicle.profiles import GRAVITY
+
+    profile = PROFILES["paper"]
+    loop = NLHinfBatch(profile, 1, 100.0, design, default_limits(profile, np.radians(25.0)))
+    push = np.array([profile.mass * GRAVITY * np.tan(np.radians(push_tilt_deg)), 0.0, 0.0])
+    position, velocity, zero = np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3))
+    loop.reset(0.0, position, velocity, zero, zero)
+    worst, steepest = 0.0, 0.0
+    for k in range(int(seconds * 100)):
+        command, _, _ = loop.update(position, velocity, zero, zero, zero, np.zeros(1), np.array([spin * k * 0.01]))
+        f = command.force[0]
+        steepest = max(steepest, float(np.degrees(np.arctan2(np.hypot(f[0], f[1]), f[2]))))
+        acceleration = (f + push - np.asarray(profile.drag_translational) * velocity[0]) / profile.mass
+        acceleration[2] -= GRAVITY
+        for _ in range(10):
+            velocity = velocity + acceleration * 1e-3
+            position = position + velocity * 1e-3
+        worst = max(worst, float(np.hypot(*position[0, :2])))
+    return worst, steepest
+
+
+def test_the_envelope_is_released_for_a_vehicle_pushed_beyond_it():
+    """A push that needs 17° cannot be held within the 15° envelope: without the release the vehicle is
+    blown away (as one Table I vehicle drifted 48 m). Released 0.5 m off, it holds, never past the
+    mission's 25°, and the envelope closes again once the push is gone (here: never, so it stays open)."""
+    from flightops.control.nlhinf import NLHinfDesign
+
+    design = NLHinfDesign.for_profile(PROFILES["paper"])
+    assert design.envelope_release == 5.0
+    pinned, pinned_tilt = _hover_against_a_push(replace(design, envelope_release=None), 17.0)
+    released, released_tilt = _hover_against_a_push(design, 17.0)
+    assert pinned > 5.0 and pinned_tilt <= 15.0 + 1e-6
+    assert released < 1.0 and 17.0 < released_tilt <= 25.0 + 1e-6
+    # a push the envelope can hold never opens it
+    inside, inside_tilt = _hover_against_a_push(design, 10.0)
+    assert inside < 0.5 and inside_tilt <= 15.0 + 1e-6  # the push arrives at once: 0.27 m
+
+
+def test_the_envelope_stays_closed_for_a_spinning_vehicle():
+    """A vehicle whose yaw torque beats the rotors spins, and its tilt loop resonates near this loop's
+    crossover; released, one such Table I vehicle of 500 crashed. Its envelope stays closed."""
+    from flightops.control.nlhinf import SPIN_RATE, NLHinfDesign
+
+    design = NLHinfDesign.for_profile(PROFILES["paper"])
+    _, spinning_tilt = _hover_against_a_push(design, 17.0, spin=3.0 * SPIN_RATE)
+    _, slow_turn_tilt = _hover_against_a_push(design, 17.0, spin=0.5 * SPIN_RATE)
+    assert spinning_tilt <= 15.0 + 1e-6
+    assert slow_turn_tilt > 17.0  # a heading that turns slowly is no spin

@@ -92,3 +92,24 @@ def test_atomic_write_leaves_usual_permissions(tmp_path):
     os.umask(mask)
     assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_the_mission_tilt_limit_travels_in_the_header_and_sets_the_ground_loop_ceiling(tmp_path):
+    from dataclasses import replace
+
+    from flightops.fly.session import _outer_loop
+    from flightops.vehicle.profiles import PROFILES
+
+    table = _table()
+    table = SetpointTable(table.t, table.position, table.velocity, table.acceleration, table.yaw, table.target,
+                          replace(table.meta, max_tilt_deg=20.0))
+    text = format_setpoints(table)
+    assert "# max_tilt_deg: 20\n" in text
+    back = parse_setpoints(text, "s.csv")
+    assert back.meta.max_tilt_deg == 20.0 and "max_tilt_deg" not in back.meta.extra
+    loop = _outer_loop("nlhinf", PROFILES["paper"], 100.0, back.meta.max_tilt_deg)
+    assert loop.batch.mission_tilt == pytest.approx(np.radians(20.0))  # the release's ceiling
+    assert _outer_loop("nlhinf", PROFILES["paper"], 100.0, None).batch.mission_tilt == pytest.approx(np.radians(25.0))
+    with pytest.raises(InputError, match="max_tilt_deg") as info:
+        parse_setpoints(text.replace("max_tilt_deg: 20", "max_tilt_deg: 120"), "s.csv")
+    assert info.value.field.startswith("line ")

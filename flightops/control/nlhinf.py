@@ -33,6 +33,20 @@ first (:func:`~flightops.control.command.force_to_attitude`): with the planner's
 steps (jumps of up to 2.5 m/s² between segments) the unconstrained design commands brief kicks
 to ~21° (nominal paper_sil); clipped at 15° the tracking is nearly unchanged (ISE +10 %).
 
+**Envelope release** (not in the paper). A vehicle whose disturbance needs nearly all of the 15°
+just to hover cannot also follow the plan inside it: one Table I vehicle (mass -29 %, a 1.34 N
+push, 14.4° to hover) drifted 48 m with its command pinned at 15° in the right direction. A
+vehicle more than ``envelope_release`` x e_max (0.5 m by default) off its setpoint may therefore
+tilt up to the mission's own limit (``vehicle.max_tilt``) until it is back within 2 e_max. That
+vehicle then stays within 0.95 m. Not for a spinning vehicle (heading turning faster than
+``SPIN_RATE``, a yaw torque beyond the rotors' authority): its tilt loop resonates near this
+loop's crossover, and released, one such vehicle of 500 crashed. On paper_sil, 50 Table I seeds:
+ISE x+y p90 2.43 -> 2.00 m²s, max error p90 0.73 -> 0.64 m, collisions unchanged, and 82 % of
+the seeds (was 100 %) keep their commands within ±15° (``tools/compare_controllers.py``; Fig. 13
+of the Monte Carlo reports the share). A release at 3 e_max tracked a little better (p90 1.91)
+but kept only 56 % within ±15°. An earlier try, widening the envelope by each vehicle's steady
+push, was worse on every figure.
+
 Discretisation (:func:`discretise`): the estimator is integrated exactly over one period with the
 applied control held (zero-order hold, as the link holds it), the measurement taken as linear
 between samples (first-order hold: the newest sample enters the control computed from it, no
@@ -55,6 +69,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.linalg import expm
 
+from flightops.angles import wrap_angle
 from flightops.control.command import (AttitudeBatch, AttitudeCommand, Limits, bounded_yaw, force_to_attitude,
                                       setpoint_arrays)
 from flightops.control.hinf import HinfController, HinfWeights, synthesise
@@ -66,6 +81,8 @@ from flightops.vehicle.profiles import GRAVITY, VehicleProfile
 
 #: The tilt the commands should stay within (the paper's Fig. 13: ±15°), rad.
 COMMAND_TILT = float(np.radians(15.0))
+#: A vehicle turning faster than this (rad/s) is spinning: the envelope is not released for it.
+SPIN_RATE = 1.0
 #: The tracking error the design tolerates by default, m.
 DEFAULT_POSITION_TOLERANCE = 0.1
 #: Table I's disturbance force as an acceleration: (0.5 N + 2 x 0.3 N) / 0.75 kg (the simulator scales
@@ -98,6 +115,9 @@ class NLHinfDesign:
     inner_vertical: InnerModel | None = None
     known_jerk: bool = True  # feed the setpoint's jerk to the estimator (see the module docstring)
     command_tilt: float | None = None  # rad: the tilt envelope the weights were made for, enforced (None: none)
+    #: x e_max (the horizontal position_max): a vehicle this far off may tilt up to the mission's limit
+    #: until it is back within 2 e_max (None: never; see the module docstring)
+    envelope_release: float | None = 5.0
 
     def controllers(self) -> tuple[HinfController, HinfController, HinfController]:
         h = synthesise(self.horizontal, self.gamma, self.gamma_factor, self.lag, self.inner_horizontal)
@@ -206,9 +226,11 @@ class NLHinfBatch:
         self.dt = 1.0 / rate_hz
         self.design = design or NLHinfDesign.for_profile(profile, rate_hz=rate_hz)
         self.limits = limits or default_limits(profile)
+        self.mission_tilt = float(self.limits.max_tilt)
         if self.design.command_tilt is not None and self.design.command_tilt < self.limits.max_tilt:
             # the design's tilt envelope is a hard limit on the force direction (anti-windup below)
             self.limits = replace(self.limits, max_tilt=self.design.command_tilt)
+        self.envelope_release = self.design.envelope_release
         self.integral_limit = integral_limit
         self.mass = profile.mass
         self.drag = np.asarray(profile.drag_translational, dtype=float)
@@ -254,6 +276,9 @@ class NLHinfBatch:
         self.input = np.zeros((self.n, 3))  # what drives the estimator: u, or u_dot where u is a state
         self.saturated = np.zeros((self.n, 3), dtype=bool)
         self.excess = np.zeros((self.n, 3))
+        self.released = np.zeros(self.n, dtype=bool)
+        self.previous_yaw = None
+        self.spin_rate = np.zeros(self.n)
         self.previous_y = None
         self.previous_acc = None
 
@@ -306,7 +331,15 @@ class NLHinfBatch:
         feedforward = m * acc_d + self.drag * velocity
         feedforward[:, 2] += m * GRAVITY
         force = feedforward + m * u
-        cmd = force_to_attitude(force, yaw_d if yaw_meas is None else bounded_yaw(yaw_d, yaw_meas), self.limits)
+        limits = self.limits
+        if self.envelope_release is not None and self.mission_tilt > limits.max_tilt:
+            e_max = self.design.horizontal.position_max
+            off = np.hypot(e_p[:, 0], e_p[:, 1])
+            spinning = self._spinning(yaw_meas)
+            self.released = ((self.released | (off > self.envelope_release * e_max)) & ~(off < 2.0 * e_max)
+                             & ~spinning)
+            limits = replace(limits, max_tilt=np.where(self.released, self.mission_tilt, limits.max_tilt))
+        cmd = force_to_attitude(force, yaw_d if yaw_meas is None else bounded_yaw(yaw_d, yaw_meas), limits)
         self.u_applied = (cmd.force - feedforward) / m
         self.saturated = cmd.saturated
         self.excess = force - cmd.force  # what the limits cut, signed
@@ -325,6 +358,22 @@ class NLHinfBatch:
         error = np.concatenate([self.integral, e_p, e_v], axis=1)
         estimate = np.concatenate([self.xhat[:, :, 0], self.xhat[:, :, 1], self.xhat[:, :, 2]], axis=1)
         return cmd, error, estimate
+
+    def _spinning(self, yaw_meas) -> np.ndarray:
+        """Which vehicles turn faster than ``SPIN_RATE`` (rad/s), from the measured heading (low-passed, 0.5 s).
+
+        A vehicle whose yaw torque exceeds the rotors' authority spins, and its tilt loop resonates
+        near this loop's crossover: the envelope stays closed for it (released, one such vehicle of
+        500 went from a rough flight to a crash).
+        """
+        if yaw_meas is None:
+            return np.zeros(self.n, dtype=bool)
+        yaw = np.asarray(yaw_meas, dtype=float)
+        if self.previous_yaw is not None:
+            rate = np.abs(wrap_angle(yaw - self.previous_yaw)) / self.dt
+            self.spin_rate += (rate - self.spin_rate) * min(1.0, self.dt / 0.5)
+        self.previous_yaw = yaw
+        return self.spin_rate > SPIN_RATE
 
 
 def measured_yaw(yaw_meas) -> np.ndarray | None:

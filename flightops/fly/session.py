@@ -102,7 +102,7 @@ def prepare_flight(request: FlightRequest, link_factory: Callable[..., VehicleLi
     link = (link_factory or _default_link)(scheme, rest, request, profile, table)
     controller = None
     if request.control == "nlhinf":
-        controller = _outer_loop(request.controller, profile, rate)
+        controller = _outer_loop(request.controller, profile, rate, table.meta.max_tilt_deg)
 
     recorder = None
     log_path = None
@@ -160,15 +160,19 @@ def _default_link(scheme: str, rest: str, request: FlightRequest, profile, table
     return open_link(request.link, profile)
 
 
-def _outer_loop(kind: str, profile, rate: float):
+def _outer_loop(kind: str, profile, rate: float, max_tilt_deg: float | None = None):
+    """The ground outer loop; its tilt ceiling is the mission's (the setpoint file's ``max_tilt_deg``)."""
+    from flightops.control.nlhinf import default_limits
+
+    limits = default_limits(profile) if max_tilt_deg is None else default_limits(profile, math.radians(max_tilt_deg))
     if kind == "nlhinf":
         from flightops.control.nlhinf import nlhinf_outer_loop
 
-        return nlhinf_outer_loop(profile, rate)
+        return nlhinf_outer_loop(profile, rate, limits=limits)
     if kind == "pid":
         from flightops.control.pid import pid_outer_loop
 
-        return pid_outer_loop(profile, rate)
+        return pid_outer_loop(profile, rate, limits=limits)
     raise InputError("--controller", "", "nlhinf or pid", kind)
 
 

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import time
 from dataclasses import dataclass, replace
 from typing import Callable
@@ -216,6 +217,7 @@ def plan(spec: MissionSpec, seed: int | None = None, progress: Callable[[str], N
                         workspace_center=tuple(float(v) for v in spec.workspace.center),
                         workspace_half_extents=tuple(float(v) for v in spec.workspace.half_extents),
                         max_speed=spec.vehicle.max_speed, max_acceleration=spec.vehicle.max_acceleration,
+                        max_tilt_deg=round(math.degrees(spec.vehicle.max_tilt), 6),
                         extra={"plan_hash": digest, "seed": str(seed)})
     for array in samples:
         array.flags.writeable = False
