@@ -19,8 +19,8 @@ and the exports read it, nothing else. A file looks like::
 SI units throughout (m, m/s, m/s^2, rad), world ENU. ``target`` is the index of the target point
 being held for data acquisition at that sample, or -1 while travelling. ``max_tilt_deg`` (optional,
 (0, 80]) is the mission's tilt limit: the executor's ground outer loop never commands more (files
-without it get the profile default, 25°). More metadata lines and
-more trailing columns may follow; a reader keeps the metadata it does not know in ``extra``.
+without it get the profile default, 25°). More metadata lines and more trailing columns may follow;
+a reader keeps the metadata it does not know in ``extra``.
 
 :func:`read_setpoints` validates a file (format version, constant step, finite values, inside the
 workspace, within the vehicle limits) and names the line of the first problem.

@@ -168,6 +168,11 @@ class MissionSpec:
     source: str
     document: dict  # the spec as loaded, with defaults filled in (echoed into plan files)
 
+    @property
+    def hold_time(self) -> float:
+        """s the trajectory holds at each target: delta t_DA plus the hold margin."""
+        return self.dwell_time + self.hold_margin
+
     def with_seed(self, seed: int) -> "MissionSpec":
         """The same mission with another planner seed."""
         from dataclasses import replace
@@ -369,8 +374,8 @@ def parse_mission(document: Any, source: str = "<mission>") -> MissionSpec:
 
     return MissionSpec(
         name=name, workspace=workspace, start=start, obstacles=obstacles, sensor_radius=sensor_radius,
-        arrival_distance=arrival_distance, dwell_time=dwell, hold_margin=hold_margin, vehicle=vehicle, planner=planner,
-        trajectory=trajectory, setpoint_rate=rate, home_geo=home_geo, source=source, document=top.document,
+        arrival_distance=arrival_distance, dwell_time=dwell, hold_margin=hold_margin, vehicle=vehicle,
+        planner=planner, trajectory=trajectory, setpoint_rate=rate, home_geo=home_geo, source=source, document=top.document,
     )
 
 

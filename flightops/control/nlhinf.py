@@ -230,7 +230,6 @@ class NLHinfBatch:
         if self.design.command_tilt is not None and self.design.command_tilt < self.limits.max_tilt:
             # the design's tilt envelope is a hard limit on the force direction (anti-windup below)
             self.limits = replace(self.limits, max_tilt=self.design.command_tilt)
-        self.envelope_release = self.design.envelope_release
         self.integral_limit = integral_limit
         self.mass = profile.mass
         self.drag = np.asarray(profile.drag_translational, dtype=float)
@@ -332,11 +331,12 @@ class NLHinfBatch:
         feedforward[:, 2] += m * GRAVITY
         force = feedforward + m * u
         limits = self.limits
-        if self.envelope_release is not None and self.mission_tilt > limits.max_tilt:
+        release = self.design.envelope_release
+        if release is not None and self.mission_tilt > limits.max_tilt:
             e_max = self.design.horizontal.position_max
             off = np.hypot(e_p[:, 0], e_p[:, 1])
             spinning = self._spinning(yaw_meas)
-            self.released = ((self.released | (off > self.envelope_release * e_max)) & ~(off < 2.0 * e_max)
+            self.released = ((self.released | (off > release * e_max)) & ~(off < 2.0 * e_max)
                              & ~spinning)
             limits = replace(limits, max_tilt=np.where(self.released, self.mission_tilt, limits.max_tilt))
         cmd = force_to_attitude(force, yaw_d if yaw_meas is None else bounded_yaw(yaw_d, yaw_meas), limits)

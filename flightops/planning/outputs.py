@@ -77,7 +77,7 @@ def render_files(p: Plan, out_dir: Path, exports: tuple[str, ...] = (), home: tu
     if "qgc" in exports:
         spec = p.spec
         text = qgc_plan(p.tour.waypoints, p.tour.waypoint_targets, home, spec.start, spec.workspace.lower,
-                        spec.workspace.upper, spec.dwell_time + spec.hold_margin, spec.arrival_distance, spec.vehicle.max_speed,
+                        spec.workspace.upper, spec.hold_time, spec.arrival_distance, spec.vehicle.max_speed,
                         spec.planner.return_home)
         files["qgc"] = (out_dir / f"{name}.plan", text.encode())
     if plot:

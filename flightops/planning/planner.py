@@ -200,7 +200,7 @@ def plan(spec: MissionSpec, seed: int | None = None, progress: Callable[[str], N
     end("tour")
 
     begin("trajectory")
-    trajectory = plan_trajectory(tour.waypoints, tour.waypoint_targets >= 0, spec.dwell_time + spec.hold_margin,
+    trajectory = plan_trajectory(tour.waypoints, tour.waypoint_targets >= 0, spec.hold_time,
                                  spec.trajectory.effort_weight, spec.vehicle.max_speed, spec.vehicle.max_acceleration,
                                  clearance_check(spec, inflated), tour.waypoint_targets)
     end("trajectory")

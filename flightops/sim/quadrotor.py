@@ -73,7 +73,8 @@ class SimulatedQuadrotor:
         s = profile.sensor
         sensor = model.sensor(profile) if uncertainty is not None else SensorModel(s.position_sigma, s.velocity_sigma,
                                                                                    s.latency)
-        self._batch = VehicleBatch(profile, [rng], dyn.ground_state(profile, start, yaw=float(heading)), physics_rate_hz, model, sensor)
+        ground = dyn.ground_state(profile, start, yaw=float(heading))
+        self._batch = VehicleBatch(profile, [rng], ground, physics_rate_hz, model, sensor)
         self._remainder = 0.0
         self._mode = "off"
         self._position_every = max(int(round(physics_rate_hz / position_rate_hz)), 1)

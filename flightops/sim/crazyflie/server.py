@@ -117,7 +117,8 @@ class SimulatedCrazyflie:
 
     def __init__(self, physics: SimulatedQuadrotor | None = None, *, port: int = DEFAULT_PORT,
                  host: str = "127.0.0.1", physics_rate_hz: float = 500.0, faults: FaultPlan | None = None,
-                 seed: int = 0, uncertainty: str = "none", start=(0.0, 0.0), heading: float = 0.0, auto_arming: bool = True,
+                 seed: int = 0, uncertainty: str = "none", start=(0.0, 0.0), heading: float = 0.0,
+                 auto_arming: bool = True,
                  thrust_map: ThrustMap | None = None, trajectory_memory_bytes: int = TRAJECTORY_MEMORY_BYTES,
                  decode_observer: Callable[[float, Setpoint], None] | None = None, max_catch_up: float = 0.1):
         if not physics_rate_hz > 0:
