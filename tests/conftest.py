@@ -1,7 +1,10 @@
-"""Shared test set-up: keep rerun's and matplotlib's per-user files out of the real home folder."""
+"""Shared test set-up: keep rerun's and matplotlib's per-user files out of the real home folder; the
+real-firmware fixtures (``cf_firmware``, ``px4_sitl``), which skip where no build is pointed at."""
 
 import os
 import tempfile
+
+import pytest
 
 _home = tempfile.mkdtemp(prefix="flightops-test-home-")
 for key in ("HOME", "XDG_CONFIG_HOME", "XDG_CACHE_HOME", "XDG_DATA_HOME", "MPLCONFIGDIR"):
@@ -9,3 +12,24 @@ for key in ("HOME", "XDG_CONFIG_HOME", "XDG_CACHE_HOME", "XDG_DATA_HOME", "MPLCO
 os.environ.setdefault("RERUN", "on")
 os.environ["RERUN_ANALYTICS"] = "off"
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+def _real_firmware(variable: str, what: str) -> str:
+    """The path a real-firmware test flies (from ``variable``), or a skip saying how to get one."""
+    path = os.environ.get(variable, "").strip()
+    if not path:
+        pytest.skip(f"{variable} is unset: no {what} to fly (docs/real-firmware.md says how to build one); "
+                    "CI has none")
+    return path
+
+
+@pytest.fixture(scope="session")
+def cf_firmware_path() -> str:
+    """The Crazyflie SITL binary or its folder (``FLIGHTOPS_CF_FIRMWARE``), or the test is skipped."""
+    return _real_firmware("FLIGHTOPS_CF_FIRMWARE", "Crazyflie SITL firmware build")
+
+
+@pytest.fixture(scope="session")
+def px4_sitl_path() -> str:
+    """The PX4 SITL build folder (``FLIGHTOPS_PX4_SITL``), or the test is skipped."""
+    return _real_firmware("FLIGHTOPS_PX4_SITL", "PX4 SITL build")

@@ -110,6 +110,14 @@ class SimulatedQuadrotor:
         self._mode = "position"
         self._batch.motors_on[:] = True
 
+    def command_rotor_thrusts(self, thrusts) -> None:
+        """Fly each rotor's thrust (N, (4,), in the order of ``profiles.ROTOR_AZIMUTHS``), held until the next
+        command, with no onboard inner loop: the firmware in the loop is the inner loop (mode "rotors")."""
+        if self._batch.crashed[0]:
+            return
+        self._batch.set_rotor_thrusts(np.asarray(thrusts, dtype=float).reshape(1, 4))
+        self._mode = "rotors"
+
     def command_motors_off(self) -> None:
         """Stop the motors (disarm)."""
         self._batch.motors_off()
@@ -151,7 +159,7 @@ class SimulatedQuadrotor:
 
     @property
     def mode(self) -> str:
-        """"off", "attitude" or "position"."""
+        """"off", "attitude", "position" or "rotors"."""
         return self._mode
 
     @property

@@ -116,6 +116,9 @@ class VehicleBatch:
         self.yaw_rate = np.zeros(n)
         self.yaw_absolute = np.ones(n, dtype=bool)
         self.thrust = np.zeros(n)
+        # each rotor's thrust (N), flown instead of the inner loop while direct_rotors is set
+        self.rotor_thrust = np.zeros((n, 4))
+        self.direct_rotors = False
         self._flags = None  # the compiled step's output flags, allocated on first use
 
     # ----------------------------------------------------------------------------------------
@@ -133,6 +136,14 @@ class VehicleBatch:
         self.yaw_absolute[sel] = pick(yaw_absolute)
         self.thrust[sel] = pick(thrust)
         self.motors_on[sel] = True
+        self.direct_rotors = False
+
+    def set_rotor_thrusts(self, thrusts) -> None:
+        """Fly each rotor's thrust (N, shape (N, 4) or (4,), in the order of ``ROTOR_AZIMUTHS``) from now
+        on, with no inner loop: for a firmware in the loop, whose own controller is the inner loop. Arms."""
+        self.rotor_thrust[:] = np.broadcast_to(np.asarray(thrusts, dtype=float), (self.n, 4))
+        self.direct_rotors = True
+        self.motors_on[:] = True
 
     def motors_off(self, mask: np.ndarray | None = None) -> None:
         sel = slice(None) if mask is None else mask
@@ -174,8 +185,12 @@ class VehicleBatch:
 
     def _step_numpy(self, force, torque, active):
         x = self.x
-        thrusts = self.inner.update(x[:, dyn.QUAT], x[:, dyn.RATES], self.roll, self.pitch, self.yaw, self.yaw_rate,
-                                    self.yaw_absolute, self.thrust, self.dt, integrate=~self.on_ground)
+        if self.direct_rotors:
+            thrusts = np.clip(self.rotor_thrust, 0.0, None)
+        else:
+            thrusts = self.inner.update(x[:, dyn.QUAT], x[:, dyn.RATES], self.roll, self.pitch, self.yaw,
+                                        self.yaw_rate, self.yaw_absolute, self.thrust, self.dt,
+                                        integrate=~self.on_ground)
         if not active.all():
             thrusts[~active] = 0.0
         speed_cmd = dyn.speeds_for_thrusts(thrusts, self.params, armed=active)
@@ -201,11 +216,16 @@ class VehicleBatch:
             self.on_ground = np.array(self.on_ground, dtype=bool)
         hard, tipped, tumbled = self._flags
         battery = prof.battery
+        if self.direct_rotors:
+            kind = fast_step.KIND_DIRECT
+        else:
+            kind = fast_step.KIND_CRAZYFLIE if inner.kind == "crazyflie" else fast_step.KIND_PX4
         fast_step.step_batch(
-            self.x, self._speed_cmd, fast_step.KIND_CRAZYFLIE if inner.kind == "crazyflie" else fast_step.KIND_PX4,
+            self.x, self._speed_cmd, kind,
             inner.gain_table, inner.mix_torque, float(inner.thrust_lo), float(inner.thrust_hi), inner.att_integral,
             inner.rate_integral, inner.prev_rates, has_prev, self.roll, self.pitch, self.yaw, self.yaw_rate,
-            self.yaw_absolute, self.thrust, active, self.on_ground, float(p.thrust_coefficient), p.torque_matrix,
+            self.yaw_absolute, self.thrust, self.rotor_thrust, active, self.on_ground, float(p.thrust_coefficient),
+            p.torque_matrix,
             float(p.speed_min), float(p.speed_max), float(p.time_constant_up), float(p.time_constant_down), p.mass,
             p.inertia, p.inertia_inv, p.drag_translational, p.drag_rotational, np.ascontiguousarray(force),
             np.ascontiguousarray(torque), self.dt, float(prof.crash_speed), float(prof.tip_angle),

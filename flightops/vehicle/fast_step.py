@@ -34,6 +34,7 @@ except ImportError:  # pragma: no cover - numba is a dependency; this keeps the 
 GRAVITY = 9.81  # must equal flightops.vehicle.profiles.GRAVITY (checked in the tests)
 KIND_PX4 = 0
 KIND_CRAZYFLIE = 1
+KIND_DIRECT = 2  # no inner loop: each rotor's thrust is given (rotor_thrust)
 
 
 def _jit(function):
@@ -94,8 +95,8 @@ _wrap = _jit(wrap_angle)
 
 @_jit
 def step_batch(x, speed_cmd_out, kind, gains, mix_torque, thrust_lo, thrust_hi, att_integral, rate_integral,
-               prev_rates, has_prev, roll, pitch, yaw, yaw_rate, yaw_absolute, thrust, active, on_ground, kf,
-               torque_matrix, speed_min, speed_max, tau_up, tau_down, mass, inertia, inertia_inv, drag_t, drag_r,
+               prev_rates, has_prev, roll, pitch, yaw, yaw_rate, yaw_absolute, thrust, rotor_thrust, active, on_ground,
+               kf, torque_matrix, speed_min, speed_max, tau_up, tau_down, mass, inertia, inertia_inv, drag_t, drag_r,
                force, torque, dt, crash_speed, tip_angle, tumble_angle, tumble_time, tumble_timer, charge_used,
                idle_current, current_per_newton, hard_out, tipped_out, tumbled_out):
     """Advance N vehicles one physics step in place.
@@ -104,7 +105,8 @@ def step_batch(x, speed_cmd_out, kind, gains, mix_torque, thrust_lo, thrust_hi, 
     rows of InnerLoopGains) and [PX4 yaw weight, 0, 0]; the inner-loop integrators att_integral,
     rate_integral and prev_rates (N, 3) are updated; has_prev: whether prev_rates holds a sample.
     The held setpoints roll, pitch, yaw, yaw_rate, thrust (N,) and yaw_absolute, active,
-    on_ground (N,) bool. Physical parameters as :class:`~flightops.vehicle.dynamics.BatchParameters`.
+    on_ground (N,) bool; with ``kind`` KIND_DIRECT they are ignored and rotor_thrust (N, 4), each
+    rotor's thrust (N) in the order of :data:`~flightops.vehicle.profiles.ROTOR_AZIMUTHS`, is flown. Physical parameters as :class:`~flightops.vehicle.dynamics.BatchParameters`.
     Outputs: on_ground, tumble_timer, charge_used updated; hard_out, tipped_out, tumbled_out (N,)
     bool: this step's hard landing, tipped-over-at-rest and tumble findings.
     """
@@ -130,133 +132,141 @@ def step_batch(x, speed_cmd_out, kind, gains, mix_torque, thrust_lo, thrust_hi, 
     cmd = np.empty(4)
     for i in range(n):
         xi = x[i]
-        qw, qx, qy, qz = xi[6], xi[7], xi[8], xi[9]
-        # ---- inner loop: rate setpoint
-        yaw_now = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-        if kind == KIND_CRAZYFLIE:
-            roll_now = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
-            sp = 2.0 * (qw * qy - qz * qx)
-            sp = min(max(sp, -1.0), 1.0)
-            pitch_now = math.asin(sp)
-            e0 = roll[i] - roll_now
-            e1 = pitch[i] - pitch_now
-            e2 = _wrap(yaw[i] - yaw_now) if yaw_absolute[i] else 0.0
-            v = att_integral[i, 0] + e0 * dt
-            att_integral[i, 0] = min(max(v, -att_i_limit[0]), att_i_limit[0])
-            v = att_integral[i, 1] + e1 * dt
-            att_integral[i, 1] = min(max(v, -att_i_limit[1]), att_i_limit[1])
-            v = att_integral[i, 2] + e2 * dt
-            att_integral[i, 2] = min(max(v, -att_i_limit[2]), att_i_limit[2])
-            if not yaw_absolute[i]:
-                att_integral[i, 2] = 0.0
-            rate_sp[0] = att_p[0] * e0 + att_i[0] * att_integral[i, 0]
-            rate_sp[1] = att_p[1] * e1 + att_i[1] * att_integral[i, 1]
-            rate_sp[2] = att_p[2] * e2 + att_i[2] * att_integral[i, 2]
+        if kind == KIND_DIRECT:
+            # ---- the rotors commanded directly (a firmware in the loop is the inner loop)
+            low_speed = speed_min if active[i] else 0.0
+            for r in range(4):
+                f = rotor_thrust[i, r] if active[i] else 0.0
+                cmd[r] = min(max(math.sqrt(max(f, 0.0) / kf), low_speed), speed_max)
+                speed_cmd_out[i, r] = cmd[r]
         else:
-            yd = yaw[i] if yaw_absolute[i] else yaw_now
-            cr, sr = math.cos(roll[i] * 0.5), math.sin(roll[i] * 0.5)
-            cp, spp = math.cos(pitch[i] * 0.5), math.sin(pitch[i] * 0.5)
-            cy, sy = math.cos(yd * 0.5), math.sin(yd * 0.5)
-            w1 = cr * cp * cy + sr * spp * sy
-            x1 = sr * cp * cy - cr * spp * sy
-            y1 = cr * spp * cy + sr * cp * sy
-            z1 = cr * cp * sy - sr * spp * cy
-            # PX4 tilt priority (see attitude.tilt_priority_error)
-            ez0 = 2.0 * (qx * qz + qw * qy)
-            ez1 = 2.0 * (qy * qz - qw * qx)
-            ez2 = 1.0 - 2.0 * (qx * qx + qy * qy)
-            ed0 = 2.0 * (x1 * z1 + w1 * y1)
-            ed1 = 2.0 * (y1 * z1 - w1 * x1)
-            ed2 = 1.0 - 2.0 * (x1 * x1 + y1 * y1)
-            aw = 1.0 + (ez0 * ed0 + ez1 * ed1 + ez2 * ed2)
-            ax = ez1 * ed2 - ez2 * ed1
-            ay = ez2 * ed0 - ez0 * ed2
-            az = ez0 * ed1 - ez1 * ed0
-            an = math.sqrt(aw * aw + ax * ax + ay * ay + az * az)
-            if an < 1e-6:
-                rw, rx, ry, rz = w1, x1, y1, z1
+            qw, qx, qy, qz = xi[6], xi[7], xi[8], xi[9]
+            # ---- inner loop: rate setpoint
+            yaw_now = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+            if kind == KIND_CRAZYFLIE:
+                roll_now = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+                sp = 2.0 * (qw * qy - qz * qx)
+                sp = min(max(sp, -1.0), 1.0)
+                pitch_now = math.asin(sp)
+                e0 = roll[i] - roll_now
+                e1 = pitch[i] - pitch_now
+                e2 = _wrap(yaw[i] - yaw_now) if yaw_absolute[i] else 0.0
+                v = att_integral[i, 0] + e0 * dt
+                att_integral[i, 0] = min(max(v, -att_i_limit[0]), att_i_limit[0])
+                v = att_integral[i, 1] + e1 * dt
+                att_integral[i, 1] = min(max(v, -att_i_limit[1]), att_i_limit[1])
+                v = att_integral[i, 2] + e2 * dt
+                att_integral[i, 2] = min(max(v, -att_i_limit[2]), att_i_limit[2])
+                if not yaw_absolute[i]:
+                    att_integral[i, 2] = 0.0
+                rate_sp[0] = att_p[0] * e0 + att_i[0] * att_integral[i, 0]
+                rate_sp[1] = att_p[1] * e1 + att_i[1] * att_integral[i, 1]
+                rate_sp[2] = att_p[2] * e2 + att_i[2] * att_integral[i, 2]
             else:
-                aw, ax, ay, az = aw / an, ax / an, ay / an, az / an
-                rw = aw * qw - ax * qx - ay * qy - az * qz
-                rx = aw * qx + ax * qw + ay * qz - az * qy
-                ry = aw * qy - ax * qz + ay * qw + az * qx
-                rz = aw * qz + ax * qy - ay * qx + az * qw
-            # mix = conj(red) (x) qd
-            mw = rw * w1 + rx * x1 + ry * y1 + rz * z1
-            mz = rw * z1 + (-rx) * y1 - (-ry) * x1 - rz * w1
-            if mw < 0.0:
-                mw, mz = -mw, -mz
-            mw = min(max(mw, -1.0), 1.0)
-            mz = min(max(mz, -1.0), 1.0)
-            yaw_w = gains[8, 0]
-            pw = math.cos(yaw_w * math.acos(mw))
-            pz = math.sin(yaw_w * math.asin(mz))
-            # target = red (x) (pw, 0, 0, pz)
-            tw = rw * pw - rz * pz
-            tx = rx * pw + ry * pz
-            ty = ry * pw - rx * pz
-            tz = rw * pz + rz * pw
-            # qe = conj(q) (x) target
-            w0, x0, y0, z0 = qw, -qx, -qy, -qz
-            ew = w0 * tw - x0 * tx - y0 * ty - z0 * tz
-            ex = w0 * tx + x0 * tw + y0 * tz - z0 * ty
-            ey = w0 * ty - x0 * tz + y0 * tw + z0 * tx
-            ez = w0 * tz + x0 * ty - y0 * tx + z0 * tw
-            s = -2.0 if ew < 0.0 else 2.0
-            rate_sp[0] = att_p[0] * (s * ex)
-            rate_sp[1] = att_p[1] * (s * ey)
-            rate_sp[2] = att_p[0] * (s * ez)
-        if not yaw_absolute[i]:
-            rate_sp[2] += yaw_rate[i]
-        for a in range(3):
-            rate_sp[a] = min(max(rate_sp[a], -rate_max[a]), rate_max[a])
-        # ---- rate PID
-        integrate = not on_ground[i]
-        for a in range(3):
-            w = xi[10 + a]
-            err = rate_sp[a] - w
-            stepv = rate_i[a] * err * dt
-            if not integrate:
-                stepv = 0.0
-            v = rate_integral[i, a] + stepv
-            rate_integral[i, a] = min(max(v, -rate_i_limit[a]), rate_i_limit[a])
-            prev = prev_rates[i, a] if has_prev else w
-            tau[a] = rate_p[a] * err + rate_integral[i, a] - rate_d[a] * (w - prev) / dt
-            prev_rates[i, a] = w
-        # ---- mixer: roll/pitch first, then yaw (see attitude.InnerLoop.mix_thrusts)
-        lo, hi = thrust_lo, thrust_hi
-        dmin, dmax = 1e300, -1e300
-        for r in range(4):
-            delta[r] = tau[0] * mix_torque[0, r] + tau[1] * mix_torque[1, r]
-            yawmix[r] = tau[2] * mix_torque[2, r]
-            dmin = min(dmin, delta[r])
-            dmax = max(dmax, delta[r])
-        spread = dmax - dmin
-        room = hi - lo
-        scale = room / max(spread, 1e-12) if spread > room else 1.0
-        dmin, dmax = 1e300, -1e300
-        for r in range(4):
-            delta[r] = delta[r] * scale
-            dmin = min(dmin, delta[r])
-            dmax = max(dmax, delta[r])
-        base = min(max(thrust[i] / 4.0, lo - dmin), hi - dmax)
-        limit = math.inf
-        for r in range(4):
-            level[r] = base + delta[r]
-            yv = yawmix[r]
-            if yv > 0.0:
-                limit = min(limit, (hi - level[r]) / yv)
-            elif yv < 0.0:
-                limit = min(limit, (lo - level[r]) / yv)
-        s = min(max(limit, 0.0), 1.0)
-        low_speed = speed_min if active[i] else 0.0
-        for r in range(4):
-            f = min(max(level[r] + s * yawmix[r], lo), hi)
-            if not active[i]:
-                f = 0.0
-            spd = math.sqrt(max(f, 0.0) / kf)
-            cmd[r] = min(max(spd, low_speed), speed_max)
-            speed_cmd_out[i, r] = cmd[r]
+                yd = yaw[i] if yaw_absolute[i] else yaw_now
+                cr, sr = math.cos(roll[i] * 0.5), math.sin(roll[i] * 0.5)
+                cp, spp = math.cos(pitch[i] * 0.5), math.sin(pitch[i] * 0.5)
+                cy, sy = math.cos(yd * 0.5), math.sin(yd * 0.5)
+                w1 = cr * cp * cy + sr * spp * sy
+                x1 = sr * cp * cy - cr * spp * sy
+                y1 = cr * spp * cy + sr * cp * sy
+                z1 = cr * cp * sy - sr * spp * cy
+                # PX4 tilt priority (see attitude.tilt_priority_error)
+                ez0 = 2.0 * (qx * qz + qw * qy)
+                ez1 = 2.0 * (qy * qz - qw * qx)
+                ez2 = 1.0 - 2.0 * (qx * qx + qy * qy)
+                ed0 = 2.0 * (x1 * z1 + w1 * y1)
+                ed1 = 2.0 * (y1 * z1 - w1 * x1)
+                ed2 = 1.0 - 2.0 * (x1 * x1 + y1 * y1)
+                aw = 1.0 + (ez0 * ed0 + ez1 * ed1 + ez2 * ed2)
+                ax = ez1 * ed2 - ez2 * ed1
+                ay = ez2 * ed0 - ez0 * ed2
+                az = ez0 * ed1 - ez1 * ed0
+                an = math.sqrt(aw * aw + ax * ax + ay * ay + az * az)
+                if an < 1e-6:
+                    rw, rx, ry, rz = w1, x1, y1, z1
+                else:
+                    aw, ax, ay, az = aw / an, ax / an, ay / an, az / an
+                    rw = aw * qw - ax * qx - ay * qy - az * qz
+                    rx = aw * qx + ax * qw + ay * qz - az * qy
+                    ry = aw * qy - ax * qz + ay * qw + az * qx
+                    rz = aw * qz + ax * qy - ay * qx + az * qw
+                # mix = conj(red) (x) qd
+                mw = rw * w1 + rx * x1 + ry * y1 + rz * z1
+                mz = rw * z1 + (-rx) * y1 - (-ry) * x1 - rz * w1
+                if mw < 0.0:
+                    mw, mz = -mw, -mz
+                mw = min(max(mw, -1.0), 1.0)
+                mz = min(max(mz, -1.0), 1.0)
+                yaw_w = gains[8, 0]
+                pw = math.cos(yaw_w * math.acos(mw))
+                pz = math.sin(yaw_w * math.asin(mz))
+                # target = red (x) (pw, 0, 0, pz)
+                tw = rw * pw - rz * pz
+                tx = rx * pw + ry * pz
+                ty = ry * pw - rx * pz
+                tz = rw * pz + rz * pw
+                # qe = conj(q) (x) target
+                w0, x0, y0, z0 = qw, -qx, -qy, -qz
+                ew = w0 * tw - x0 * tx - y0 * ty - z0 * tz
+                ex = w0 * tx + x0 * tw + y0 * tz - z0 * ty
+                ey = w0 * ty - x0 * tz + y0 * tw + z0 * tx
+                ez = w0 * tz + x0 * ty - y0 * tx + z0 * tw
+                s = -2.0 if ew < 0.0 else 2.0
+                rate_sp[0] = att_p[0] * (s * ex)
+                rate_sp[1] = att_p[1] * (s * ey)
+                rate_sp[2] = att_p[0] * (s * ez)
+            if not yaw_absolute[i]:
+                rate_sp[2] += yaw_rate[i]
+            for a in range(3):
+                rate_sp[a] = min(max(rate_sp[a], -rate_max[a]), rate_max[a])
+            # ---- rate PID
+            integrate = not on_ground[i]
+            for a in range(3):
+                w = xi[10 + a]
+                err = rate_sp[a] - w
+                stepv = rate_i[a] * err * dt
+                if not integrate:
+                    stepv = 0.0
+                v = rate_integral[i, a] + stepv
+                rate_integral[i, a] = min(max(v, -rate_i_limit[a]), rate_i_limit[a])
+                prev = prev_rates[i, a] if has_prev else w
+                tau[a] = rate_p[a] * err + rate_integral[i, a] - rate_d[a] * (w - prev) / dt
+                prev_rates[i, a] = w
+            # ---- mixer: roll/pitch first, then yaw (see attitude.InnerLoop.mix_thrusts)
+            lo, hi = thrust_lo, thrust_hi
+            dmin, dmax = 1e300, -1e300
+            for r in range(4):
+                delta[r] = tau[0] * mix_torque[0, r] + tau[1] * mix_torque[1, r]
+                yawmix[r] = tau[2] * mix_torque[2, r]
+                dmin = min(dmin, delta[r])
+                dmax = max(dmax, delta[r])
+            spread = dmax - dmin
+            room = hi - lo
+            scale = room / max(spread, 1e-12) if spread > room else 1.0
+            dmin, dmax = 1e300, -1e300
+            for r in range(4):
+                delta[r] = delta[r] * scale
+                dmin = min(dmin, delta[r])
+                dmax = max(dmax, delta[r])
+            base = min(max(thrust[i] / 4.0, lo - dmin), hi - dmax)
+            limit = math.inf
+            for r in range(4):
+                level[r] = base + delta[r]
+                yv = yawmix[r]
+                if yv > 0.0:
+                    limit = min(limit, (hi - level[r]) / yv)
+                elif yv < 0.0:
+                    limit = min(limit, (lo - level[r]) / yv)
+            s = min(max(limit, 0.0), 1.0)
+            low_speed = speed_min if active[i] else 0.0
+            for r in range(4):
+                f = min(max(level[r] + s * yawmix[r], lo), hi)
+                if not active[i]:
+                    f = 0.0
+                spd = math.sqrt(max(f, 0.0) / kf)
+                cmd[r] = min(max(spd, low_speed), speed_max)
+                speed_cmd_out[i, r] = cmd[r]
         # ---- RK4 (inputs held)
         m = mass[i]
         J = inertia[i]

@@ -29,6 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--port", type=int, default=DEFAULT_PORT,
                         help=f"UDP port (default {DEFAULT_PORT}; cflib's scan looks at 19850-19859; 0 = any free)")
     parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    parser.add_argument("--firmware", default=None, metavar="PATH",
+                        help="fly the real Crazyflie firmware (its SITL binary cf2, or the folder holding it) on the "
+                             "physics core instead of the imitation (flightops.sim.crazyflie_firmware)")
     vehicle = add_vehicle_arguments(parser)
     vehicle.add_argument("--trajectory-memory", type=int, default=4096, metavar="BYTES",
                          help="size of the trajectory memory (default 4096, a Crazyflie 2.1's: 31 poly4d pieces)")
@@ -45,8 +48,35 @@ def fault_plan_from_args(args: argparse.Namespace) -> FaultPlan:
     return _shared_fault_plan(args, silent_after=args.silent_after)
 
 
+#: the imitation's own options, which mean nothing to the real firmware: (attribute, option, default)
+_IMITATION_ONLY = (("trajectory_memory", "--trajectory-memory", 4096), ("require_arming", "--require-arming", False),
+                   ("silent_after", "--silent-after", None))
+
+
+def _build_peer(args: argparse.Namespace, plan: FaultPlan, start: tuple[float, float]):
+    """The imitation, or with ``--firmware`` the real firmware on the physics core (not yet started)."""
+    if getattr(args, "firmware", None):
+        from flightops.sim.crazyflie_firmware.bridge import FirmwareCrazyflie
+
+        for attribute, option, default in _IMITATION_ONLY:
+            if getattr(args, attribute, default) != default:
+                raise InputError(option, "", "an option of the imitation only (the real firmware has its own "
+                                 "trajectory memory, arming and replies)", getattr(args, attribute))
+        if args.physics_rate != 500.0:
+            raise InputError("--physics-rate", "", "the default (the firmware's IMU runs the physics at 1 kHz)",
+                             args.physics_rate)
+        return FirmwareCrazyflie(args.firmware, port=args.port, host=args.host, faults=plan, seed=args.seed,
+                                 uncertainty=args.uncertainty, start=start, heading=math.radians(args.heading))
+    return SimulatedCrazyflie(port=args.port, host=args.host, physics_rate_hz=args.physics_rate, faults=plan,
+                              seed=args.seed, uncertainty=args.uncertainty, start=start,
+                              heading=math.radians(args.heading),
+                              trajectory_memory_bytes=getattr(args, "trajectory_memory", 4096),
+                              auto_arming=not args.require_arming)
+
+
 def serve_crazyflie(args: argparse.Namespace, console: Console | None = None) -> int:
-    """Serve one simulated Crazyflie until Ctrl-C, SIGTERM or ``--duration``; exit code 0."""
+    """Serve one simulated Crazyflie (the imitation, or the real firmware with ``--firmware``) until Ctrl-C,
+    SIGTERM or ``--duration``; exit code 0."""
     console = console or Console(as_json=getattr(args, "json", False))
     if not args.physics_rate > 0:
         raise InputError("--physics-rate", "", "a rate in Hz > 0", args.physics_rate)
@@ -58,22 +88,19 @@ def serve_crazyflie(args: argparse.Namespace, console: Console | None = None) ->
                          args.trajectory_memory)
     plan = fault_plan_from_args(args)
     start = parse_xy(args.start) if args.start else (0.0, 0.0)
-    peer = SimulatedCrazyflie(port=args.port, host=args.host, physics_rate_hz=args.physics_rate, faults=plan,
-                              seed=args.seed, uncertainty=args.uncertainty, start=start,
-                              heading=math.radians(args.heading),
-                              trajectory_memory_bytes=getattr(args, "trajectory_memory", 4096),
-                              auto_arming=not args.require_arming)
+    peer = _build_peer(args, plan, start)
     try:
         peer.start()
     except OSError as exc:
         raise FlightopsError(f"cannot listen on udp://{args.host}:{args.port}: {exc}") from exc
+    what = f"the Crazyflie firmware {peer.binary}" if getattr(args, "firmware", None) else "simulated Crazyflie"
     stop = threading.Event()
     previous = signal.getsignal(signal.SIGTERM) if threading.current_thread() is threading.main_thread() else None
     if previous is not None:
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
     started = time.monotonic()
     uri = peer.uri
-    console.say(f"simulated Crazyflie on {uri} (connect with cflib; Ctrl-C to stop)")
+    console.say(f"{what} on {uri} (connect with cflib; Ctrl-C to stop)")
     try:
         stop.wait(None if math.isinf(duration) else duration)
     except KeyboardInterrupt:
@@ -84,13 +111,14 @@ def serve_crazyflie(args: argparse.Namespace, console: Console | None = None) ->
             signal.signal(signal.SIGTERM, previous)
     counters = peer.link_counters()
     snapshot = peer.snapshot()
+    state = getattr(snapshot, "supervisor_state", None)
     console.say(f"stopped: {counters.received} datagrams in, {counters.sent} out, "
                 f"{counters.dropped_in + counters.dropped_out} dropped by faults, "
-                f"{len(peer.errors())} errors; supervisor {snapshot.supervisor_state.value}")
+                f"{len(peer.errors())} errors" + (f"; supervisor {state.value}" if state is not None else ""))
     console.result({"uri": uri, "served_s": round(time.monotonic() - started, 3),
                     "datagrams_received": counters.received, "datagrams_sent": counters.sent,
                     "dropped_in": counters.dropped_in, "dropped_out": counters.dropped_out,
-                    "physics_overruns": snapshot.overruns, "supervisor": snapshot.supervisor_state.value,
+                    "physics_overruns": snapshot.overruns, "supervisor": state.value if state is not None else None,
                     "errors": peer.errors()})
     return 0
 

@@ -6,12 +6,10 @@ its module (:mod:`.link`, :mod:`.platform`, :mod:`.log`, :mod:`.param`, :mod:`.m
 :mod:`.generic_commander`, :mod:`.high_level_commander`, :mod:`.supervisor`, :mod:`.localization`);
 this module owns the socket, the threads and the clock:
 
-- a receive thread decodes datagrams and hands them to their port (after the fault plan had its
-  say: loss, latency, a cut);
+- the radio (:class:`~flightops.sim.crazyflie.radio.SimulatedRadio`: the UDP socket, its receive
+  thread and the fault plan on it: loss, latency, a cut) hands each datagram to its port;
 - a physics thread runs the stabilizer step (:mod:`.stabilizer`) and advances the physics core in
   fixed steps at ``physics_rate_hz``, in real time, then sends the log blocks that are due;
-- a delivery thread (:class:`~flightops.sim.delivery_line.DeliveryLine`) holds delayed datagrams
-  when the fault plan adds latency.
 
 The vehicle's clock (log timestamps, setpoint ages, the high-level planner) is the physics time: the
 number of steps taken times the step. It follows the host's monotonic clock; if the host stalls for
@@ -25,7 +23,6 @@ that caused it and kept in :meth:`SimulatedCrazyflie.errors`.
 from __future__ import annotations
 
 import logging
-import socket
 import threading
 import time
 from dataclasses import dataclass
@@ -34,7 +31,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 from flightops.sim.crazyflie.commander import LegacyCommander
-from flightops.sim.crazyflie.crtp import SCAN_PROBE, CrtpPacket, Port
+from flightops.sim.crazyflie.crtp import CrtpPacket, Port
 from flightops.sim.crazyflie.faults import FaultInjector, LinkCounters
 from flightops.sim.crazyflie.generic_commander import GenericCommander, UnsupportedSetpoint
 from flightops.sim.crazyflie.high_level_commander import EstimatedState, HighLevelCommander, PlannerState
@@ -44,12 +41,12 @@ from flightops.sim.crazyflie.log import LogPort
 from flightops.sim.crazyflie.mem import TRAJECTORY_MEMORY_BYTES, MemoryPort
 from flightops.sim.crazyflie.param import ParamPort
 from flightops.sim.crazyflie.platform import PlatformPort
+from flightops.sim.crazyflie.radio import SimulatedRadio
 from flightops.sim.crazyflie.setpoint import PRIORITY_HIGH_LEVEL, Setpoint, SetpointArbiter
 from flightops.sim.crazyflie.stabilizer import StabilizerBridge, yaw_of_wxyz
 from flightops.sim.crazyflie.supervisor import Supervisor, SupervisorState
 from flightops.sim.crazyflie.thrust_map import ThrustMap, crazyflie_thrust_map
 from flightops.sim.crazyflie.variables import ParameterHooks, Telemetry, log_variables, parameters
-from flightops.sim.delivery_line import DeliveryLine
 from flightops.sim.faults import FaultPlan
 
 if TYPE_CHECKING:
@@ -130,7 +127,6 @@ class SimulatedCrazyflie:
             physics = build_quadrotor("crazyflie21", seed, physics_rate_hz, uncertainty, start=ground,
                                       heading=heading)
         self._physics = physics
-        self._host, self._requested_port = host, port
         self._dt = 1.0 / physics_rate_hz
         self._max_catch_up_steps = max(1, int(round(max_catch_up / self._dt)))
         self._thrust_map = thrust_map or crazyflie_thrust_map("crazyflie21")
@@ -138,11 +134,10 @@ class SimulatedCrazyflie:
         self._lock = threading.RLock()
         self._errors: list[str] = []
         self._stopping = threading.Event()
-        self._socket: socket.socket | None = None
         self._threads: list[threading.Thread] = []
-        self._delivery: DeliveryLine | None = None
         self._faults = FaultInjector(faults or FaultPlan(), time.monotonic())
-        self._client: tuple[str, int] | None = None
+        self._radio = SimulatedRadio(host, port, self._faults, self._dispatch, self._record_error, "sim-crazyflie")
+        self._running = False
         self._steps = 0
         self.overruns = 0
         self._wall_origin = 0.0
@@ -183,22 +178,14 @@ class SimulatedCrazyflie:
     # --- lifecycle ---------------------------------------------------------------------------------
     def start(self) -> "SimulatedCrazyflie":
         """Bind the port and start the threads; returns self."""
-        if self._socket is not None:
+        if self._running:
             raise RuntimeError("the simulated Crazyflie is already running")
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            sock.bind((self._host, self._requested_port))
-        except OSError:
-            sock.close()
-            raise
-        sock.settimeout(0.2)
-        self._socket = sock
         self._stopping.clear()
         self._faults.replace(self._faults.plan, time.monotonic())
         self._wall_origin = time.monotonic() - self._steps * self._dt
-        self._delivery = DeliveryLine("sim-crazyflie-delivery")
-        self._threads = [threading.Thread(target=self._receive_loop, name="sim-crazyflie-receive", daemon=True),
-                         threading.Thread(target=self._physics_loop, name="sim-crazyflie-physics", daemon=True)]
+        self._radio.open()
+        self._running = True
+        self._threads = [threading.Thread(target=self._physics_loop, name="sim-crazyflie-physics", daemon=True)]
         for thread in self._threads:
             thread.start()
         return self
@@ -209,12 +196,8 @@ class SimulatedCrazyflie:
         for thread in self._threads:
             thread.join(timeout=3.0)
         self._threads = []
-        if self._delivery is not None:
-            self._delivery.stop()
-            self._delivery = None
-        if self._socket is not None:
-            self._socket.close()
-            self._socket = None
+        self._radio.close()
+        self._running = False
 
     def __enter__(self) -> "SimulatedCrazyflie":
         return self.start()
@@ -225,14 +208,12 @@ class SimulatedCrazyflie:
     @property
     def port(self) -> int:
         """The UDP port actually bound (useful with ``port=0``)."""
-        if self._socket is None:
-            return self._requested_port
-        return self._socket.getsockname()[1]
+        return self._radio.port
 
     @property
     def uri(self) -> str:
         """The cflib URI of this vehicle, ``udp://HOST:PORT``."""
-        return f"udp://{self._host}:{self.port}"
+        return self._radio.uri
 
     # --- what tests and tools look at --------------------------------------------------------------
     def set_faults(self, plan: FaultPlan) -> None:
@@ -295,53 +276,10 @@ class SimulatedCrazyflie:
             self._errors.append(message)
 
     # --- the link ----------------------------------------------------------------------------------
-    def _send(self, datagram: bytes, address: tuple[str, int]) -> None:
-        sock = self._socket
-        if sock is None:
-            return
-        try:
-            sock.sendto(datagram, address)
-        except OSError as exc:
-            if not self._stopping.is_set():
-                self._record_error(f"could not send to {address}: {exc}")
-
     def _emit(self, datagram: bytes, address: tuple[str, int]) -> None:
-        now = time.monotonic()
-        if not self._faults.admit_outbound(now):
-            return
-        delay = self._faults.delay(now)
-        if delay > 0.0 and self._delivery is not None:
-            self._delivery.schedule(now + delay, lambda: self._send(datagram, address))
-        else:
-            self._send(datagram, address)
-
-    def _receive_loop(self) -> None:
-        sock = self._socket
-        while not self._stopping.is_set():
-            try:
-                datagram, address = sock.recvfrom(256)
-            except socket.timeout:
-                continue
-            except OSError as exc:
-                if self._stopping.is_set():
-                    return
-                self._record_error(f"receive failed: {exc}")
-                continue
-            now = time.monotonic()
-            if not datagram:
-                continue
-            if not self._faults.admit_inbound(now, datagram[0] >> 4):
-                continue
-            delay = self._faults.delay(now)
-            if delay > 0.0 and self._delivery is not None:
-                self._delivery.schedule(now + delay, lambda d=datagram, a=address: self._dispatch(d, a))
-            else:
-                self._dispatch(datagram, address)
+        self._radio.send(datagram, address)
 
     def _dispatch(self, datagram: bytes, address: tuple[str, int]) -> None:
-        if datagram == SCAN_PROBE:
-            self._emit(SCAN_PROBE, address)  # any valid packet tells the scan a Crazyflie is here
-            return
         try:
             packet = CrtpPacket.decode(datagram)
         except ValueError as exc:
@@ -352,7 +290,6 @@ class SimulatedCrazyflie:
             return
         try:
             with self._lock:
-                self._client = address
                 replies = handler.handle(packet, self._steps * self._dt)
         except UnsupportedSetpoint as exc:
             self._record_error(f"port {packet.port} channel {packet.channel}: {exc}")
@@ -427,7 +364,7 @@ class SimulatedCrazyflie:
                     with self._lock:
                         self._step()
                         packets = self.log.due(self._steps * self._dt)
-                        client = self._client
+                        client = self._radio.client
                 except Exception as exc:
                     logger.exception("simulated Crazyflie: physics step failed")
                     self._record_error(f"physics step failed: {type(exc).__name__}: {exc}")
