@@ -138,6 +138,9 @@ class PointMassLink:
             return min(self.vehicle.t, f.cut_from) if self.vehicle.t < f.cut_until else self.vehicle.t
         return self.vehicle.t
 
+    def prepare(self, timeout: float) -> None:
+        """Nothing to ready."""
+
     def arm(self, timeout: float) -> None:
         self.vehicle.armed = True
         self.vehicle.motors_off = False
@@ -162,6 +165,8 @@ class PointMassLink:
         pass
 
     def land(self, duration):
+        if self._cut():
+            return  # nothing crosses a cut link (and the sender cannot tell)
         self.vehicle.landing = True
 
     def upload_trajectory(self, pieces, timeout):

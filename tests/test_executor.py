@@ -77,32 +77,68 @@ def test_nominal_flight_completes_and_lands(control):
     assert report.timing.achieved_rate_hz == pytest.approx(100, rel=0.02)
 
 
-def test_stale_state_holds_then_lands():
-    report, vehicle, *_ = _fly(Faults(stale_from=6.0, stale_until=60.0))
+def _commanders(recorder):
+    return [text.split(":")[0] for _, _, kind, text in recorder.events if kind == "commander"]
+
+
+def test_stale_state_hands_the_vehicle_to_its_controller_then_lands_when_it_stays_stale():
+    report, vehicle, link, recorder, _ = _fly(Faults(stale_from=6.0, stale_until=60.0))
     kinds = [e.failsafe for e in report.failsafes]
     assert kinds[:2] == [Failsafe.STALE_STATE, Failsafe.STALE_STATE_PERSISTS]
-    phases = [p for _, p in report.phases]
-    assert phases.index("HOLD") < phases.index("LAND") and phases[-1] == "DONE"
+    assert kinds[1:2] and report.failsafes[1].t - report.failsafes[0].t == pytest.approx(1.0, abs=0.05)
+    assert [p for _, p in report.phases][-4:] == ["MISSION", "LAND", "DISARM", "DONE"]
+    assert _commanders(recorder)[:3] == ["OUR_LOOP", "VEHICLE_TRACKS", "VEHICLE_FLIES"]  # then its own landing
     assert report.outcome == Outcome.LANDED_EARLY and report.outcome.exit_code != 0
+    assert vehicle.p[2] < 0.05
 
 
-def test_brief_stale_state_recovers_into_hold_then_lands():
-    report, *_ = _fly(Faults(stale_from=6.0, stale_until=6.15))
-    assert report.failsafes[0].failsafe == Failsafe.STALE_STATE
-    assert Failsafe.STALE_STATE_PERSISTS not in [e.failsafe for e in report.failsafes]
-    assert report.outcome == Outcome.LANDED_EARLY
+def test_a_single_late_state_does_not_end_the_flight():
+    """The stale bound still fires on one gap (150 ms > 100 ms), but the mission flies on to the end."""
+    report, vehicle, link, recorder, _ = _fly(Faults(stale_from=6.0, stale_until=6.15))
+    kinds = [e.failsafe for e in report.failsafes]
+    assert kinds == [Failsafe.STALE_STATE, Failsafe.STALE_STATE_CLEARED]
+    assert report.outcome == Outcome.COMPLETED and report.outcome.exit_code == 0
+    assert _commanders(recorder)[:3] == ["OUR_LOOP", "VEHICLE_TRACKS", "OUR_LOOP"]
+    assert link.sent_full_state > 10  # the vehicle's controller tracked the mission through the gap
+    assert report.tracking_rms < 0.1
 
 
-def test_link_loss_reconnects_then_lands():
-    report, vehicle, *_ = _fly(Faults(cut_from=6.0, cut_until=7.5))
+def test_interrupt_while_arming_never_takes_off():
+    vehicle = PointMassVehicle()
+    link = PointMassLink(vehicle)
+    executor = FlightExecutor(link, _table(), ExecutorConfig(rate_hz=100), controller=PDOuterLoop())
+    arm = link.arm
+
+    def arm_then_ctrl_c(timeout):
+        arm(timeout)
+        executor.request_stop()  # Ctrl-C arrives while arm() is still waiting for the vehicle
+
+    link.arm = arm_then_ctrl_c
+    report = executor.run()
+    assert report.outcome == Outcome.NOT_FLOWN
+    assert [p for _, p in report.phases][-3:] == ["ARM", "DISARM", "DONE"]
+    assert link.sent_attitude == 0 and not vehicle.armed and vehicle.p[2] == 0.0
+
+
+def test_link_loss_asks_the_vehicle_to_land_until_the_link_returns():
+    report, vehicle, link, recorder, _ = _fly(Faults(cut_from=6.0, cut_until=7.5))
     kinds = [e.failsafe for e in report.failsafes]
     assert Failsafe.LINK_LOST in kinds and Failsafe.LINK_RECOVERED in kinds
+    lost = next(e.t for e in report.failsafes if e.failsafe == Failsafe.LINK_LOST)
+    recovered = next(e.t for e in report.failsafes if e.failsafe == Failsafe.LINK_RECOVERED)
+    assert recovered - lost == pytest.approx(1.0, abs=0.1)  # silent from 6.5 s (0.5 s after the cut) to 7.5 s
     assert [p for _, p in report.phases][-3:] == ["LAND", "DISARM", "DONE"]
+    assert vehicle.landing and vehicle.p[2] < 0.05  # the ask after the cut got through
+    assert report.outcome == Outcome.LANDED_EARLY
+    # the loop went on through the outage: no cycle waited for a reconnect
+    assert report.timing.achieved_rate_hz == pytest.approx(100, rel=0.02)
 
 
 def test_link_that_never_returns_ends_as_link_lost():
-    report, *_ = _fly(Faults(cut_from=6.0), limits=FlightLimits(link_reconnect_timeout=2.0))
+    report, vehicle, link, recorder, _ = _fly(Faults(cut_from=6.0), limits=FlightLimits(link_reconnect_timeout=2.0))
     assert report.outcome == Outcome.LINK_LOST and report.outcome.exit_code == 3
+    assert [p for _, p in report.phases][-2:] == ["LAND", "DONE"]  # logged, not silently ended
+    assert any("did not come back" in text for *_, text in recorder.events)
 
 
 def test_tracking_error_holds_then_lands():

@@ -143,13 +143,13 @@ def _ends_landed(result, code: int = 5):
     assert result.report["outcome"] == "landed_early"
 
 
-def test_stale_state_holds_then_lands(lab, tmp_path):
-    # the log blocks stop for 2.5 s while the link keeps answering pings: stale, not lost
+def test_a_stale_state_hands_the_vehicle_to_its_controller_then_lands(lab, tmp_path):
+    # the log blocks stop for 2.5 s while the link keeps answering pings: stale, not lost; the
+    # vehicle's position controller tracks the mission for the stale_state_land_after second, then lands
     result, truth, states = _fly_with_fault(lab, tmp_path, FaultPlan(stalls=(Window(0.0, 2.5),)))
     assert result.failsafes[:2] == ["stale_state", "stale_state_persists"]
     assert "link_lost" not in result.failsafes
-    phases = result.phases
-    assert phases.index("HOLD") < phases.index("LAND")
+    assert result.phases[-4:] == ["MISSION", "LAND", "DISARM", "DONE"]
     _ends_landed(result)
     assert SupervisorState.LOCKED not in states and not truth.crashed  # a controlled landing
 
@@ -392,8 +392,9 @@ def test_truncate_pieces_is_exact():
     assert truncate_pieces(pieces, 1e6) == pieces
 
 
-def test_a_stale_state_in_the_mission_holds_where_the_mission_was_not_at_the_first_setpoint():
-    # regression: without a fresh state, HOLD took its point from the take-off reference
+def test_a_stale_state_in_the_mission_lands_from_where_the_mission_was_not_from_the_first_setpoint():
+    # regression: without a fresh state, HOLD took its point from the take-off reference; the landing a
+    # state that stays stale ends in must start from the mission's reference, too
     from executor_doubles import Faults, PDOuterLoop, PointMassLink, PointMassVehicle
     from flightops.fly.executor import ExecutorConfig, FlightExecutor
     from flightops.fly.link import CAP_ATTITUDE
@@ -406,23 +407,23 @@ def test_a_stale_state_in_the_mission_holds_where_the_mission_was_not_at_the_fir
     velocity = np.column_stack([0.2 + 0 * t, 0 * t, 0 * t])
     meta = SetpointMeta("line", "paper", 50.0, workspace_center=(1.0, 0.0, 1.5), workspace_half_extents=(2, 2, 1.5))
     table = SetpointTable(t, position, velocity, 0 * position, 0 * t, np.full(len(t), -1), meta)
-    holds = []
+    landings = []
 
     class Watching(FlightExecutor):
         def _enter(self, phase, why):
             super()._enter(phase, why)
-            if phase == Phase.HOLD:
-                holds.append((self._mission_time, self._reference.position.copy()))
+            if phase == Phase.LAND:
+                landings.append((self._mission_time, self._reference.start.copy()))
 
     vehicle = PointMassVehicle(faults=Faults(stale_from=8.0, stale_until=60.0))
     link = PointMassLink(vehicle)
-    link.capabilities = frozenset({CAP_ATTITUDE})  # no full-state hand-over: the ground loop holds
+    link.capabilities = frozenset({CAP_ATTITUDE})  # no full-state hand-over: the ground loop flies blind
     report = Watching(link, table, ExecutorConfig(limits=FlightLimits(tracking_error_bound=1.0)),
                       controller=PDOuterLoop()).run()
-    assert report.failsafes[0].failsafe == Failsafe.STALE_STATE
-    (mission_time, hold), = holds
+    assert [e.failsafe for e in report.failsafes][:2] == [Failsafe.STALE_STATE, Failsafe.STALE_STATE_PERSISTS]
+    (mission_time, start), = landings
     assert mission_time > 2.0
-    np.testing.assert_allclose(hold, table.at(mission_time).position, atol=0.05)  # the old code: (0, 0, 1)
+    np.testing.assert_allclose(start, table.at(mission_time).position, atol=0.05)  # the old code: (0, 0, 1)
 
 
 def test_the_simulated_crazyflie_command_line_takes_a_start_a_log_stall_and_a_memory_size():

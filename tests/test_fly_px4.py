@@ -264,15 +264,16 @@ def test_setpoint_stream_stop_hands_the_vehicle_to_px4s_offboard_loss_action(pap
         peer.stop()
 
 
-def test_stale_telemetry_holds_then_the_vehicle_lands_itself(paper_sil, tmp_path):
+def test_stale_telemetry_hands_the_vehicle_to_px4_then_it_lands_itself(paper_sil, tmp_path):
     """The estimate stops reaching us (LOCAL_POSITION_NED off) 1 s into the mission while the link lives:
-    HOLD where the mission was (not at its first setpoint, ~0.8 m lower), then, still stale, the vehicle's
-    own landing (AUTO.LAND, on its own estimator)."""
+    PX4's position controller tracks the mission's reference for a second (full-state setpoints), then,
+    still stale, the vehicle's own landing (AUTO.LAND, on its own estimator)."""
     peer = start_vehicle(start=PAPER_SIL_START)
     watch = TruthWatch(peer)
     stop_stream = lambda: peer.telemetry.set_interval(ID_LOCAL_POSITION_NED, -1)  # noqa: E731
     try:
-        report = _fly(paper_sil, "px4", peer, tmp_path, on_phase=_at_takeoff(1.0, stop_stream, Phase.MISSION))
+        report = _fly(paper_sil, "px4", peer, tmp_path, duration=4.0,
+                      on_phase=_at_takeoff(1.0, stop_stream, Phase.MISSION))
         assert _failsafes(report)[:2] == [Failsafe.STALE_STATE, Failsafe.STALE_STATE_PERSISTS]
         assert Failsafe.LINK_LOST not in _failsafes(report)  # heartbeats and attitude kept coming
         assert report.outcome == Outcome.LANDED_EARLY and report.outcome.exit_code == 5
@@ -280,10 +281,11 @@ def test_stale_telemetry_holds_then_the_vehicle_lands_itself(paper_sil, tmp_path
         assert_on_the_ground(peer, watch)
         log, _ = read_and_review(report.log_path)
         assert any("the vehicle lands itself" in text for text in log.events.text)
-        t0, t1 = phase_interval(log, "HOLD")
-        held = log.setpoint.position[(log.setpoint.t >= t0) & (log.setpoint.t < t1)]
-        assert len(held) and np.ptp(held, axis=0).max() < 1e-9  # one hold point ...
-        assert held[0, 2] > 1.4  # ... where the mission's reference was (z = 1.0 at its start, ~1.8 m here)
+        commanders = [text.split(":")[0] for text, kind in zip(log.events.text, log.events.kind) if kind == "commander"]
+        assert commanders[:3] == ["OUR_LOOP", "VEHICLE_TRACKS", "VEHICLE_FLIES"]
+        stale, persists = (e.t for e in report.failsafes[:2])
+        tracked = log.setpoint.position[(log.setpoint.t > stale + 0.1) & (log.setpoint.t < persists)]
+        assert len(tracked) > 50 and np.ptp(tracked, axis=0).max() > 0.05  # the mission's reference, moving
     finally:
         watch.stop()
         peer.stop()

@@ -135,7 +135,7 @@ def test_legacy_setpoint_decoding_pitch_sign_units_and_thrust(peer, recorder):
     assert sp.kind == SetpointKind.ATTITUDE
     assert sp.roll == pytest.approx(math.radians(5.0))
     assert sp.pitch == pytest.approx(math.radians(3.0), rel=1e-6)  # cflib's pitch argument, right-handed
-    assert sp.yaw_rate == pytest.approx(math.radians(-20.0), rel=1e-6)
+    assert sp.yaw_rate == pytest.approx(math.radians(20.0), rel=1e-6)  # inverted, as crtp_commander_rpyt.c does
     assert sp.thrust_command == 40000
     assert rpyt[2].thrust_command == 60000  # the firmware's cap
     assert rpyt[3].thrust_command == 0  # below the firmware's floor

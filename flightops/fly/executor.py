@@ -13,6 +13,22 @@ checks the failsafes, and sends one command:
 
 HOLD and ABORT are reachable from every airborne phase; every transition and failsafe is an event
 in the flight log. The executor knows nothing of any protocol: that is the link's job.
+
+Who commands the vehicle is one explicit state (:class:`~flightops.fly.phases.Commander`), chosen
+every cycle by :meth:`FlightExecutor._choose_commander` and logged at each change: our loop, the
+vehicle's position controller tracking our reference, the vehicle on its own, or nobody. A stale
+state estimate or a lost link changes the commander, not the mission:
+
+- a state older than ``stale_state_bound``: a STALE_STATE event; with ``--control nlhinf`` the
+  vehicle's own position controller tracks the mission reference until the state has been fresh for
+  ``stale_state_recovery`` s, then our loop takes it back (reset at the measured state); in the
+  other modes the vehicle tracks or flies on as before. A state stale for ``stale_state_land_after``
+  s lands the vehicle. So a single late packet never ends a flight, and a real loss still does.
+- nothing heard for ``link_lost_after`` s: LINK_LOST, and the vehicle is asked to land itself every
+  ``LANDING_ASK_PERIOD`` s until the link is back (a lossy link carries one ask, and the vehicle's own
+  landing needs no link). A vehicle flying its uploaded trajectory flies on. The loop never blocks
+  on it; a link that reports its connection gone is reconnected every ``RECONNECT_PERIOD`` s, and one
+  silent for ``link_reconnect_timeout`` s ends the flight as LINK_LOST, with the transition logged.
 """
 
 from __future__ import annotations
@@ -28,7 +44,7 @@ import numpy as np
 from flightops.fly.clock import Clock, MonotonicClock
 from flightops.fly.link import (CAP_ATTITUDE, CAP_FULL_STATE, CAP_TRAJECTORY, AttitudeSetpoint, FullStateSetpoint,
                                 LinkError, LinkState, TrajectoryPiece, VehicleLink)
-from flightops.fly.phases import TRANSITIONS, Failsafe, Outcome, Phase
+from flightops.fly.phases import TRANSITIONS, Commander, Failsafe, Outcome, Phase
 from flightops.fly.preflight import FlightLimits, PreflightRefused, check_vehicle
 from flightops.fly.rate import LoopTiming, RateMonitor
 from flightops.fly.references import HoldReference, LandingReference, MoveReference, tilt_of, yaw_of
@@ -39,6 +55,10 @@ CONTROL_MODES = ("nlhinf", "onboard", "uploaded")
 LANDING_GRACE = 3.0
 #: how far (x the tracking-error bound) our landing may leave its reference before the vehicle lands itself
 LANDING_DIVERGENCE = 2.0
+#: s between two asks for the vehicle's own landing while the link is down (a lossy link carries one)
+LANDING_ASK_PERIOD = 0.2
+#: s between two reconnect attempts of a link that reports its connection gone
+RECONNECT_PERIOD = 2.0
 
 
 class OuterLoopLike(Protocol):
@@ -82,6 +102,7 @@ class ExecutorConfig:
     control: str = "nlhinf"
     limits: FlightLimits = field(default_factory=FlightLimits)
     connect_timeout: float = 10.0
+    prepare_timeout: float = 10.0  # s for the vehicle's estimator to settle (VehicleLink.prepare)
     arm_timeout: float = 5.0
     preflight_window: float = 1.0
     takeoff_settle: float = 1.0  # s after the take-off move ends before the mission starts
@@ -201,9 +222,13 @@ class FlightExecutor:
         self._monitor = RateMonitor(config.rate_hz)
         self._link_lost = False
         self._last_stats_log = -math.inf
-        self._landing_commanded = False
+        self._own_landing = False  # the vehicle lands itself: asked for, not refused
         self._own_landing_refused_at = -math.inf  # clock time the link last refused the vehicle's own landing
-        self._handed_over = False  # the vehicle's own controller holds while our state is stale
+        self._landing_asked_at = -math.inf  # clock time of the last ask
+        self._commander = Commander.NOBODY
+        self._fresh_since: float | None = None  # t at which a stale state became fresh again
+        self._link_lost_at: float | None = None  # clock time the link fell silent
+        self._last_reconnect = -math.inf
         self._final_state: LinkState | None = None
         self._flight_stats = None  # the newest LinkStats taken while flying
 
@@ -222,6 +247,7 @@ class FlightExecutor:
         try:
             self.link.connect(self.config.connect_timeout)
             self._enter(Phase.PREFLIGHT, "link up")
+            self.link.prepare(self.config.prepare_timeout)
             states = self._collect_states(self.config.preflight_window)
             check_vehicle(states, self.table, self.limits, self.clock.now())
             if self.config.control == "uploaded":
@@ -236,6 +262,15 @@ class FlightExecutor:
             self._event("error", "refused", str(exc))
             self._safe_close()
             raise
+        if self._interrupts:  # Ctrl-C while arming: do not take off
+            self._enter(Phase.DISARM, "interrupted while arming")
+            try:
+                self.link.disarm(self.config.arm_timeout)
+            except LinkError as exc:
+                self._event("warning", "disarm", str(exc))
+            self._enter(Phase.DONE, "disarmed")
+            self._safe_close()
+            return self._report(Outcome.NOT_FLOWN)
         try:
             self._start_takeoff()
             self._fly_loop()
@@ -245,12 +280,13 @@ class FlightExecutor:
             self._emergency_landing(exc)
             raise
         self._safe_close()
-        if self.phase == Phase.DONE and self._mission_completed and not self._any_landing_failsafe():
-            outcome = Outcome.COMPLETED
-        elif self._link_lost:
+        emergency = any(e.failsafe in (Failsafe.SECOND_INTERRUPT, Failsafe.VEHICLE_CRASHED) for e in self._failsafes)
+        if self._link_lost:
             outcome = Outcome.LINK_LOST
-        elif any(e.failsafe in (Failsafe.SECOND_INTERRUPT, Failsafe.VEHICLE_CRASHED) for e in self._failsafes):
+        elif emergency:
             outcome = Outcome.EMERGENCY_STOP
+        elif self.phase == Phase.DONE and self._mission_completed:
+            outcome = Outcome.COMPLETED  # flown to the end and landed: recovered failsafes do not change that
         else:
             outcome = Outcome.LANDED_EARLY
         return self._report(outcome)
@@ -287,9 +323,6 @@ class FlightExecutor:
         level = "info" if failsafe == Failsafe.LINK_RECOVERED else "warning"
         self.recorder.event(t, self._log_ns(t), level, "failsafe", f"{failsafe.name}: {failsafe.value}" +
                             (f" ({detail})" if detail else ""))
-
-    def _any_landing_failsafe(self) -> bool:
-        return bool(self._failsafes)
 
     def _collect_states(self, window: float) -> list[LinkState]:
         states: list[LinkState] = []
@@ -341,7 +374,6 @@ class FlightExecutor:
             start = current.position if current is not None else self.table.position[0]
         yaw = float(current.yaw) if current is not None else float(self.table.yaw[0])
         self._reference = LandingReference(t, start, self.limits.landing_speed, yaw=yaw)
-        self._landing_commanded = False
         self._enter(Phase.LAND, why)
 
     def _abort(self, why: str) -> None:
@@ -402,29 +434,19 @@ class FlightExecutor:
             self._record_state(state)
             self._final_state = state
 
-        # Link lost: the vehicle's own watchdog owns it now; reconnect, then land.
         heard = self.link.last_heard()
         silence = now_clock - heard if heard is not None else math.inf
-        if silence > limits.link_lost_after and self.phase.airborne:
-            self._handle_link_loss(t, silence)
+        if self.phase.airborne and silence > limits.link_lost_after:
+            self._link_silent(t, now_clock, silence)
             return
+        if self._link_lost and silence <= limits.link_lost_after:
+            self._link_back(t, silence)
 
         if lateness > limits.loop_stall_bound and self.phase in (Phase.TAKEOFF, Phase.MISSION):
             self._failsafe(Failsafe.LOOP_STALL, f"cycle started {lateness * 1000:.0f} ms late")
             self._start_hold(t, self._fresh(state, now_clock), "loop stalled")
 
-        if age > limits.stale_state_bound:
-            if self._stale_since is None:
-                self._stale_since = t
-                if self.phase in (Phase.TAKEOFF, Phase.MISSION):
-                    self._failsafe(Failsafe.STALE_STATE, f"{age * 1000:.0f} ms old")
-                    self._start_hold(t, None, "state estimate stale")
-            elif t - self._stale_since > limits.stale_state_land_after and self.phase == Phase.HOLD:
-                self._failsafe(Failsafe.STALE_STATE_PERSISTS, f"{age * 1000:.0f} ms old")
-                self._start_landing(t, None, "state estimate stayed stale")
-        else:
-            self._stale_since = None
-
+        self._watch_staleness(t, age)
         fresh = age <= limits.stale_state_bound
         if fresh and self.phase.airborne:
             self._check_vehicle_failsafes(t, state)
@@ -433,7 +455,9 @@ class FlightExecutor:
         if self.phase in (Phase.DONE, Phase.ABORT, Phase.DISARM):
             return
         reference = self._reference_at(t)
-        self._command(t, state, age, reference)
+        stale = age > limits.stale_state_bound
+        self._set_commander(self._choose_commander(t, state, stale, reference))
+        self._command(t, state, stale, reference)
         if t - self._last_stats_log >= 1.0:
             self._last_stats_log = t
             stats = self.link.stats()
@@ -529,60 +553,141 @@ class FlightExecutor:
             return self.table.at(t - self._mission_start)
         return self._reference.at(t)
 
-    def _command(self, t: float, state: LinkState | None, age: float, reference: Setpoint) -> None:
-        self.recorder.setpoint(t, self._log_ns(t), reference)
-        control = self.config.control
-        own_landing = control in ("onboard", "uploaded") and self.phase == Phase.LAND
-        if own_landing:
-            if not self._landing_commanded:
-                self.link.land(max(2.0, self._reference.expected_duration))
-                self._landing_commanded = True
+    # ------------------------------------------------------------------ staleness and the link
+
+    def _watch_staleness(self, t: float, age: float) -> None:
+        """STALE_STATE when the state gets older than the bound (the flight goes on: see the module
+        docstring), STALE_STATE_PERSISTS and a landing when it stays stale; note when it is fresh again."""
+        limits = self.limits
+        if age > limits.stale_state_bound:
+            flying = self.phase in (Phase.TAKEOFF, Phase.MISSION, Phase.HOLD)
+            if self._stale_since is None:
+                self._stale_since = t
+                self._fresh_since = None
+                if flying:
+                    self._failsafe(Failsafe.STALE_STATE, f"{age * 1000:.0f} ms old")
+            elif t - self._stale_since > limits.stale_state_land_after and flying:
+                self._failsafe(Failsafe.STALE_STATE_PERSISTS, f"{age * 1000:.0f} ms old")
+                self._start_landing(t, None, "state estimate stayed stale")
+        elif self._stale_since is not None:
+            self._stale_since = None
+            self._fresh_since = t
+
+    def _link_silent(self, t: float, now_clock: float, silence: float) -> None:
+        """Nothing heard for ``link_lost_after`` s: the vehicle lands itself (asked again and again) or, on
+        its uploaded trajectory, flies on; the loop goes on, and gives up after ``link_reconnect_timeout``."""
+        limits = self.limits
+        if not self._link_lost:
+            self._link_lost = True
+            self._link_lost_at = now_clock
+            self._failsafe(Failsafe.LINK_LOST, f"nothing heard for {silence:.2f} s")
+        if self.config.control == "uploaded" and self.phase in (Phase.TAKEOFF, Phase.MISSION):
+            self._set_commander(Commander.VEHICLE_FLIES, "the link is down: the vehicle flies its uploaded trajectory")
+            self._advance_phase(t, None, False)  # the mission's time goes on; at its end the vehicle is asked to land
+        else:
+            self._start_landing(t, None, "link lost")
+            self._ask_vehicle_landing("the link is down", repeat=True)
+            self._set_commander(Commander.VEHICLE_FLIES, "the link is down")
+        if now_clock - self._last_reconnect >= RECONNECT_PERIOD and not self._link_alive():
+            self._last_reconnect = now_clock
+            try:
+                self.link.connect(1.0)
+            except LinkError as exc:
+                self._event("warning", "link", f"reconnect failed: {exc}")
+        if now_clock - self._link_lost_at > limits.link_reconnect_timeout:
+            self._event("error", "link", f"the link did not come back within {limits.link_reconnect_timeout:g} s; "
+                                         "the vehicle's own landing or failsafe has it")
+            self._start_landing(t, None, "link lost")
+            self._set_commander(Commander.NOBODY, "the link did not come back")
+            self._enter(Phase.DONE, "the link did not come back")
+
+    def _link_alive(self) -> bool:
+        """Whether the link still holds its connection (it says so in its stats; True if it does not say)."""
+        try:
+            return bool(self.link.stats().extra.get("link_alive", True))
+        except Exception:
+            return True
+
+    def _link_back(self, t: float, silence: float) -> None:
+        self._link_lost = False
+        self._failsafe(Failsafe.LINK_RECOVERED, f"heard again after {self.clock.now() - self._link_lost_at:.2f} s")
+        if self._own_landing:  # one more ask: a hard cut may have carried none of them
+            self._ask_vehicle_landing("the link came back", repeat=True, force=True)
+
+    # ------------------------------------------------------------------ who commands, and what
+
+    def _set_commander(self, commander: Commander, why: str = "") -> None:
+        if commander == self._commander:
             return
-        if control == "uploaded" and self.phase in (Phase.TAKEOFF, Phase.MISSION):
-            return  # the vehicle flies its memory; we supervise
-        if control in ("onboard", "uploaded"):
+        self._commander = commander
+        self._event("info", "commander", f"{commander.name}: {commander.value}" + (f" ({why})" if why else ""))
+
+    def _choose_commander(self, t: float, state: LinkState | None, stale: bool, reference: Setpoint) -> Commander:
+        """Who commands the vehicle this cycle (asking the vehicle to land itself where it must)."""
+        phase, control = self.phase, self.config.control
+        if not phase.airborne:
+            return Commander.NOBODY
+        if self._own_landing:
+            return Commander.VEHICLE_FLIES
+        if phase == Phase.LAND:
+            why = self._why_the_vehicle_lands(t, state, stale, reference)
+            if why and self._ask_vehicle_landing(why):
+                return Commander.VEHICLE_FLIES
+        if control == "uploaded":
+            return Commander.VEHICLE_FLIES if phase in (Phase.TAKEOFF, Phase.MISSION) else Commander.VEHICLE_TRACKS
+        if control == "onboard":
+            return Commander.VEHICLE_TRACKS
+        if CAP_FULL_STATE not in self.link.capabilities:
+            return Commander.OUR_LOOP  # flown open loop on the reference while stale (see _command)
+        if stale:
+            # Our copy of the estimate is stale, the vehicle's own is not: its controller tracks the
+            # reference. (A ground loop flying a frozen estimate for a second diverges: dead reckoning
+            # drove a simulated Crazyflie into the floor at 1.8 m/s.)
+            return Commander.VEHICLE_TRACKS
+        if self._commander == Commander.VEHICLE_TRACKS:
+            recovered = self._fresh_since is not None and t - self._fresh_since >= self.limits.stale_state_recovery
+            if not recovered or phase == Phase.LAND or state is None:
+                return Commander.VEHICLE_TRACKS
+            # take the vehicle back, our loop reset at the measured state (its estimate starts at the true error)
+            self.controller.reset(t, state.position, state.velocity, reference)
+            self._failsafe(Failsafe.STALE_STATE_CLEARED, f"our loop takes the vehicle back after "
+                                                         f"{t - self._fresh_since:.2f} s of fresh state")
+        return Commander.OUR_LOOP
+
+    def _why_the_vehicle_lands(self, t: float, state: LinkState | None, stale: bool, reference: Setpoint) -> str:
+        """Why the vehicle should land itself now, or "" while our loop (or stream) can land it."""
+        if self.config.control in ("onboard", "uploaded"):
+            return "its own landing"
+        if stale or state is None:
+            return "state stale"
+        if self._commander == Commander.VEHICLE_TRACKS:
+            return "after tracking on its own controller"
+        # Defence in depth: a landing is the last thing our loop flies, so if the vehicle moves away
+        # from the landing reference instead of following it (an outer loop gone wrong: a wound-up
+        # loop once climbed to 14 m through a landing), the vehicle's own controller lands it.
+        off = float(np.linalg.norm(state.position - reference.position))
+        if off > LANDING_DIVERGENCE * self.limits.tracking_error_bound:
+            return f"the landing is {off:.2f} m off its reference"
+        if t - self._reference.t0 > self._reference.expected_duration + LANDING_GRACE:
+            # the vehicle may have left the mode that takes our commands (a PX4 failsafe switched it to Hold)
+            return f"not on the ground {LANDING_GRACE:.0f} s after the landing should have ended"
+        return ""
+
+    def _command(self, t: float, state: LinkState | None, stale: bool, reference: Setpoint) -> None:
+        self.recorder.setpoint(t, self._log_ns(t), reference)
+        commander = self._commander
+        if commander in (Commander.NOBODY, Commander.VEHICLE_FLIES):
+            return
+        if commander == Commander.VEHICLE_TRACKS:
             self.link.send_full_state(FullStateSetpoint(reference.position, reference.velocity,
                                                         reference.acceleration, reference.yaw))
             return
         if state is None:
             return  # nothing to control with yet; the vehicle's watchdog keeps it safe
-        if self._landing_commanded:
-            return  # the vehicle owns the landing now
-        stale = age > self.limits.stale_state_bound
-        if self.phase == Phase.LAND and (stale or self._handed_over):
-            # We cannot close the loop on the ground, or the vehicle's controller holds already.
-            self._vehicle_lands_itself("state stale" if stale else "after holding on its own controller")
-            return
-        if self.phase == Phase.LAND:
-            # Defence in depth: a landing is the last thing our loop flies, so if the vehicle moves
-            # away from the landing reference instead of following it (an outer loop gone wrong: a
-            # wound-up loop once climbed to 14 m through a landing), the vehicle's own controller,
-            # with its own estimate, lands it.
-            off = float(np.linalg.norm(state.position - reference.position))
-            if off > LANDING_DIVERGENCE * self.limits.tracking_error_bound:
-                if self._vehicle_lands_itself(f"the landing is {off:.2f} m off its reference"):
-                    return
-        if self.phase == Phase.LAND and t - self._reference.t0 > self._reference.expected_duration + LANDING_GRACE:
-            # Our landing has not reached the ground: the vehicle may have left the mode that takes our
-            # commands (a PX4 failsafe switched it to Hold). Hand the landing to the vehicle.
-            self._vehicle_lands_itself(f"not on the ground {LANDING_GRACE:.0f} s after the landing should have ended")
-            return
-        if stale and CAP_FULL_STATE in self.link.capabilities:
-            # Our copy of the estimate is stale, the vehicle's own is not. (A ground loop flying a
-            # frozen estimate for a second diverges: dead reckoning drove a simulated Crazyflie into
-            # the floor at 1.8 m/s, and an x500 climbing at 1.2 m/s into the ground at 5 m/s.)
-            self._handed_over = True
-        if self._handed_over:
-            # The vehicle's position controller holds the reference until the landing, which it flies
-            # itself; our loop does not take a moving vehicle back mid-air (a reset output-feedback
-            # loop starts its estimate from nothing, and a stale one from the past).
-            self.link.send_full_state(FullStateSetpoint(reference.position, reference.velocity,
-                                                        reference.acceleration, reference.yaw))
-            return
         position, velocity = state.position, state.velocity
         if stale:
             # A link without an onboard position controller: no feedback on a stale estimate, so fly
-            # the reference open loop (level hover in HOLD) until the estimate returns or we land.
+            # the reference open loop until the estimate returns or we land.
             position, velocity = reference.position, reference.velocity
         command = self.controller.update(t, position, velocity, yaw_of(state.quaternion), reference)
         self.link.send_attitude(AttitudeSetpoint(command.roll, command.pitch, command.yaw, command.yaw_rate,
@@ -590,57 +695,32 @@ class FlightExecutor:
         self.recorder.command(t, self._log_ns(t), command.thrust, command.roll, command.pitch, command.yaw,
                               command.yaw_rate, getattr(command, "error", None), getattr(command, "estimate", None))
 
-    def _vehicle_lands_itself(self, why: str) -> bool:
-        """Command the vehicle's own landing (once); if the link refuses, our loop keeps landing it.
+    def _ask_vehicle_landing(self, why: str, repeat: bool = False, force: bool = False) -> bool:
+        """Ask the vehicle to land itself; True once it does (the link did not refuse).
 
-        True once the vehicle owns the landing. A refused landing is asked again at most once a second.
+        Asked once, or with ``repeat`` again every LANDING_ASK_PERIOD s (``force``: now); a refused
+        landing is asked again at most once a second, and our loop keeps landing it meanwhile.
         """
-        if self._landing_commanded:
+        now = self.clock.now()
+        if self._own_landing and not repeat:
             return True
-        if self.clock.now() - self._own_landing_refused_at < 1.0:
+        if repeat and not force and now - self._landing_asked_at < LANDING_ASK_PERIOD:
+            return self._own_landing
+        if now - self._own_landing_refused_at < 1.0 and not self._own_landing:
             return False
+        duration = max(2.0, self._reference.expected_duration) if isinstance(self._reference, LandingReference) \
+            else 5.0
         try:
-            self.link.land(max(2.0, self._reference.expected_duration))
+            self.link.land(duration)
         except LinkError as exc:
-            self._own_landing_refused_at = self.clock.now()
+            self._own_landing_refused_at = now
             self._event("warning", "landing", f"{why}: the vehicle's own landing was refused ({exc}); landing it")
             return False
-        self._landing_commanded = True
-        self._event("warning", "landing", f"{why}: the vehicle lands itself")
+        self._landing_asked_at = now
+        if not self._own_landing:
+            self._own_landing = True
+            self._event("warning" if why != "its own landing" else "info", "landing", f"{why}: the vehicle lands itself")
         return True
-
-    def _handle_link_loss(self, t: float, age: float) -> None:
-        if not self._link_lost:
-            self._link_lost = True
-            self._failsafe(Failsafe.LINK_LOST, f"no state for {age:.2f} s; the vehicle's own failsafe takes over")
-        deadline = self.clock.now() + self.limits.link_reconnect_timeout
-        while self.clock.now() < deadline:
-            with self._interrupt_lock:
-                if self._interrupts >= 2:
-                    break
-            try:
-                self.link.connect(min(2.0, max(0.1, deadline - self.clock.now())))
-            except LinkError:
-                self.clock.sleep_until(self.clock.now() + 0.2)
-                continue
-            state = self.link.latest_state()
-            if state is not None and state.age(self.clock.now()) <= self.limits.stale_state_bound:
-                self._link_lost = False
-                self._failsafe(Failsafe.LINK_RECOVERED, "landing")
-                self._stale_since = None
-                t_now = self._now()
-                self._start_landing(t_now, state, "link recovered")
-                if self.controller is not None:  # in case our loop must land it after all
-                    self.controller.reset(t_now, state.position, state.velocity, self._reference.at(t_now))
-                # The vehicle lands itself: that needs the link for one command, not for every cycle of
-                # a landing over a link that has just failed, and our loop's state is from before the
-                # outage (the vehicle flew its own failsafe meanwhile).
-                self._vehicle_lands_itself("link recovered")
-                return
-        # It did not come back: the vehicle's watchdog has stopped it. Nothing more we can do.
-        self._event("error", "link", "the link did not come back; the vehicle's own failsafe has it")
-        self.phase = Phase.DONE
-        self._phases.append((self._now(), Phase.DONE.name))
 
     # ------------------------------------------------------------------ bookkeeping
 

@@ -130,6 +130,11 @@ class VehicleLink(Protocol):
         (the link is alive, the estimate has stopped updating).
         """
 
+    def prepare(self, timeout: float) -> None:
+        """Ready the vehicle's own state estimator for a flight, on the ground, before the preflight checks
+        read the state (the Crazyflie resets its Kalman filter and waits for it to settle); a no-op
+        where nothing is needed. LinkError if it cannot be readied within ``timeout`` s."""
+
     def arm(self, timeout: float) -> None:
         """Arm the motors (or confirm the vehicle is armable); raise LinkError if refused."""
 

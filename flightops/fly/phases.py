@@ -27,6 +27,8 @@ class Phase(enum.Enum):
 
 
 #: The transitions the executor may take. HOLD, LAND and ABORT are reachable from every airborne phase.
+#: A stale state estimate or a degraded link changes who commands the vehicle (:class:`Commander`), not
+#: the phase: the mission goes on where the vehicle can fly it without us.
 TRANSITIONS: dict[Phase, frozenset[Phase]] = {
     Phase.CONNECT: frozenset({Phase.PREFLIGHT, Phase.DONE}),
     Phase.PREFLIGHT: frozenset({Phase.ARM, Phase.DONE}),
@@ -34,7 +36,7 @@ TRANSITIONS: dict[Phase, frozenset[Phase]] = {
     Phase.TAKEOFF: frozenset({Phase.MISSION, Phase.HOLD, Phase.LAND, Phase.ABORT}),
     Phase.MISSION: frozenset({Phase.LAND, Phase.HOLD, Phase.ABORT}),
     Phase.HOLD: frozenset({Phase.LAND, Phase.ABORT}),
-    Phase.LAND: frozenset({Phase.DISARM, Phase.ABORT}),
+    Phase.LAND: frozenset({Phase.DISARM, Phase.DONE, Phase.ABORT}),  # DONE: the link never came back
     Phase.DISARM: frozenset({Phase.DONE, Phase.ABORT}),
     Phase.DONE: frozenset(),
     Phase.ABORT: frozenset({Phase.DONE}),
@@ -44,6 +46,7 @@ TRANSITIONS: dict[Phase, frozenset[Phase]] = {
 class Failsafe(enum.Enum):
     STALE_STATE = "the state estimate is older than the bound"
     STALE_STATE_PERSISTS = "the state estimate stayed stale"
+    STALE_STATE_CLEARED = "the state estimate is fresh again"
     LINK_LOST = "the link to the vehicle was lost"
     LINK_RECOVERED = "the link came back"
     TRACKING_ERROR = "the tracking error exceeded the bound"
@@ -67,3 +70,12 @@ class Outcome(enum.Enum):
     def exit_code(self) -> int:
         return {Outcome.COMPLETED: 0, Outcome.LANDED_EARLY: 5, Outcome.EMERGENCY_STOP: 6, Outcome.NOT_FLOWN: 4,
                 Outcome.LINK_LOST: 3}[self]
+
+
+class Commander(enum.Enum):
+    """Who commands the vehicle: one explicit state of the executor, logged at every change."""
+
+    OUR_LOOP = "our outer loop (attitude setpoints)"
+    VEHICLE_TRACKS = "the vehicle's position controller, tracking our reference (full-state setpoints)"
+    VEHICLE_FLIES = "the vehicle on its own (its uploaded trajectory, or its own landing)"
+    NOBODY = "nobody (on the ground)"

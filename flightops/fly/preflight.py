@@ -30,7 +30,10 @@ class FlightLimits:
 
     geofence_margin: m added around the workspace box. max_speed (m/s) and max_acceleration
     (m/s^2): the vehicle profile's limits the setpoints must respect. tracking_error_bound: m.
-    stale_state_bound: s. battery_min_v: V at rest before take-off; battery_land_v: V in flight.
+    stale_state_bound: s; stale_state_land_after: s of stale state before the vehicle lands;
+    stale_state_recovery: s of fresh state before our loop takes a vehicle back from its own controller.
+    link_lost_after: s of silence that is a lost link; link_reconnect_timeout: s of silence after which
+    the flight is given up. battery_min_v: V at rest before take-off; battery_land_v: V in flight.
     start_tolerance: m, horizontal distance allowed between the vehicle and the first setpoint.
     """
 
@@ -40,6 +43,7 @@ class FlightLimits:
     tracking_error_bound: float = 0.5
     stale_state_bound: float = 0.1
     stale_state_land_after: float = 1.0
+    stale_state_recovery: float = 0.3  # s of fresh state before our loop takes the vehicle back
     link_lost_after: float = 0.5
     link_reconnect_timeout: float = 10.0
     hold_before_land: float = 2.0

@@ -390,6 +390,9 @@ class MavsdkLink:
 
     # ------------------------------------------------------------------ arming and modes
 
+    def prepare(self, timeout: float) -> None:
+        """Nothing to ready here: PX4 gates arming on its own estimator checks."""
+
     def arm(self, timeout: float) -> None:
         """Arm and enter OFFBOARD (streaming first, as PX4 requires); after upload_mission, arm only."""
         deadline = time.monotonic() + timeout

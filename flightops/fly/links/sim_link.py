@@ -174,6 +174,9 @@ class InProcessSimLink:
     def last_heard(self) -> float | None:
         return self._last_heard
 
+    def prepare(self, timeout: float) -> None:
+        """Nothing to ready: the simulated estimator is the truth plus noise."""
+
     def arm(self, timeout: float) -> None:
         if not self._delivered():
             raise LinkError("cannot arm: the simulated vehicle does not answer")

@@ -8,8 +8,10 @@ with it (``crtp_commander_rpyt.c``, default flight mode: roll and pitch as angle
   given before packing it. The two negations cancel: cflib's pitch argument is the right-handed
   pitch about body y (FLU), so a positive pitch tips the nose down and accelerates along +x. Here the
   packet's pitch is negated once to get that right-handed pitch.
-- Yaw rate: since CRTP protocol 9 the firmware adds the packet's yaw rate to its yaw target as is:
-  positive turns counter-clockwise seen from above (right-handed about world z).
+- Yaw rate: the firmware negates the packet's yaw rate ("legacy rate input is inverted",
+  ``setpoint->attitudeRate.yaw = -values->yaw``; so on protocol 7 and on current master alike:
+  protocol 9 changed only the generic commander's types 8-10), so a positive packet yaw rate turns
+  clockwise seen from above. Here it is negated once to get the right-handed rate about world z.
 - Thrust lock: the motors stay off until a setpoint with zero thrust has been seen, and again
   whenever the commander's priority is "disabled" (at boot). Thrust below 1000 is motors off;
   thrust above 60000 is capped.
@@ -53,7 +55,7 @@ class LegacyCommander:
         return Setpoint(SetpointKind.ATTITUDE, source="rpyt",
                         roll=math.radians(roll_deg),
                         pitch=-math.radians(pitch_deg),  # undo the legacy inversion: right-handed pitch
-                        yaw_rate=math.radians(yaw_rate_dps),
+                        yaw_rate=-math.radians(yaw_rate_dps),  # the firmware's inversion: right-handed
                         thrust_command=int(command))
 
     def handle(self, packet: CrtpPacket, now: float) -> list[CrtpPacket]:
