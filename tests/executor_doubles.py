@@ -138,7 +138,7 @@ class PointMassLink:
             return min(self.vehicle.t, f.cut_from) if self.vehicle.t < f.cut_until else self.vehicle.t
         return self.vehicle.t
 
-    def prepare(self, timeout: float) -> None:
+    def prepare(self, timeout: float, own_tracking: bool = False) -> None:
         """Nothing to ready."""
 
     def arm(self, timeout: float) -> None:

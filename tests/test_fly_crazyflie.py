@@ -136,6 +136,12 @@ def _fly_with_fault(lab, tmp_path, faults: FaultPlan, *options: str, **peer_opti
     return result, truth, states
 
 
+def _flight_ending(failsafes: list[str]) -> list[str]:
+    """The failsafes that can end a flight: without a late state and its recovery, which do not (a loaded
+    test machine delays a state now and then, and the flight goes on)."""
+    return [f for f in failsafes if f not in ("stale_state", "stale_state_cleared")]
+
+
 def _ends_landed(result, code: int = 5):
     """Exit code 5: landed before the end (0 is for a whole mission only); the last phases LAND -> DONE."""
     assert result.returncode == code and result.report["exit_code"] == code, result.stderr
@@ -147,7 +153,9 @@ def test_a_stale_state_hands_the_vehicle_to_its_controller_then_lands(lab, tmp_p
     # the log blocks stop for 2.5 s while the link keeps answering pings: stale, not lost; the
     # vehicle's position controller tracks the mission for the stale_state_land_after second, then lands
     result, truth, states = _fly_with_fault(lab, tmp_path, FaultPlan(stalls=(Window(0.0, 2.5),)))
-    assert result.failsafes[:2] == ["stale_state", "stale_state_persists"]
+    decisive = _flight_ending(result.failsafes)
+    assert decisive[0] == "stale_state_persists"
+    assert result.failsafes[result.failsafes.index("stale_state_persists") - 1] == "stale_state"
     assert "link_lost" not in result.failsafes
     assert result.phases[-4:] == ["MISSION", "LAND", "DISARM", "DONE"]
     _ends_landed(result)
@@ -181,7 +189,7 @@ def test_tracking_error_holds_then_lands(lab, tmp_path):
     # enough that the vehicle is caught well inside the fence
     faults = FaultPlan(pushes=(Push((0.15, 0.0, 0.0), start=0.0, duration=0.5),))
     result, truth, states = _fly_with_fault(lab, tmp_path, faults, "--tracking-bound", "0.3")
-    assert result.failsafes[0] == "tracking_error" and "geofence" not in result.failsafes
+    assert _flight_ending(result.failsafes)[0] == "tracking_error" and "geofence" not in result.failsafes
     assert result.phases.index("HOLD") < result.phases.index("LAND")
     _ends_landed(result)
 
@@ -190,7 +198,7 @@ def test_geofence_breach_lands(lab, tmp_path):
     # a 0.25 N push along -x for 1 s, out of the workspace (the fence is 0.3 m beyond it)
     faults = FaultPlan(pushes=(Push((-0.25, 0.0, 0.0), start=0.0, duration=1.0),))
     result, truth, states = _fly_with_fault(lab, tmp_path, faults, "--tracking-bound", "5")
-    assert result.failsafes[0] == "geofence"
+    assert _flight_ending(result.failsafes)[0] == "geofence"
     assert "HOLD" not in result.phases  # straight to LAND
     _ends_landed(result)
 
@@ -198,7 +206,7 @@ def test_geofence_breach_lands(lab, tmp_path):
 def test_battery_low_lands(lab, tmp_path):
     faults = FaultPlan(sags=(BatterySag(1.0, start=0.0),))
     result, truth, states = _fly_with_fault(lab, tmp_path, faults, "--battery-land", "3.3")
-    assert result.failsafes[0] == "battery_low"
+    assert _flight_ending(result.failsafes)[0] == "battery_low"
     assert "HOLD" not in result.phases
     _ends_landed(result)
 

@@ -212,6 +212,7 @@ class FlightExecutor:
         self._reference = None
         self._phase_start = 0.0
         self._mission_start: float | None = None
+        self._mission_start_vehicle: float | None = None  # the vehicle's clock at the mission's start
         self._mission_time = 0.0
         self._mission_completed = False
         self._landed_since: float | None = None
@@ -247,7 +248,7 @@ class FlightExecutor:
         try:
             self.link.connect(self.config.connect_timeout)
             self._enter(Phase.PREFLIGHT, "link up")
-            self.link.prepare(self.config.prepare_timeout)
+            self.link.prepare(self.config.prepare_timeout, own_tracking=self.config.control in ("onboard", "uploaded"))
             states = self._collect_states(self.config.preflight_window)
             check_vehicle(states, self.table, self.limits, self.clock.now())
             if self.config.control == "uploaded":
@@ -355,6 +356,26 @@ class FlightExecutor:
         self._enter(Phase.MISSION, "at the first setpoint")
         if self.config.control == "uploaded":
             self.link.start_trajectory()
+            self._mission_start_vehicle = self._vehicle_clock()
+
+    def _vehicle_clock(self) -> float | None:
+        """The vehicle's clock now (s): the newest state's timestamp plus the time since it arrived; None
+        without one."""
+        state = self.link.latest_state()
+        if state is None or not math.isfinite(state.vehicle_time):
+            return None
+        return state.vehicle_time + (self.clock.now() - state.received)
+
+    def _mission_elapsed(self, t: float) -> float:
+        """Mission time (s) at executor time ``t``. A vehicle flying its uploaded trajectory flies it on its
+        own clock, so it is supervised on that clock: the SITL firmware's runs some per cent slow on a
+        busy host (its clock is the scheduler's tick count), and on the host's clock its trajectory
+        would seem to fall further behind every second."""
+        if self.config.control == "uploaded" and self._mission_start_vehicle is not None:
+            now = self._vehicle_clock()
+            if now is not None:
+                return now - self._mission_start_vehicle
+        return t - self._mission_start
 
     def _start_hold(self, t: float, state: LinkState | None, why: str) -> None:
         if self.phase in (Phase.HOLD, Phase.LAND, Phase.DISARM, Phase.DONE, Phase.ABORT):
@@ -514,7 +535,7 @@ class FlightExecutor:
             if t >= self._reference.end_time + cfg.takeoff_settle:
                 self._start_mission(t)
         elif self.phase == Phase.MISSION:
-            self._mission_time = t - self._mission_start
+            self._mission_time = self._mission_elapsed(t)
             if self._mission_time >= self.table.duration:
                 self._mission_completed = True
                 self._start_landing(t, state if fresh else None, "mission complete")
@@ -550,7 +571,7 @@ class FlightExecutor:
 
     def _reference_at(self, t: float) -> Setpoint:
         if self.phase == Phase.MISSION:
-            return self.table.at(t - self._mission_start)
+            return self.table.at(self._mission_elapsed(t))
         return self._reference.at(t)
 
     # ------------------------------------------------------------------ staleness and the link

@@ -130,10 +130,12 @@ class VehicleLink(Protocol):
         (the link is alive, the estimate has stopped updating).
         """
 
-    def prepare(self, timeout: float) -> None:
-        """Ready the vehicle's own state estimator for a flight, on the ground, before the preflight checks
-        read the state (the Crazyflie resets its Kalman filter and waits for it to settle); a no-op
-        where nothing is needed. LinkError if it cannot be readied within ``timeout`` s."""
+    def prepare(self, timeout: float, own_tracking: bool = False) -> None:
+        """Ready the vehicle for a flight, on the ground, before the preflight checks read the state: its
+        estimator (the Crazyflie resets its Kalman filter and waits for it to settle) and, with
+        ``own_tracking`` (its own controller will track full-state setpoints or its uploaded
+        trajectory), the controller that does that well; a no-op where nothing is needed. LinkError
+        if it cannot be readied within ``timeout`` s."""
 
     def arm(self, timeout: float) -> None:
         """Arm the motors (or confirm the vehicle is armable); raise LinkError if refused."""

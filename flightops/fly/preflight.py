@@ -52,6 +52,7 @@ class FlightLimits:
     battery_land_v: float = math.nan
     start_tolerance: float = 0.3
     steady_position_std: float = 0.05
+    ground_tilt_deg: float = 10.0  # the attitude estimate's tilt allowed on the ground before take-off
     takeoff_speed: float = 0.5
     landing_speed: float = 0.3
 
@@ -116,3 +117,13 @@ def check_vehicle(states: list[LinkState], table: SetpointTable, limits: FlightL
             f"({first[0]:.2f}, {first[1]:.2f}); place it within {limits.start_tolerance:.2f} m")
     if newest.position[2] > 0.3:
         raise PreflightRefused(f"preflight: the vehicle is {newest.position[2]:.2f} m up; it must start on the ground")
+    tilts = [_tilt_deg(s.quaternion) for s in states]
+    if max(tilts) > limits.ground_tilt_deg:
+        raise PreflightRefused(f"preflight: the attitude estimate says the vehicle on the ground is tilted "
+                               f"{max(tilts):.0f} deg (bound {limits.ground_tilt_deg:g} deg): its estimator has "
+                               "diverged or it does not sit level; restart its estimator, or set it down level")
+
+
+def _tilt_deg(quaternion) -> float:
+    w, x, y, z = (float(v) for v in quaternion)
+    return math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y)))))

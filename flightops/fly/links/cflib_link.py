@@ -36,6 +36,7 @@ import logging
 import math
 import os
 import struct
+import threading
 import time
 from collections import deque
 from typing import Callable, Sequence
@@ -63,7 +64,11 @@ ESTIMATOR_SETTLED_SPREAD = 0.001
 #: ... over this many samples at 10 Hz (Bitcraze's wait_for_position_estimator)
 ESTIMATOR_SETTLED_SAMPLES = 10
 _VARIANCES = ("kalman.varPX", "kalman.varPY", "kalman.varPZ")
-_PARAM_UINT8 = 0x08  # the firmware's parameter type code of uint8_t
+_PARAM_UINT8 = 0x08  # the firmware's parameter type codes of uint8_t and float
+_PARAM_FLOAT = 0x06
+#: ``stabilizer.controller`` values (the firmware's ControllerType)
+CONTROLLER_PID = 1
+CONTROLLER_MELLINGER = 2
 
 
 class CflibLink:
@@ -93,7 +98,7 @@ class CflibLink:
         self._connected_at = 0.0
         self._statistics = LinkStatistics(STATE_PERIOD_MS)
         self._stream = StateStream(self._statistics, self._guarded, self._report)
-        self._trajectory = TrajectoryMemory(self.name, self._guarded, self._report)
+        self._trajectory = TrajectoryMemory(self.name, self._guarded, self._report, self.vehicle_clock)
         self._thrust_clamps = 0
         self._ground_z: float | None = None
         self._last_heard: float | None = None  # monotonic time of the last ping echo
@@ -194,18 +199,30 @@ class CflibLink:
         self._teardown(wait=3.0)
 
     # --- the estimator -----------------------------------------------------------------------------
-    def prepare(self, timeout: float) -> None:
-        """Reset the Kalman estimator and wait until its position variance settles (on the ground only).
+    def prepare(self, timeout: float, own_tracking: bool = False) -> None:
+        """Choose the onboard controller, reset the Kalman estimator and wait until its position variance
+        settles (on the ground only).
 
-        Skipped (with a note in :meth:`health`) on a vehicle that logs no Kalman variances (another
-        estimator). LinkError if the variance has not settled within ``timeout`` s: the positioning
-        system does not reach the estimator.
+        The controller (``stabilizer.controller``): with ``own_tracking`` (the vehicle's controller tracks
+        full-state setpoints or its uploaded trajectory) Mellinger's, which flies their velocity and
+        acceleration; otherwise the PID, whose attitude loop is the inner loop our outer loop was
+        designed around (the ``crazyflie21`` profile). The firmware's PID position controller takes
+        only the setpoint's position (``position_controller_pid.c``): on the lab mission it trailed
+        the reference by 0.5 s, 0.20 m RMS, against 0.026 m with Mellinger's (real firmware, SITL).
+
+        The estimator reset is skipped (with a note in :meth:`health`) on a vehicle that logs no Kalman
+        variances (another estimator). LinkError if the variance has not settled within ``timeout``
+        s: the positioning system does not reach the estimator.
         """
         cf = self._crazyflie()
         bits = self._stream.supervisor_bits
         if bits is not None and bits >> BIT_FLYING & 1:
-            raise LinkError(f"{self.name}: refusing to reset the estimator of a flying vehicle")
+            raise LinkError(f"{self.name}: refusing to prepare a flying vehicle")
         from cflib.crazyflie.log import LogConfig
+
+        controller = CONTROLLER_MELLINGER if own_tracking else CONTROLLER_PID
+        self._write_parameter(cf, "stabilizer.controller", _PARAM_UINT8, controller)
+        initial = self._positioning_pose(cf, timeout=min(5.0, timeout))
 
         toc = cf.log.toc
         if any(toc.get_element_by_complete_name(name) is None for name in _VARIANCES):
@@ -217,8 +234,17 @@ class CflibLink:
             config.add_variable(name, "float")
         config.data_received_cb.add_callback(self._guarded(
             "variance log block", lambda _ts, data, _c: samples.append(tuple(data[name] for name in _VARIANCES))))
-        for value in (1, 0):  # set by name: the parameter values need not have been read
-            cf.param.set_value_raw("kalman.resetEstimation", _PARAM_UINT8, value)
+        if initial is not None:
+            # The filter restarts at its initial pose, and its attitude update is linearised about it: one
+            # started 120 deg from the vehicle's heading diverged (the estimated tilt reached 74 deg on the
+            # ground in 1 s; the firmware boots at yaw 0). Restart it where the positioning system has the
+            # vehicle, as Bitcraze's examples do.
+            (x, y, z), yaw = initial
+            for name, value in (("kalman.initialX", x), ("kalman.initialY", y), ("kalman.initialZ", z),
+                                ("kalman.initialYaw", yaw)):
+                self._write_parameter(cf, name, _PARAM_FLOAT, value)
+        for value in (1, 0):
+            self._write_parameter(cf, "kalman.resetEstimation", _PARAM_UINT8, value)
             time.sleep(0.1)
         samples.clear()
         cf.log.add_config(config)
@@ -240,9 +266,91 @@ class CflibLink:
         raise LinkError(f"{self.name}: the Kalman estimator did not settle within {timeout:g} s after its reset "
                         f"(position variances {shown} m^2): is the positioning system seen?")
 
+    def _write_parameter(self, cf, complete_name: str, type_code: int, value, timeout: float = 1.0,
+                         attempts: int = 3) -> None:
+        """Set a parameter by name (the parameter values need not have been read) and wait for the vehicle's
+        answer, so that writes take effect in order (the initial pose before the estimator's reset).
+
+        The firmware answers a set-by-name on the parameter port's misc channel with the command, the
+        name and an error code (``param_logic.c``, ``paramSetByName``). LinkError when it refuses, or
+        does not answer ``attempts`` times within ``timeout`` s.
+        """
+        from cflib.crtp.crtpstack import CRTPPort
+
+        head = bytes([0]) + complete_name.replace(".", "\0").encode("ascii") + b"\0"
+        answers: list[int] = []
+        answered = threading.Event()
+
+        def on_param(packet) -> None:
+            data = bytes(packet.data)
+            if packet.channel == 3 and data[:len(head)] == head and len(data) > len(head):
+                answers.append(data[len(head)])
+                answered.set()
+
+        callback = self._guarded("parameter answer", on_param)
+        cf.add_port_callback(CRTPPort.PARAM, callback)
+        try:
+            for _ in range(attempts):
+                cf.param.set_value_raw(complete_name, type_code, value)
+                if answered.wait(timeout):
+                    break
+            else:
+                raise LinkError(f"{self.name}: the vehicle did not answer setting {complete_name} = {value} "
+                                f"({attempts} tries, {timeout:g} s each)")
+        finally:
+            cf.remove_port_callback(CRTPPort.PARAM, callback)
+        if answers[0]:
+            raise LinkError(f"{self.name}: the vehicle refused {complete_name} = {value} (error {answers[0]})")
+
+    def _positioning_pose(self, cf, timeout: float) -> tuple[tuple[float, float, float], float] | None:
+        """Where the positioning system has the vehicle: the localization service's last external pose
+        (``locSrv``: position m, yaw rad), read in a short log block; the estimate's where the vehicle logs
+        none or has heard no pose (a Lighthouse or Loco deck feeds the estimator directly); None without
+        either."""
+        from cflib.crazyflie.log import LogConfig
+
+        toc = cf.log.toc
+        names = [f"locSrv.{name}" for name in ("x", "y", "z", "qx", "qy", "qz", "qw")]
+        rows: deque[dict] = deque(maxlen=1)
+        config = None
+        if all(toc.get_element_by_complete_name(name) is not None for name in names):
+            config = LogConfig("flightops_pose", 20)  # position as FP16 (2 mm at 4 m): 22 bytes, under 26
+            for name in names:
+                config.add_variable(name, "FP16" if name[-1] in "xyz" and "q" not in name else "float")
+            config.data_received_cb.add_callback(self._guarded("pose log block", lambda _t, data, _c: rows.append(data)))
+            cf.log.add_config(config)
+            config.start()
+            deadline = time.monotonic() + timeout
+            try:
+                while time.monotonic() < deadline:
+                    if rows:
+                        data = rows[-1]
+                        q = np.array([data["locSrv.qw"], data["locSrv.qx"], data["locSrv.qy"], data["locSrv.qz"]])
+                        if abs(np.linalg.norm(q) - 1.0) < 0.05:
+                            return (data["locSrv.x"], data["locSrv.y"], data["locSrv.z"]), yaw_of(q / np.linalg.norm(q))
+                    time.sleep(0.02)
+            finally:
+                try:
+                    config.delete()
+                except Exception:
+                    pass
+        state = self._stream.latest
+        if state is None:
+            return None
+        return tuple(float(v) for v in state.position), yaw_of(state.quaternion)
+
     # --- the state stream --------------------------------------------------------------------------
     def latest_state(self) -> LinkState | None:
         return self._stream.latest
+
+    def vehicle_clock(self) -> float:
+        """The vehicle's clock now (s): the newest state's log timestamp plus the host time since it
+        arrived (the host's monotonic clock before the first state)."""
+        state = self._stream.latest
+        now = time.monotonic()
+        if state is None or not math.isfinite(state.vehicle_time):
+            return now
+        return state.vehicle_time + (now - state.received)
 
     def last_heard(self) -> float | None:
         """Monotonic time of the last ping echo or state from the vehicle (the link's pulse)."""

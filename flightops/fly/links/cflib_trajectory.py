@@ -24,10 +24,17 @@ POLY4D_BYTES = 132
 
 
 class TrajectoryMemory:
-    """The trajectory memory of one vehicle; ``report(message)`` hears a sequencer's failure."""
+    """The trajectory memory of one vehicle; ``report(message)`` hears a sequencer's failure.
 
-    def __init__(self, name: str, guarded: Callable, report: Callable[[str], None]):
+    ``vehicle_clock()`` is the vehicle's clock (s): the sequencer switches chunks on it, because the
+    vehicle flies each chunk on its own clock (the SITL firmware's runs a few per cent slow on a busy
+    host; a real one's drifts by parts per million).
+    """
+
+    def __init__(self, name: str, guarded: Callable, report: Callable[[str], None],
+                 vehicle_clock: Callable[[], float] = time.monotonic):
         self.name = name
+        self._vehicle_clock = vehicle_clock
         self._guarded = guarded
         self._report = report
         self._chunks: list = []  # flightops.fly.pieces.UploadChunk
@@ -121,7 +128,7 @@ class TrajectoryMemory:
         if len(self._chunks) > 1:
             cancel = threading.Event()
             self._cancel = cancel
-            threading.Thread(target=self._run, args=(cf, time.monotonic(), cancel),
+            threading.Thread(target=self._run, args=(cf, self._vehicle_clock(), cancel),
                              name="cflib-trajectory-sequencer", daemon=True).start()
 
     def _run(self, cf, started: float, cancel: threading.Event) -> None:
@@ -130,7 +137,10 @@ class TrajectoryMemory:
         chunks = self._chunks
         for k in range(1, len(chunks)):
             chunk = chunks[k]
-            if cancel.wait(max(0.0, started + chunk.t0 - time.monotonic())):
+            while (wait := started + chunk.t0 - self._vehicle_clock()) > 0:
+                if cancel.wait(min(wait, 0.01)):
+                    return
+            if cancel.is_set():
                 return
             try:
                 with self._lock:  # never after a command that took the vehicle over

@@ -390,7 +390,7 @@ class MavsdkLink:
 
     # ------------------------------------------------------------------ arming and modes
 
-    def prepare(self, timeout: float) -> None:
+    def prepare(self, timeout: float, own_tracking: bool = False) -> None:
         """Nothing to ready here: PX4 gates arming on its own estimator checks."""
 
     def arm(self, timeout: float) -> None:

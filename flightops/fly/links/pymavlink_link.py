@@ -408,7 +408,7 @@ class PymavlinkLink:
         threading.Thread(target=run, name="pymavlink-link-prime", daemon=True).start()
         return stop
 
-    def prepare(self, timeout: float) -> None:
+    def prepare(self, timeout: float, own_tracking: bool = False) -> None:
         """Nothing to ready here: PX4 gates arming on its own estimator checks."""
 
     def arm(self, timeout: float) -> None:

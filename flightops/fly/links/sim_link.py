@@ -174,7 +174,7 @@ class InProcessSimLink:
     def last_heard(self) -> float | None:
         return self._last_heard
 
-    def prepare(self, timeout: float) -> None:
+    def prepare(self, timeout: float, own_tracking: bool = False) -> None:
         """Nothing to ready: the simulated estimator is the truth plus noise."""
 
     def arm(self, timeout: float) -> None:

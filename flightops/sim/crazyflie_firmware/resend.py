@@ -46,13 +46,20 @@ def _key(datagram: bytes) -> tuple[int, int]:
     return datagram[0] >> 4, datagram[0] & 0x03
 
 
+def _echo(datagram: bytes) -> bytes:
+    """The leading data bytes of a request that its answer repeats."""
+    return datagram[1:1 + min(REQUEST_ECHO[_key(datagram)], len(datagram) - 1)]
+
+
 class RequestResend:
-    """Tracks the last request on each request channel until the firmware answers on that channel."""
+    """Tracks each request (several may be out on one channel: cflib creates and starts log blocks back
+    to back) until the firmware answers it."""
 
     def __init__(self, timeout: float = 0.1, attempts: int = 20):
         self.timeout = float(timeout)
         self.attempts = int(attempts)
-        self._pending: dict[tuple[int, int], list] = {}  # key -> [datagram, sent at, attempts]
+        # (port, channel, leading bytes) -> [datagram, sent at, attempts]
+        self._pending: dict[tuple[int, int, bytes], list] = {}
         self._lock = threading.Lock()
         self.resent = 0
         self.abandoned = 0
@@ -61,12 +68,13 @@ class RequestResend:
         """A client datagram went to the firmware at ``now`` (s, monotonic)."""
         key = _key(datagram)
         if key in REQUEST_CHANNELS:
+            pending = (*key, _echo(datagram))
             with self._lock:
-                entry = self._pending.get(key)
+                entry = self._pending.get(pending)
                 if entry is not None and entry[0] == datagram:  # its resend: the attempts go on counting
                     entry[1] = now
                 else:
-                    self._pending[key] = [datagram, now, 1]
+                    self._pending[pending] = [datagram, now, 1]
 
     @staticmethod
     def copies(datagram: bytes) -> int:
@@ -74,27 +82,24 @@ class RequestResend:
         return COMMAND_COPIES if _key(datagram) in COMMAND_CHANNELS else 1
 
     def answered(self, datagram: bytes) -> None:
-        """The firmware sent ``datagram`` to the client: it answers its channel's pending request if it
-        repeats the request's leading bytes (a late answer to an earlier request does not)."""
+        """The firmware sent ``datagram`` to the client: it answers the pending requests on its channel
+        whose leading bytes it repeats (a late answer to an earlier request answers that one only)."""
         key = _key(datagram)
         if key in REQUEST_CHANNELS:
             with self._lock:
-                entry = self._pending.get(key)
-                if entry is not None:
-                    echo = min(REQUEST_ECHO[key], len(entry[0]) - 1)
-                    if datagram[1:1 + echo] == entry[0][1:1 + echo]:
-                        del self._pending[key]
+                for pending in [p for p in self._pending if p[:2] == key and datagram[1:1 + len(p[2])] == p[2]]:
+                    del self._pending[pending]
 
     def due(self, now: float) -> list[bytes]:
         """The requests to send again now (each counted as sent at ``now``)."""
         out = []
         with self._lock:
-            for key, entry in list(self._pending.items()):
+            for pending, entry in list(self._pending.items()):
                 datagram, at, tries = entry
                 if now - at < self.timeout:
                     continue
                 if tries >= self.attempts:
-                    del self._pending[key]
+                    del self._pending[pending]
                     self.abandoned += 1
                     continue
                 entry[1], entry[2] = now, tries + 1
