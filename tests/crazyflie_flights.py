@@ -114,6 +114,7 @@ class TruthSample:
     supervisor: SupervisorState
     motors_running: bool
     crashed: bool
+    wall: float = 0.0  # the host's wall clock (s since the epoch) when sampled
 
 
 class SimulatedVehicle:
@@ -170,7 +171,7 @@ class SimulatedVehicle:
             snapshot = self.peer.snapshot()
             truth = self.peer.physics.state
             sample = TruthSample(snapshot.time, np.array(truth.position), np.array(truth.velocity),
-                                 snapshot.supervisor_state, snapshot.motors_running, bool(truth.crashed))
+                                 snapshot.supervisor_state, snapshot.motors_running, bool(truth.crashed), time.time())
             self.samples.append(sample)
             trajectory = self.peer.high_level.trajectory
             if trajectory is not None and (not self.trajectories or self.trajectories[-1] is not trajectory):

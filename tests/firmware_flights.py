@@ -22,9 +22,10 @@ from flightops.sim.faults import FaultPlan
 
 @dataclass(frozen=True)
 class Truth:
-    """The physics' true state at one instant (host monotonic s; m, m/s world ENU; yaw rad)."""
+    """The physics' true state at one instant (host monotonic s and wall clock s; m, m/s world ENU; yaw rad)."""
 
     time: float
+    wall: float
     position: np.ndarray
     velocity: np.ndarray
     yaw: float
@@ -72,7 +73,7 @@ class FirmwareVehicle:
     def _sample(self) -> None:
         while not self._stop.is_set():
             snapshot = self.vehicle.snapshot()
-            sample = Truth(time.monotonic(), np.array(snapshot.position), np.array(snapshot.velocity),
+            sample = Truth(time.monotonic(), time.time(), np.array(snapshot.position), np.array(snapshot.velocity),
                            _yaw(snapshot.quaternion), snapshot.motor_commands, snapshot.crashed)
             self.samples.append(sample)
             if self.faults is not None and self.faults_armed_at is None and sample.position[2] > self.arm_height:

@@ -48,3 +48,20 @@ def mission_rms_at_setpoints(log) -> tuple[float, int]:
     inside = (sp.t >= t0) & (sp.t < t1) & (sp.t >= s.t[0]) & (sp.t <= s.t[-1])
     state = np.column_stack([np.interp(sp.t[inside], s.t, s.position[:, k]) for k in range(3)])
     return _rms(state - sp.position[inside]), int(inside.sum())
+
+
+def mission_rms_of_truth(log, wall_times, positions) -> tuple[float, int]:
+    """RMS (m) of |TRUE position - setpoint| over the MISSION phase at the sent setpoints, and how many.
+
+    ``wall_times`` (s since the epoch, increasing) and ``positions`` (N, 3) are the physics' true
+    positions as a test sampled them; the setpoints are placed on the same clock by their log times
+    (the executor's wall-clock epoch plus its monotonic flight time). What the vehicle did, not what
+    its estimate said: the figure to compare between two vehicles on the same physics.
+    """
+    t0, t1 = phase_interval(log, "MISSION")
+    sp = log.setpoint
+    wall = np.asarray(wall_times, dtype=float)
+    at = sp.log_time_ns.astype(float) * 1e-9
+    inside = (sp.t >= t0) & (sp.t < t1) & (at >= wall[0]) & (at <= wall[-1])
+    truth = np.column_stack([np.interp(at[inside], wall, np.asarray(positions)[:, k]) for k in range(3)])
+    return _rms(truth - sp.position[inside]), int(inside.sum())

@@ -128,7 +128,9 @@ def test_link_loss_asks_the_vehicle_to_land_until_the_link_returns():
     recovered = next(e.t for e in report.failsafes if e.failsafe == Failsafe.LINK_RECOVERED)
     assert recovered - lost == pytest.approx(1.0, abs=0.1)  # silent from 6.5 s (0.5 s after the cut) to 7.5 s
     assert [p for _, p in report.phases][-3:] == ["LAND", "DISARM", "DONE"]
-    assert vehicle.landing and vehicle.p[2] < 0.05  # the ask after the cut got through
+    # a sudden cut carried none of the asks: our loop takes the vehicle back and lands it from where it is
+    assert not vehicle.landing and vehicle.p[2] < 0.05
+    assert _commanders(recorder)[-2:] == ["VEHICLE_FLIES", "OUR_LOOP"]
     assert report.outcome == Outcome.LANDED_EARLY
     # the loop went on through the outage: no cycle waited for a reconnect
     assert report.timing.achieved_rate_hz == pytest.approx(100, rel=0.02)

@@ -55,8 +55,13 @@ CONTROL_MODES = ("nlhinf", "onboard", "uploaded")
 LANDING_GRACE = 3.0
 #: how far (x the tracking-error bound) our landing may leave its reference before the vehicle lands itself
 LANDING_DIVERGENCE = 2.0
-#: s between two asks for the vehicle's own landing while the link is down (a lossy link carries one)
-LANDING_ASK_PERIOD = 0.2
+#: s between two asks for the vehicle's own landing while the link is down or degraded (a lossy link carries one)
+LANDING_ASK_PERIOD = 0.1
+#: the link is degraded when it loses more than this share of its packets (as it measures them)
+LINK_DEGRADED_LOSS = 0.5
+#: s between two looks at the link's rates, and the window a link measures its rates over (LinkStats)
+LINK_WATCH_PERIOD = 0.1
+RATE_WINDOW = 1.0
 #: s between two reconnect attempts of a link that reports its connection gone
 RECONNECT_PERIOD = 2.0
 
@@ -230,6 +235,10 @@ class FlightExecutor:
         self._fresh_since: float | None = None  # t at which a stale state became fresh again
         self._link_lost_at: float | None = None  # clock time the link fell silent
         self._last_reconnect = -math.inf
+        self._link_degraded = False
+        self._heard_again_at = -math.inf  # clock time the link was heard again after a silence
+        self._last_link_watch = -math.inf
+        self._asked_while_heard = False  # the vehicle was asked to land itself over a link that was alive
         self._final_state: LinkState | None = None
         self._flight_stats = None  # the newest LinkStats taken while flying
 
@@ -461,7 +470,8 @@ class FlightExecutor:
             self._link_silent(t, now_clock, silence)
             return
         if self._link_lost and silence <= limits.link_lost_after:
-            self._link_back(t, silence)
+            self._link_back(t, self._fresh(state, now_clock))
+        self._watch_link_quality(t, now_clock, state)
 
         if lateness > limits.loop_stall_bound and self.phase in (Phase.TAKEOFF, Phase.MISSION):
             self._failsafe(Failsafe.LOOP_STALL, f"cycle started {lateness * 1000:.0f} ms late")
@@ -629,11 +639,54 @@ class FlightExecutor:
         except Exception:
             return True
 
-    def _link_back(self, t: float, silence: float) -> None:
+    def _link_back(self, t: float, state: LinkState | None) -> None:
+        """The link answers again. Where the vehicle was asked to land itself over a link that still worked,
+        that landing goes on (one more ask). After a sudden silence none of the asks got through: with
+        our loop (nlhinf) it takes the vehicle back, reset at the measured state, and lands it from where
+        it is (the Crazyflie's own position controller, cold after attitude streaming, dropped a vehicle
+        that its watchdog had levelled at 1.1 m/s when handed the landing); otherwise the vehicle is asked
+        once more."""
         self._link_lost = False
+        self._heard_again_at = self.clock.now()
         self._failsafe(Failsafe.LINK_RECOVERED, f"heard again after {self.clock.now() - self._link_lost_at:.2f} s")
-        if self._own_landing:  # one more ask: a hard cut may have carried none of them
+        if self.phase != Phase.LAND:
+            return
+        if (self.config.control == "nlhinf" and not self._asked_while_heard and state is not None
+                and self._commander != Commander.OUR_LOOP):
+            self._own_landing = False
+            self._reference = LandingReference(t, state.position.copy(), self.limits.landing_speed,
+                                               yaw=float(self._reference.at(t).yaw))
+            self.controller.reset(t, state.position, state.velocity, self._reference.at(t))
+            self._set_commander(Commander.OUR_LOOP, "the link came back: our loop lands the vehicle from where it is")
+        elif self._own_landing:
             self._ask_vehicle_landing("the link came back", repeat=True, force=True)
+
+    def _watch_link_quality(self, t: float, now_clock: float, state: LinkState | None) -> None:
+        """LINK_DEGRADED when the link loses more than LINK_DEGRADED_LOSS of its packets over the last
+        second (its ``stats().loss``): a link that loses most of its packets is about to be lost, and
+        while it still carries some, the vehicle is asked to land itself (its own landing needs no link
+        afterwards: the Crazyflie's commander watchdog stops the motors 2 s after the last streamed
+        setpoint, its high-level commander's landing has no watchdog). A vehicle flying its uploaded
+        trajectory flies on. The loss is the link's measure, not the state rate: a stalled estimate
+        (no states, the link fine) is a stale state, not a degraded link; a link that cannot tell
+        (loss NaN, as MAVSDK's) leaves it to the vehicle's own failsafes."""
+        if now_clock - self._last_link_watch < LINK_WATCH_PERIOD or not self.phase.airborne:
+            return
+        if now_clock - self._heard_again_at < RATE_WINDOW:
+            return  # the link's one-second figures still count the silence it just came out of
+        self._last_link_watch = now_clock
+        loss = self.link.stats().loss
+        if not math.isfinite(loss):
+            return
+        degraded = loss > LINK_DEGRADED_LOSS
+        if degraded and not self._link_degraded:
+            if self.config.control == "uploaded" and self.phase in (Phase.TAKEOFF, Phase.MISSION):
+                return
+            self._failsafe(Failsafe.LINK_DEGRADED, f"{loss:.0%} of its packets lost")
+            self._start_landing(t, self._fresh(state, now_clock), "link degraded")
+        self._link_degraded = degraded
+        if degraded and self.phase == Phase.LAND and self._ask_vehicle_landing("the link is degraded", repeat=True):
+            self._set_commander(Commander.VEHICLE_FLIES, "the link is degraded")
 
     # ------------------------------------------------------------------ who commands, and what
 
@@ -729,15 +782,17 @@ class FlightExecutor:
             return self._own_landing
         if now - self._own_landing_refused_at < 1.0 and not self._own_landing:
             return False
-        duration = max(2.0, self._reference.expected_duration) if isinstance(self._reference, LandingReference) \
-            else 5.0
+        state = self.link.latest_state()
+        height = float(state.position[2]) if state is not None else float(self._reference.at(self._now()).position[2])
         try:
-            self.link.land(duration)
+            self.link.land(max(2.0, height / self.limits.landing_speed))  # at the landing speed from where it is
         except LinkError as exc:
             self._own_landing_refused_at = now
             self._event("warning", "landing", f"{why}: the vehicle's own landing was refused ({exc}); landing it")
             return False
         self._landing_asked_at = now
+        if not self._link_lost:
+            self._asked_while_heard = True
         if not self._own_landing:
             self._own_landing = True
             self._event("warning" if why != "its own landing" else "info", "landing", f"{why}: the vehicle lands itself")

@@ -99,7 +99,7 @@ class LinkStats:
     state_rate_hz: float = 0.0  # states received per second (recent)
     command_rate_hz: float = 0.0  # commands sent per second (recent)
     latency_s: float = math.nan  # best estimate of one-way or round-trip/2 latency
-    loss: float = math.nan  # fraction of packets lost, where the protocol lets us tell
+    loss: float = math.nan  # fraction of packets lost over the last second or so, where the protocol lets us tell
     extra: dict = field(default_factory=dict)
 
 

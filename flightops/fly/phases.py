@@ -47,6 +47,7 @@ class Failsafe(enum.Enum):
     STALE_STATE = "the state estimate is older than the bound"
     STALE_STATE_PERSISTS = "the state estimate stayed stale"
     STALE_STATE_CLEARED = "the state estimate is fresh again"
+    LINK_DEGRADED = "the link is losing most of its packets"
     LINK_LOST = "the link to the vehicle was lost"
     LINK_RECOVERED = "the link came back"
     TRACKING_ERROR = "the tracking error exceeded the bound"

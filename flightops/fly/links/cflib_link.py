@@ -32,6 +32,7 @@ accepts (0-60000).
 
 from __future__ import annotations
 
+import errno
 import logging
 import math
 import os
@@ -51,14 +52,15 @@ from flightops.fly.links.cflib_state import (BIT_ARMED, BIT_AUTO_ARMED, BIT_FLYI
                                              StateStream, decode_supervisor_bits)
 from flightops.fly.links.cflib_stats import LinkStatistics
 from flightops.fly.links.cflib_trajectory import TrajectoryMemory
-from flightops.fly.links.crazyflie_thrust import MAX_COMMAND, LegacyThrust
+from flightops.fly.links.crazyflie_thrust import MAX_COMMAND, LegacyThrust, crazyflie_profile
 from flightops.fly.links.heading import heading_rate, tilt_at_heading
 from flightops.fly.references import yaw_of
 
 logger = logging.getLogger(__name__)
 
-#: times the zero-thrust setpoint that opens the thrust lock is sent (a radio may lose one)
+#: times the zero-thrust setpoint that opens the thrust lock is sent (a radio may lose one), and a landing
 THRUST_LOCK_REPEATS = 3
+LAND_COPIES = 3
 #: the Kalman estimator has settled when its position variances stayed within this (m^2) ...
 ESTIMATOR_SETTLED_SPREAD = 0.001
 #: ... over this many samples at 10 Hz (Bitcraze's wait_for_position_estimator)
@@ -89,7 +91,9 @@ class CflibLink:
     def __init__(self, uri: str, profile: object = None, cache_dir: str | None = None):
         self.uri = validate_uri(uri)
         self.name = f"crazyflie:{uri}"
+        profile = crazyflie_profile(profile)
         self._thrust = LegacyThrust.for_profile(profile)
+        self._mass = float(profile.mass)
         self._cache_dir = cache_dir
         self._cf = None
         self._link_alive = False
@@ -221,6 +225,11 @@ class CflibLink:
         from cflib.crazyflie.log import LogConfig
 
         controller = CONTROLLER_MELLINGER if own_tracking else CONTROLLER_PID
+        if own_tracking:
+            # Mellinger's controller flies a mass it is told (0.027 kg by default, a Crazyflie 2.0's); with the
+            # profile's 0.029 kg its height integrator sat at its limit in hover, and one descent sank the
+            # vehicle 0.5 m below the reference (real firmware, SITL)
+            self._write_parameter(cf, "ctrlMel.mass", _PARAM_FLOAT, self._mass, missing_ok=True)
         self._write_parameter(cf, "stabilizer.controller", _PARAM_UINT8, controller)
         initial = self._positioning_pose(cf, timeout=min(5.0, timeout))
 
@@ -267,13 +276,14 @@ class CflibLink:
                         f"(position variances {shown} m^2): is the positioning system seen?")
 
     def _write_parameter(self, cf, complete_name: str, type_code: int, value, timeout: float = 1.0,
-                         attempts: int = 3) -> None:
+                         attempts: int = 3, missing_ok: bool = False) -> None:
         """Set a parameter by name (the parameter values need not have been read) and wait for the vehicle's
         answer, so that writes take effect in order (the initial pose before the estimator's reset).
 
         The firmware answers a set-by-name on the parameter port's misc channel with the command, the
         name and an error code (``param_logic.c``, ``paramSetByName``). LinkError when it refuses, or
-        does not answer ``attempts`` times within ``timeout`` s.
+        does not answer ``attempts`` times within ``timeout`` s; a parameter the vehicle does not have is
+        noted in :meth:`health` and skipped with ``missing_ok``.
         """
         from cflib.crtp.crtpstack import CRTPPort
 
@@ -299,7 +309,9 @@ class CflibLink:
                                 f"({attempts} tries, {timeout:g} s each)")
         finally:
             cf.remove_port_callback(CRTPPort.PARAM, callback)
-        if answers[0]:
+        if answers[0] == errno.ENOENT and missing_ok:
+            self._report(f"the vehicle has no parameter {complete_name}; not set")
+        elif answers[0]:
             raise LinkError(f"{self.name}: the vehicle refused {complete_name} = {value} (error {answers[0]})")
 
     def _positioning_pose(self, cf, timeout: float) -> tuple[tuple[float, float, float], float] | None:
@@ -439,14 +451,15 @@ class CflibLink:
         cf.high_level_commander.takeoff(self._ground_z + height, duration, yaw=None)
 
     def land(self, duration: float) -> None:
-        """The vehicle's own landing (high-level commander): safe to ask again, each ask restarts it from
-        where the vehicle is."""
+        """The vehicle's own landing (high-level commander): safe to ask again, each ask replans it from
+        where the planner is. Sent LAND_COPIES times: over a degrading radio one of them gets through."""
         self._trajectory.cancel()
         if not duration > 0:
             raise LinkError(f"{self.name}: landing needs a duration > 0 s")
         cf = self._crazyflie()
-        self._hand_over_to_high_level(cf)
-        cf.high_level_commander.land(self._ground_z if self._ground_z is not None else 0.0, duration, yaw=None)
+        for _ in range(LAND_COPIES):
+            self._hand_over_to_high_level(cf)
+            cf.high_level_commander.land(self._ground_z if self._ground_z is not None else 0.0, duration, yaw=None)
 
     def trajectory_capacity(self) -> int:
         """How many poly4d pieces the vehicle's trajectory memory holds (31 on a Crazyflie 2.1)."""

@@ -15,7 +15,7 @@ from collections import deque
 from dataclasses import dataclass
 
 RATE_WINDOW_S = 1.0
-LOSS_WINDOW_S = 3.0
+LOSS_WINDOW_S = 1.0  # short enough that a degrading link shows within a second
 LATENCY_WINDOW_S = 5.0
 
 

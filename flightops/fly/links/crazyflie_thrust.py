@@ -23,6 +23,15 @@ FULL_SCALE = 65535
 MOTORS = 4
 
 
+def crazyflie_profile(profile: object = None):
+    """The vehicle profile (a VehicleProfile, its name, or None: the Crazyflie 2.1)."""
+    if profile is None or isinstance(profile, str):
+        from flightops.vehicle.profiles import get_profile
+
+        return get_profile(profile or "crazyflie21")
+    return profile
+
+
 class LegacyThrust:
     """Newtons of collective thrust to the 16-bit command of ``send_setpoint`` (not clamped here)."""
 
@@ -34,10 +43,7 @@ class LegacyThrust:
     @classmethod
     def for_profile(cls, profile: object = None) -> "LegacyThrust":
         """The map of a profile (a VehicleProfile or its name; None: the Crazyflie 2.1)."""
-        if profile is None or isinstance(profile, str):
-            from flightops.vehicle.profiles import get_profile
-
-            profile = get_profile(profile or "crazyflie21")
+        profile = crazyflie_profile(profile)
         curve = getattr(profile, "thrust_map", None)
         if curve is None or getattr(curve, "kind", None) != "crazyflie_pwm":
             raise ValueError(f"profile {getattr(profile, 'name', profile)!r} has no Crazyflie PWM thrust curve")

@@ -16,6 +16,7 @@ URLs are pymavlink's: ``udpin:0.0.0.0:14540`` (listen, as for PX4 SITL), ``udpou
 
 from __future__ import annotations
 
+import collections
 import logging
 import math
 import os
@@ -93,6 +94,7 @@ class PymavlinkLink:
         self.source = (source_system, source_component)
         self.target: tuple[int, int] | None = None
         self._conn = None
+        self._loss_counts: collections.deque = collections.deque()  # (time, received, lost) for _recent_loss
         self._state = Px4StateBuilder()
         self._health = HealthLog()
         self._setpoints = SetpointClock()
@@ -525,10 +527,24 @@ class PymavlinkLink:
 
     # ------------------------------------------------------------------ stats, health, close
 
+    def _recent_loss(self) -> float:
+        """The share of MAVLink messages lost (their sequence numbers tell) over about the last second
+        (since the connection opened, at the first look)."""
+        if self._conn is None:
+            return math.nan
+        now = time.monotonic()
+        counts = self._loss_counts
+        if not counts:  # the first look: since the connection opened
+            counts.append((-math.inf, 0, 0))
+        counts.append((now, self._conn.mav_count, self._conn.mav_loss))
+        while len(counts) > 2 and counts[1][0] <= now - 1.0:
+            counts.popleft()
+        _, received0, lost0 = counts[0]
+        received, lost = self._conn.mav_count - received0, self._conn.mav_loss - lost0
+        return lost / (received + lost) if received + lost > 0 else math.nan
+
     def stats(self) -> LinkStats:
-        loss = math.nan
-        if self._conn is not None and self._conn.mav_count + self._conn.mav_loss > 0:
-            loss = self._conn.mav_loss / (self._conn.mav_count + self._conn.mav_loss)
+        loss = self._recent_loss()
         return LinkStats(state_rate_hz=self._state.state_rate.rate(), command_rate_hz=self._setpoints.rate.rate(),
                          latency_s=self._rtt / 2, loss=loss,
                          extra={"setpoint_age_s": self._setpoints.age(), "round_trip_s": self._rtt,

@@ -5,7 +5,11 @@ controller, from the ``crazyflie21`` profile); this module only translates:
 
 - STOP, or an attitude setpoint with zero thrust: motors off (the firmware's controller outputs
   nothing for zero thrust).
-- ATTITUDE: roll, pitch, yaw rate and the thrust command through the thrust map to newtons.
+- ATTITUDE: roll, pitch and the thrust command through the thrust map to newtons; the yaw rate is
+  integrated into a yaw setpoint that the attitude loop holds, as the firmware's PID controller does
+  with a rate-mode yaw (``controller_pid.c``: ``attitudeDesired.yaw += attitudeRate.yaw * dt``). Flown
+  as a bare rate, with nothing holding the heading, the imitation tracked the lab mission 40 % worse
+  than the real firmware on the same physics.
 - POSITION: the full-state setpoint to the onboard position controller.
 - VELOCITY: a reference position that starts where the vehicle is and moves at the commanded
   velocity (with the yaw following the yaw rate), tracked by the position controller; a hover
@@ -76,8 +80,10 @@ class StabilizerBridge:
             self.thrust_command = 0.0
             return
         if kind == SetpointKind.ATTITUDE or (kind == SetpointKind.LEVEL and setpoint.thrust_command > 0):
+            yaw_rate = setpoint.yaw_rate if kind == SetpointKind.ATTITUDE else 0.0
+            yaw = self._reference_yaw(yaw_of_wxyz(quaternion), yaw_rate, dt)
             physics.command_attitude(setpoint.roll, setpoint.pitch, self._thrust_map.newtons(setpoint.thrust_command),
-                                     yaw_rate=setpoint.yaw_rate)
+                                     yaw=yaw)
             self.motors_running = True
             self.thrust_command = float(setpoint.thrust_command)
             return

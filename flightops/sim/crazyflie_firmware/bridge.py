@@ -54,6 +54,7 @@ DEFAULT_PORT = 19850
 IMU_RATE_HZ = 1000.0
 BARO_RATE_HZ = 50.0
 LOG_PORT = 5
+BOOT_ATTEMPTS = 3
 #: datagrams sent to the firmware per wake-up of the bridge loop at most, and IMU readings among them
 #: (see FirmwareCrazyflie._bridge_loop)
 SENDS_PER_STEP = 5
@@ -116,7 +117,7 @@ class FirmwareCrazyflie:
     def __init__(self, firmware, *, port: int = DEFAULT_PORT, host: str = "127.0.0.1",
                  faults: FaultPlan | None = None, seed: int = 0, uncertainty: str = "none", start=(0.0, 0.0),
                  heading: float = 0.0, pose_rate_hz: float = 100.0, imu_noise: ImuNoise | None = ImuNoise(),
-                 boot_timeout: float = 15.0, max_catch_up: float = 0.05):
+                 boot_timeout: float = 8.0, max_catch_up: float = 0.05):
         from flightops.sim.quadrotor import build_quadrotor
 
         self.binary = find_firmware(firmware)
@@ -161,10 +162,27 @@ class FirmwareCrazyflie:
     def start(self) -> "FirmwareCrazyflie":
         """Bind the ports, boot the firmware, wait until it runs its stabilizer; returns self.
 
-        Raises FlightopsError (saying what the firmware printed last) when it does not boot in time.
+        A firmware that does not get as far as its stabilizer within ``boot_timeout`` is stopped and
+        booted afresh, ``BOOT_ATTEMPTS`` times in all (on a busy host the SITL build now and then never
+        finds its gyroscope bias: no tick-driven task of it runs). Raises FlightopsError, saying what
+        the firmware printed last, when none boots.
         """
+        for attempt in range(1, BOOT_ATTEMPTS + 1):
+            try:
+                return self._start_once()
+            except FlightopsError as exc:
+                if attempt == BOOT_ATTEMPTS:
+                    raise
+                logger.warning("firmware Crazyflie: boot %d of %d failed (%s); booting it again", attempt,
+                               BOOT_ATTEMPTS, exc)
+        raise AssertionError("unreachable")
+
+    def _start_once(self) -> "FirmwareCrazyflie":
         if self._firmware_socket is not None:
             raise RuntimeError("the firmware Crazyflie is already running")
+        self._handshake.clear()
+        self._stabilizing.clear()
+        self._firmware_address = None
         firmware = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         firmware.bind(("127.0.0.1", 0))
         firmware.setblocking(False)
@@ -201,8 +219,10 @@ class FirmwareCrazyflie:
                                  f"it could {what}; it printed: {process.console_tail()}")
         if time.monotonic() > deadline:
             tail = process.console_tail() if process is not None else ""
-            raise FlightopsError(f"the Crazyflie firmware {self.binary} did not {what} within {self._boot_timeout:g} s; "
-                                 f"it printed: {tail or 'nothing'}")
+            errors = "; ".join(self.errors()[:3])
+            raise FlightopsError(f"the Crazyflie firmware {self.binary} did not {what} within {self._boot_timeout:g} s "
+                                 f"({self._imu_packets} IMU readings sent, {self._motor_packets} motor commands "
+                                 f"heard{'; ' + errors if errors else ''}); it printed: {tail or 'nothing'}")
 
     def stop(self) -> None:
         """Stop the firmware, the threads and release the ports (idempotent)."""

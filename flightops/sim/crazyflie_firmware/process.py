@@ -41,8 +41,13 @@ def find_firmware(path: str | os.PathLike | None, source: str = "--firmware") ->
 
 
 def _die_with_parent() -> None:
-    """In the child: ask Linux to kill it when the process that started it dies (a killed bridge must not
-    leave a firmware spinning). Elsewhere, nothing: ``stop`` and the session's end must do."""
+    """In the child, before the firmware runs: its scheduler's tick is SIGALRM and its task switch SIGUSR1
+    (FreeRTOS's POSIX port), so both get their default action and no signal stays blocked from the
+    thread that started it (a child inherits the mask); and Linux is asked to kill it when the process
+    that started it dies (a killed bridge must not leave a firmware spinning)."""
+    signal.pthread_sigmask(signal.SIG_SETMASK, [])
+    for number in (signal.SIGALRM, signal.SIGUSR1):
+        signal.signal(number, signal.SIG_DFL)
     try:
         import ctypes
 
