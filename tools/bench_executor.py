@@ -20,8 +20,14 @@ interpreter and the CPU shares are honest. Reported per rate:
   on the same connection (what the loopback, cflib and the peer's receive thread cost without the
   executor). The ratios to them are the figures that travel between machines.
 
-Usage: ``python tools/bench_executor.py [--rates 100,500] [--duration 10 | --full] [--json]``.
-Run it with ``nice`` on a shared machine; it flies in real time.
+With ``--firmware PATH`` each rate is flown twice, against the imitation and against the real
+firmware on our physics (:mod:`flightops.sim.crazyflie_firmware`, also in its own process); the
+latency is then from ``send_attitude`` to the datagram leaving the bridge for the firmware's socket
+(what the firmware does with it next is its own). ``--load N`` runs N CPU-bound processes beside
+the flights (a busy ground station); the bare-loop baseline is measured under the same load.
+
+Usage: ``python tools/bench_executor.py [--rates 100,500] [--duration 10 | --full] [--firmware PATH]
+[--load N] [--json]``. Run it with ``nice`` on a shared machine; it flies in real time.
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ import argparse
 import json
 import math
 import resource
+import struct
 import subprocess
 import sys
 import tempfile
@@ -46,20 +53,35 @@ from flightops.console import Console  # noqa: E402
 
 
 # --- the peer process ----------------------------------------------------------------------------------
-def serve_peer(start_x: float, start_y: float) -> int:
-    """Serve a simulated Crazyflie; print ``PORT n``; on a line on stdin, print the decodes as JSON and stop."""
-    from flightops.sim.crazyflie import SimulatedCrazyflie
-    from flightops.sim.crazyflie.setpoint import SetpointKind
+_RPYT = struct.Struct("<fffH")
 
+
+def serve_peer(start_x: float, start_y: float, firmware: str | None = None) -> int:
+    """Serve a simulated Crazyflie (the imitation, or the real firmware on our physics); print ``PORT n``; on
+    a line on stdin, print the decodes (the commands reaching the vehicle) as JSON and stop."""
     decodes: list[tuple[float, float, int]] = []
     lock = threading.Lock()
 
-    def observe(when: float, setpoint) -> None:
-        if setpoint.kind == SetpointKind.ATTITUDE:
-            with lock:
-                decodes.append((when, float(np.float32(math.degrees(setpoint.roll))), int(setpoint.thrust_command)))
+    if firmware:
+        from flightops.sim.crazyflie_firmware.bridge import FirmwareCrazyflie
 
-    peer = SimulatedCrazyflie(port=0, start=(start_x, start_y), decode_observer=observe).start()
+        def forwarded(when: float, datagram: bytes) -> None:  # a legacy RPYT setpoint on its way to the firmware
+            if datagram[0] >> 4 == 3 and datagram[0] & 3 == 0 and len(datagram) == 1 + _RPYT.size:
+                roll, _pitch, _yaw_rate, thrust = _RPYT.unpack_from(datagram, 1)
+                with lock:
+                    decodes.append((when, float(np.float32(roll)), int(thrust)))
+
+        peer = FirmwareCrazyflie(firmware, port=0, start=(start_x, start_y), client_observer=forwarded).start()
+    else:
+        from flightops.sim.crazyflie import SimulatedCrazyflie
+        from flightops.sim.crazyflie.setpoint import SetpointKind
+
+        def observe(when: float, setpoint) -> None:
+            if setpoint.kind == SetpointKind.ATTITUDE:
+                with lock:
+                    decodes.append((when, float(np.float32(math.degrees(setpoint.roll))), int(setpoint.thrust_command)))
+
+        peer = SimulatedCrazyflie(port=0, start=(start_x, start_y), decode_observer=observe).start()
     cpu0, wall0 = time.process_time(), time.monotonic()
     print(f"PORT {peer.port}", flush=True)
     sys.stdin.readline()
@@ -72,11 +94,13 @@ def serve_peer(start_x: float, start_y: float) -> int:
 
 
 class PeerProcess:
-    """The simulated Crazyflie in its own process."""
+    """The simulated Crazyflie (or the real firmware on our physics) in its own process."""
 
-    def __init__(self, start_xy):
-        self.process = subprocess.Popen([sys.executable, __file__, f"--serve-peer={start_xy[0]},{start_xy[1]}"],
-                                        cwd=REPO, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    def __init__(self, start_xy, firmware: str | None = None):
+        command = [sys.executable, __file__, f"--serve-peer={start_xy[0]},{start_xy[1]}"]
+        if firmware:
+            command.append(f"--firmware={firmware}")
+        self.process = subprocess.Popen(command, cwd=REPO, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         line = self.process.stdout.readline()
         if not line.startswith("PORT "):
             self.process.kill()
@@ -125,17 +149,26 @@ def match_latencies(sent: list[tuple[float, float, int]], decoded: list[tuple[fl
     return np.array(delays)
 
 
-def fly_once(setpoints: Path, first, rate: float, duration: float | None, log_dir: Path) -> dict:
-    from dataclasses import replace
+def cpu_load(processes: int) -> list[subprocess.Popen]:
+    """``processes`` CPU-bound processes (busy loops), to stop with :func:`stop_load`."""
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(processes)]
 
-    from flightops.fly.preflight import FlightLimits
+
+def stop_load(load: list[subprocess.Popen]) -> None:
+    for process in load:
+        process.kill()
+        process.wait()
+
+
+def fly_once(setpoints: Path, first, rate: float, duration: float | None, log_dir: Path,
+             firmware: str | None = None) -> dict:
     from flightops.fly.session import FlightRequest, prepare_flight, run_flight
 
-    peer = PeerProcess(first[:2])
+    peer = PeerProcess(first[:2], firmware)
     try:
+        # the shipped bounds: what is measured is what a user flies
         request = FlightRequest(setpoints=str(setpoints), link=f"crazyflie:udp://127.0.0.1:{peer.port}",
-                                control="nlhinf", rate_hz=rate, log_dir=str(log_dir), duration=duration,
-                                limits=replace(FlightLimits(), loop_stall_bound=1.0, stale_state_bound=0.3))
+                                control="nlhinf", rate_hz=rate, log_dir=str(log_dir), duration=duration)
         session = prepare_flight(request)
         link = session.link
         original = link.send_attitude
@@ -158,6 +191,7 @@ def fly_once(setpoints: Path, first, rate: float, duration: float | None, log_di
     ping_half = report.link_stats.get("latency_s", math.nan)
     latency_p50 = float(np.percentile(delays, 50)) if delays.size else math.nan
     return {
+        "peer": "firmware" if firmware else "imitation",
         "rate_hz": rate, "outcome": report.outcome.name.lower(), "failsafes": [e.failsafe.name for e in report.failsafes],
         "mission_s": report.mission_time_flown, "tracking_rms_m": report.tracking_rms,
         "achieved_rate_hz": timing.achieved_rate_hz, "cycles": timing.cycles, "late_cycles": timing.late_cycles,
@@ -169,7 +203,7 @@ def fly_once(setpoints: Path, first, rate: float, duration: float | None, log_di
         "latency_p50_ms": latency_p50 * 1e3,
         "latency_p99_ms": float(np.percentile(delays, 99)) * 1e3 if delays.size else math.nan,
         "latency_max_ms": float(delays.max()) * 1e3 if delays.size else math.nan,
-        "ping_half_rtt_ms": ping_half * 1e3,
+        "ping_half_rtt_ms": ping_half * 1e3, "state_rate_hz": report.link_stats.get("state_rate_hz", math.nan),
         "latency_vs_half_ping": latency_p50 / ping_half if ping_half and math.isfinite(ping_half) else math.nan,
         "flight_wall_s": wall, "log": report.log_path,
     }
@@ -181,12 +215,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=10.0, help="seconds of the mission to fly (default 10)")
     parser.add_argument("--full", action="store_true", help="fly the whole mission")
     parser.add_argument("--baseline-seconds", type=float, default=3.0, help="length of the bare-loop baseline")
+    parser.add_argument("--firmware", default=None, metavar="PATH",
+                        help="also fly against the real Crazyflie firmware (its SITL cf2 binary or folder)")
+    parser.add_argument("--load", type=int, default=0, metavar="N", help="CPU-bound processes beside the flights")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--serve-peer", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.serve_peer is not None:
         x, y = (float(v) for v in args.serve_peer.split(","))
-        return serve_peer(x, y)
+        return serve_peer(x, y, args.firmware)
 
     from flightops.planning.outputs import plan_to_files
     from flightops.setpoints import read_setpoints
@@ -198,29 +235,40 @@ def main(argv: list[str] | None = None) -> int:
         summary = plan_to_files(str(REPO / "missions" / "crazyflie_lab.yaml"), tmp, console=Console(True))
         setpoints = Path(summary["files"]["setpoints"])
         first = read_setpoints(setpoints).position[0]
-        for rate in rates:
-            console.say(f"{rate:g} Hz: bare loop baseline ({args.baseline_seconds:g} s), then the flight ...")
-            baseline = bare_loop_jitter(rate, args.baseline_seconds)
-            flight = fly_once(setpoints, first, rate, None if args.full else args.duration, Path(tmp) / "logs")
-            flight["baseline"] = baseline
-            flight["jitter_p99_vs_bare_loop"] = (flight["jitter_p99_ms"] / baseline["jitter_p99_ms"]
-                                                 if baseline["jitter_p99_ms"] > 0 else math.nan)
-            flight.pop("log")
-            results.append(flight)
-            console.say(
-                f"  {flight['outcome']}, mission {flight['mission_s']:.1f} s, rms {flight['tracking_rms_m']:.3f} m; "
-                f"loop {flight['achieved_rate_hz']:.1f} Hz, jitter p50 {flight['jitter_p50_ms']:.2f} ms p99 "
-                f"{flight['jitter_p99_ms']:.2f} ms (bare loop p99 {baseline['jitter_p99_ms']:.2f} ms), "
-                f"{flight['late_cycles']} late of {flight['cycles']}, busy p99 {flight['busy_p99_ms']:.2f} ms")
-            console.say(
-                f"  CPU: executor process {flight['executor_cpu_share'] * 100:.0f} % of a core, peer "
-                f"{flight['peer_cpu_share'] * 100:.0f} %; command -> peer decode p50 {flight['latency_p50_ms']:.2f} ms "
-                f"p99 {flight['latency_p99_ms']:.2f} ms max {flight['latency_max_ms']:.2f} ms "
-                f"({flight['commands_matched']} of {flight['commands_sent']} matched; half ping RTT "
-                f"{flight['ping_half_rtt_ms']:.2f} ms)")
+        load = cpu_load(args.load)
+        try:
+            flights = [(rate, peer) for rate in rates for peer in ([None, args.firmware] if args.firmware else [None])]
+            for rate, firmware in flights:
+                flight = _measure(console, setpoints, first, rate, args, Path(tmp) / "logs", firmware)
+                results.append(flight)
+        finally:
+            stop_load(load)
     console.result({"mission": "crazyflie_lab", "duration_s": None if args.full else args.duration,
-                    "control": "nlhinf", "results": results})
+                    "control": "nlhinf", "load_processes": args.load, "results": results})
     return 0
+
+
+def _measure(console, setpoints, first, rate, args, log_dir, firmware) -> dict:
+    console.say(f"{rate:g} Hz against the {'firmware' if firmware else 'imitation'}: bare loop baseline "
+                f"({args.baseline_seconds:g} s), then the flight ...")
+    baseline = bare_loop_jitter(rate, args.baseline_seconds)
+    flight = fly_once(setpoints, first, rate, None if args.full else args.duration, log_dir, firmware)
+    flight["baseline"] = baseline
+    flight["jitter_p99_vs_bare_loop"] = (flight["jitter_p99_ms"] / baseline["jitter_p99_ms"]
+                                         if baseline["jitter_p99_ms"] > 0 else math.nan)
+    flight.pop("log")
+    console.say(
+        f"  {flight['outcome']}, mission {flight['mission_s']:.1f} s, rms {flight['tracking_rms_m']:.3f} m; "
+        f"loop {flight['achieved_rate_hz']:.1f} Hz, jitter p50 {flight['jitter_p50_ms']:.2f} ms p99 "
+        f"{flight['jitter_p99_ms']:.2f} ms (bare loop p99 {baseline['jitter_p99_ms']:.2f} ms), "
+        f"{flight['late_cycles']} late of {flight['cycles']}, busy p99 {flight['busy_p99_ms']:.2f} ms")
+    console.say(
+        f"  CPU: executor process {flight['executor_cpu_share'] * 100:.0f} % of a core, peer "
+        f"{flight['peer_cpu_share'] * 100:.0f} %; command -> peer decode p50 {flight['latency_p50_ms']:.2f} ms "
+        f"p99 {flight['latency_p99_ms']:.2f} ms max {flight['latency_max_ms']:.2f} ms "
+        f"({flight['commands_matched']} of {flight['commands_sent']} matched; half ping RTT "
+        f"{flight['ping_half_rtt_ms']:.2f} ms)")
+    return flight
 
 
 if __name__ == "__main__":

@@ -112,12 +112,15 @@ class FirmwareCrazyflie:
         The IMU's noise (None: none).
     boot_timeout
         Seconds for the firmware to answer the handshake and find its gyroscope bias.
+    client_observer
+        Called as ``client_observer(monotonic_time, datagram)`` as each of the client's datagrams goes to
+        the firmware (from the bridge loop; for latency benchmarks).
     """
 
     def __init__(self, firmware, *, port: int = DEFAULT_PORT, host: str = "127.0.0.1",
                  faults: FaultPlan | None = None, seed: int = 0, uncertainty: str = "none", start=(0.0, 0.0),
                  heading: float = 0.0, pose_rate_hz: float = 100.0, imu_noise: ImuNoise | None = ImuNoise(),
-                 boot_timeout: float = 8.0, max_catch_up: float = 0.05):
+                 boot_timeout: float = 8.0, max_catch_up: float = 0.05, client_observer=None):
         from flightops.sim.quadrotor import build_quadrotor
 
         self.binary = find_firmware(firmware)
@@ -155,6 +158,7 @@ class FirmwareCrazyflie:
         self._previous_velocity = np.zeros(3)
         self._client_queue: deque[bytes] = deque()  # the client's packets, sent by the bridge loop
         self._resend = RequestResend()
+        self._client_observer = client_observer
         self._copies: list[tuple[int, int, bytes]] = []  # heap of (step due, order, datagram): commands' copies
         self._copy_order = itertools.count()
 
@@ -423,6 +427,8 @@ class FirmwareCrazyflie:
             while len(outgoing) < SENDS_PER_STEP and queue:
                 datagram = queue.popleft()
                 self._resend.sent(datagram, now)
+                if self._client_observer is not None:
+                    self._client_observer(now, datagram)
                 for k in range(1, self._resend.copies(datagram)):
                     heapq.heappush(self._copies, (self._steps + COPY_SPACING * k, next(self._copy_order), datagram))
                 outgoing.append(datagram)
