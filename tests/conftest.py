@@ -14,6 +14,22 @@ os.environ["RERUN_ANALYTICS"] = "off"
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 
+#: The modules whose tests fly in real time (a simulated or real vehicle over real sockets, a ground loop at
+#: its rate). They run one at a time on one xdist worker (``--dist loadgroup``), so that two real-time
+#: flights never share the machine's cores with each other; the CPU-bound tests run beside them.
+REALTIME_MODULES = frozenset({
+    "test_cflib_link", "test_crazyflie_firmware_bridge", "test_flightlog_realtime", "test_fly_crazyflie",
+    "test_fly_crazyflie_firmware", "test_fly_px4", "test_fly_px4_sitl", "test_px4_links", "test_px4_sim_parts",
+    "test_sim_crazyflie", "test_sim_faults",
+})
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.module.__name__ in REALTIME_MODULES:
+            item.add_marker(pytest.mark.xdist_group("realtime"))
+
+
 def _real_firmware(variable: str, what: str) -> str:
     """The path a real-firmware test flies (from ``variable``), or a skip saying how to get one."""
     path = os.environ.get(variable, "").strip()

@@ -42,7 +42,7 @@ class Faults:
 
 
 class PointMassVehicle:
-    """Point mass + first-order attitude response; rests on the ground at z = 0."""
+    """Point mass + first-order attitude response; rests on the ground at z = ``ground`` (0 unless set)."""
 
     def __init__(self, start=(0.0, 0.0, 0.0), mass=0.75, faults: Faults | None = None):
         self.t = 0.0
@@ -59,6 +59,7 @@ class PointMassVehicle:
         self.battery = 4.1
         self.states: list[LinkState] = []
         self.last_state_t = -1.0
+        self.ground = 0.0
 
     def advance_to(self, deadline: float, dt: float = 0.002) -> None:
         while self.t < deadline - 1e-12:
@@ -69,7 +70,8 @@ class PointMassVehicle:
         if self.full_state is not None or self.landing:
             target = self.full_state
             if self.landing:
-                target = FullStateSetpoint(np.array([self.p[0], self.p[1], -0.1]), np.array([0, 0, -0.3]), np.zeros(3))
+                target = FullStateSetpoint(np.array([self.p[0], self.p[1], self.ground - 0.1]), np.array([0, 0, -0.3]),
+                                           np.zeros(3))
             acc = target.acceleration + 6.0 * (target.position - self.p) + 4.0 * (target.velocity - self.v)
             acc = acc + np.array([0, 0, G])
             acc[2] = max(acc[2], 0.2 * G)  # rotors push, never pull: at least a fifth of the weight
@@ -90,8 +92,8 @@ class PointMassVehicle:
             a[0] += f.push
         self.v += a * dt
         self.p += self.v * dt
-        if self.p[2] <= 0.0:
-            self.p[2] = 0.0
+        if self.p[2] <= self.ground:
+            self.p[2] = self.ground
             self.v[:] = np.where([True, True, False], self.v * 0.5, np.maximum(self.v, 0.0))
         self.t += dt
         if self.t >= f.battery_sag_at:
@@ -102,7 +104,7 @@ class PointMassVehicle:
                 w = math.cos(self.att[2] / 2)
                 q = np.array([1.0, 0.0, 0.0, 0.0]) if True else np.array([w, 0, 0, math.sin(self.att[2] / 2)])
                 self.states.append(LinkState(self.t, self.t, self.p.copy(), self.v.copy(), q, np.zeros(3),
-                                             self.battery, self.armed, self.p[2] < 0.01))
+                                             self.battery, self.armed, self.p[2] < self.ground + 0.01))
 
 
 class PointMassLink:

@@ -152,7 +152,6 @@ def _yaw(q) -> float:
 
 
 @pytest.mark.cf_firmware
-@pytest.mark.xdist_group("real_firmware")
 @pytest.mark.timeout(120)
 def test_firmware_boots_and_its_estimate_matches_the_truth_at_rest(connected):
     vehicle, cf = connected
@@ -169,7 +168,6 @@ def test_firmware_boots_and_its_estimate_matches_the_truth_at_rest(connected):
 
 
 @pytest.mark.cf_firmware
-@pytest.mark.xdist_group("real_firmware")
 @pytest.mark.timeout(120)
 def test_firmware_takes_off_and_hovers_on_our_physics(connected):
     vehicle, cf = connected
@@ -185,7 +183,6 @@ def test_firmware_takes_off_and_hovers_on_our_physics(connected):
 
 
 @pytest.mark.cf_firmware
-@pytest.mark.xdist_group("real_firmware")
 @pytest.mark.timeout(120)
 def test_firmware_inverts_the_legacy_commanders_yaw_rate(connected):
     """``crtp_commander_rpyt.c``: "legacy rate input is inverted": a positive yaw rate turns clockwise."""

@@ -13,7 +13,7 @@ from flightops.fly.executor import ExecutorConfig, FlightExecutor
 from flightops.fly.phases import Failsafe, Outcome, Phase
 from flightops.fly.preflight import FlightLimits, PreflightRefused, check_plan
 from flightops.setpoints import SetpointMeta, SetpointTable
-from flightops.fly.link import LinkError
+from flightops.fly.link import LinkError, LinkStats
 from tests.executor_doubles import Faults, PDCommand, PDOuterLoop, PointMassLink, PointMassVehicle
 
 
@@ -277,3 +277,39 @@ def test_a_refused_own_landing_is_asked_again_once_a_second_and_our_loop_keeps_l
     refused = [t for t, _, kind, text in recorder.events if kind == "landing" and "refused" in text]
     assert len(refused) >= 1 and np.all(np.diff(refused) >= 0.99)  # not once per cycle
     assert not vehicle.landing and vehicle.p[2] < 0.05 and report.phases[-1][1] == "DONE"  # ours landed it
+
+
+@pytest.mark.parametrize("control", ["nlhinf", "onboard"])
+def test_a_plan_anchored_at_the_start_flies_in_the_vehicles_own_frame(control):
+    """A PX4 vehicle's local frame starts where its estimator did: with the anchor, a vehicle resting 3 m
+    east, 4 m north and 0.4 m up (its height origin drifted) of the plan's start flies the plan there."""
+    from flightops.fly.links.anchor import AnchoredLink
+
+    table = _table()
+    vehicle = PointMassVehicle(start=(3.0, 4.0, 0.4))
+    vehicle.ground = 0.4  # the floor is where its estimate says it rests
+    inner = PointMassLink(vehicle)
+    link = AnchoredLink(inner, table.position[0])
+    recorder = ListRecorder()
+    config = ExecutorConfig(rate_hz=100, control=control, limits=FlightLimits(tracking_error_bound=0.5))
+    report = FlightExecutor(link, table, config, controller=PDOuterLoop(), recorder=recorder).run()
+    assert report.outcome == Outcome.COMPLETED, report.as_dict()
+    assert link.anchor_offset == pytest.approx([3.0, 4.0, 0.4], abs=1e-6)
+    assert any(kind == "anchor" and "(3.00, 4.00, 0.40)" in text for _, _, kind, text in recorder.events)
+    assert report.tracking_rms < 0.1  # in the plan's frame
+    assert vehicle.p[2] < 0.45 and not vehicle.armed
+
+
+def test_without_the_anchor_the_same_vehicle_is_refused():
+    with pytest.raises(PreflightRefused, match="from below the first setpoint"):
+        _fly(start=(3.0, 4.0, 0.0))
+
+
+def test_preflight_refuses_a_state_stream_too_slow_for_the_stale_bound():
+    vehicle = PointMassVehicle()
+    link = PointMassLink(vehicle)
+    link.stats = lambda: LinkStats(state_rate_hz=22.0)
+    ex = FlightExecutor(link, _table(), ExecutorConfig(), controller=PDOuterLoop())
+    with pytest.raises(PreflightRefused, match=r"arrives at 22 Hz; the 100 ms stale-state bound needs at least 30 Hz"):
+        ex.run()
+    assert not vehicle.armed

@@ -23,7 +23,7 @@ from log_figures import mission_rms_of_truth
 from flightops.flightlog import read_log
 from flightops.sim.faults import FaultPlan, Window
 
-pytestmark = [pytest.mark.cf_firmware, pytest.mark.timeout(400), pytest.mark.xdist_group("real_firmware")]
+pytestmark = [pytest.mark.cf_firmware, pytest.mark.timeout(400)]
 
 RMS_BOUND = 0.05
 #: the fastest true descent a landing may have (m/s): a fall is faster (the lab's 1.5 m gives 5 m/s)

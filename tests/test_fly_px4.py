@@ -461,7 +461,7 @@ def test_preflight_refuses_a_vehicle_away_from_the_first_setpoint(paper_sil, tmp
     peer = start_vehicle(start=(0.0, 0.0, 0.0))
     try:
         process = run_cli("fly", str(paper_sil), "--link", link_spec("mavlink", peer), "--log", str(tmp_path),
-                          timeout=60)
+                          "--anchor", "plan", timeout=60)
         assert process.returncode == 4, process.stderr
         assert re.search(r"preflight: the vehicle sits 5\.[5-7]\d m from below the first setpoint", process.stderr)
         assert not any(text.startswith("Armed") for text in peer_events(peer))

@@ -10,8 +10,8 @@ interpreter and the CPU shares are honest. Reported per rate:
   late cycles (started more than half a period late), p99 time inside one cycle (ms);
 - CPU share of one core of the executor's process (its control loop, cflib's threads and the log
   writer) and of the peer's process, over the flight;
-- the latency from a command leaving the executor (the call of ``send_attitude``) to the peer's
-  commander decoding it (its ``decode_observer``), on the host's monotonic clock, which both
+- the latency from a command leaving the executor (cflib's ``send_setpoint``, with what goes on the
+  wire) to the peer's commander decoding it (its ``decode_observer``), on the host's monotonic clock, which both
   processes share (CLOCK_MONOTONIC): p50 / p99 / max (ms), and how many were matched. A command is
   matched to its decode by what it carries (roll as the float32 degrees on the wire, and the 16-bit
   thrust), in order;
@@ -22,7 +22,7 @@ interpreter and the CPU shares are honest. Reported per rate:
 
 With ``--firmware PATH`` each rate is flown twice, against the imitation and against the real
 firmware on our physics (:mod:`flightops.sim.crazyflie_firmware`, also in its own process); the
-latency is then from ``send_attitude`` to the datagram leaving the bridge for the firmware's socket
+latency is then from ``send_setpoint`` to the datagram leaving the bridge for the firmware's socket
 (what the firmware does with it next is its own). ``--load N`` runs N CPU-bound processes beside
 the flights (a busy ground station); the bare-loop baseline is measured under the same load.
 
@@ -141,7 +141,7 @@ def match_latencies(sent: list[tuple[float, float, int]], decoded: list[tuple[fl
         k = j
         while k < len(decoded) and k < j + 64:
             t_decode, roll_d, thrust_d = decoded[k]
-            if thrust_d == thrust and roll_d == roll and t_decode >= t_send:
+            if thrust_d == thrust and abs(roll_d - roll) < 1e-4 and t_decode >= t_send:
                 delays.append(t_decode - t_send)
                 j = k + 1
                 break
@@ -170,18 +170,21 @@ def fly_once(setpoints: Path, first, rate: float, duration: float | None, log_di
         request = FlightRequest(setpoints=str(setpoints), link=f"crazyflie:udp://127.0.0.1:{peer.port}",
                                 control="nlhinf", rate_hz=rate, log_dir=str(log_dir), duration=duration)
         session = prepare_flight(request)
-        link = session.link
-        original = link.send_attitude
+        from cflib.crazyflie.commander import Commander
+
+        original = Commander.send_setpoint
         sent: list[tuple[float, float, int]] = []
 
-        def send_attitude(setpoint):  # stamp the command as it leaves the executor
-            key = (float(np.float32(math.degrees(setpoint.roll))), link.thrust_command(setpoint.thrust))
-            sent.append((time.monotonic(), *key))
-            original(setpoint)
+        def send_setpoint(commander, roll, pitch, yawrate, thrust):  # stamp what goes on the wire
+            sent.append((time.monotonic(), float(np.float32(roll)), int(thrust)))
+            original(commander, roll, pitch, yawrate, thrust)
 
-        link.send_attitude = send_attitude
+        Commander.send_setpoint = send_setpoint
         usage0, wall0 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
-        report = run_flight(session)
+        try:
+            report = run_flight(session)
+        finally:
+            Commander.send_setpoint = original
         usage1, wall = resource.getrusage(resource.RUSAGE_SELF), time.monotonic() - wall0
     finally:
         peer_result = peer.finish()
@@ -258,7 +261,7 @@ def _measure(console, setpoints, first, rate, args, log_dir, firmware) -> dict:
                                          if baseline["jitter_p99_ms"] > 0 else math.nan)
     flight.pop("log")
     console.say(
-        f"  {flight['outcome']}, mission {flight['mission_s']:.1f} s, rms {flight['tracking_rms_m']:.3f} m; "
+        f"  {flight['outcome']}{' (' + ', '.join(flight['failsafes']) + ')' if flight['failsafes'] else ''}, mission {flight['mission_s']:.1f} s, rms {flight['tracking_rms_m']:.3f} m; "
         f"loop {flight['achieved_rate_hz']:.1f} Hz, jitter p50 {flight['jitter_p50_ms']:.2f} ms p99 "
         f"{flight['jitter_p99_ms']:.2f} ms (bare loop p99 {baseline['jitter_p99_ms']:.2f} ms), "
         f"{flight['late_cycles']} late of {flight['cycles']}, busy p99 {flight['busy_p99_ms']:.2f} ms")

@@ -39,6 +39,11 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="fly only the first S seconds of the file, then land")
     parser.add_argument("--connect-timeout", type=float, default=10.0, metavar="S")
+    parser.add_argument("--anchor", choices=("plan", "start"), default=None,
+                        help="where the plan sits in the vehicle's frame: 'start' (the vehicle's resting spot is the "
+                             "first setpoint's ground projection; the default for PX4, whose local frame starts "
+                             "where its estimator did) or 'plan' (the vehicle's frame is the plan's: motion capture, "
+                             "the simulators; the default for the others)")
     defaults = FlightLimits()
     parser.add_argument("--geofence-margin", type=float, default=defaults.geofence_margin, metavar="M",
                         help=f"geofence = workspace + this margin (default {defaults.geofence_margin} m)")
@@ -107,7 +112,7 @@ def run(args: argparse.Namespace, console: Console) -> int:
     request = FlightRequest(setpoints=args.setpoints, link=args.link, control=args.control, rate_hz=args.rate,
                             log_dir=args.log, vehicle=args.vehicle, controller=args.controller, seed=args.seed,
                             uncertainty=args.uncertainty, limits=limits_from(args),
-                            connect_timeout=args.connect_timeout, duration=args.duration)
+                            connect_timeout=args.connect_timeout, duration=args.duration, anchor=args.anchor)
     session = prepare_flight(request)
     return _report(_with_signals(session.executor, console, lambda: run_flight(session)), console)
 

@@ -258,8 +258,12 @@ class FlightExecutor:
             self.link.connect(self.config.connect_timeout)
             self._enter(Phase.PREFLIGHT, "link up")
             self.link.prepare(self.config.prepare_timeout, own_tracking=self.config.control in ("onboard", "uploaded"))
+            anchor = getattr(self.link, "anchor_offset", None)
+            if anchor is not None:
+                self._event("info", "anchor", "the plan anchored at the vehicle's start: its frame is the vehicle's "
+                            f"local frame minus ({anchor[0]:.2f}, {anchor[1]:.2f}, {anchor[2]:.2f}) m")
             states = self._collect_states(self.config.preflight_window)
-            check_vehicle(states, self.table, self.limits, self.clock.now())
+            check_vehicle(states, self.table, self.limits, self.clock.now(), self.link.stats().state_rate_hz)
             if self.config.control == "uploaded":
                 self.link.upload_trajectory(self.pieces, timeout=30.0)
                 self._event("info", "upload", f"uploaded {len(self.pieces)} trajectory pieces")
@@ -558,8 +562,11 @@ class FlightExecutor:
 
     def _is_landed(self, t: float, state: LinkState | None, fresh: bool) -> bool:
         if state is not None and fresh:
+            # The vehicle's own land detector where its link reports one (PX4's EXTENDED_SYS_STATE): a
+            # height figure alone cuts the thrust in the air when the estimator's height origin has drifted.
             low = state.position[2] < self.config.landed_height and abs(state.velocity[2]) < 0.15
-            if state.landed is True or low:
+            on_ground = state.landed if state.landed is not None else low
+            if on_ground:
                 if self._landed_since is None:
                     self._landed_since = t
                 return t - self._landed_since >= self.config.landed_still

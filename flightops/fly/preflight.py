@@ -88,10 +88,25 @@ def check_plan(table: SetpointTable, source: str, limits: FlightLimits) -> None:
                          f"{table.position[k, 2]:.3f} m")
 
 
-def check_vehicle(states: list[LinkState], table: SetpointTable, limits: FlightLimits, now: float) -> None:
-    """The vehicle checks over a window of received states; raise PreflightRefused."""
+#: states per stale-state bound the link must carry: fewer, and one late or lost state is a failsafe
+STATES_PER_STALE_BOUND = 3.0
+
+
+def check_vehicle(states: list[LinkState], table: SetpointTable, limits: FlightLimits, now: float,
+                  state_rate_hz: float | None = None) -> None:
+    """The vehicle checks over a window of received states; raise PreflightRefused.
+
+    ``state_rate_hz`` is the rate the link measures the state at (None or 0: it does not say); it must
+    carry :data:`STATES_PER_STALE_BOUND` states per stale-state bound.
+    """
     if not states:
         raise PreflightRefused("preflight: no state estimate received from the vehicle")
+    needed = STATES_PER_STALE_BOUND / limits.stale_state_bound
+    if state_rate_hz is not None and 0.0 < state_rate_hz < needed:
+        raise PreflightRefused(
+            f"preflight: the state arrives at {state_rate_hz:.0f} Hz; the {limits.stale_state_bound * 1000:.0f} ms "
+            f"stale-state bound needs at least {needed:.0f} Hz (the link cannot carry the rate asked for, or the "
+            "vehicle refused it); use a faster link, or a longer --stale-bound")
     newest = states[-1]
     age = newest.age(now)
     if age > limits.stale_state_bound:

@@ -43,6 +43,7 @@ class FlightRequest:
     limits: FlightLimits = field(default_factory=FlightLimits)
     connect_timeout: float = 10.0
     duration: float | None = None  # fly only the first seconds of the file (tests, rehearsals)
+    anchor: str | None = None  # plan or start (flightops.fly.links.anchor); None: the link's default
 
 
 @dataclass
@@ -99,7 +100,12 @@ def prepare_flight(request: FlightRequest, link_factory: Callable[..., VehicleLi
         if request.duration is not None:  # exact: the last piece is only cut short
             pieces = truncate_pieces(pieces, table.duration)
 
+    from flightops.fly.links.anchor import AnchoredLink, check_anchor, default_anchor
+
+    anchor = check_anchor(request.anchor or default_anchor(scheme))
     link = (link_factory or _default_link)(scheme, rest, request, profile, table)
+    if anchor == "start":
+        link = AnchoredLink(link, table.position[0])
     controller = None
     if request.control == "nlhinf":
         controller = _outer_loop(request.controller, profile, rate, table.meta.max_tilt_deg)

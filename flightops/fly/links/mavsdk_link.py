@@ -55,7 +55,8 @@ from flightops.fly.links.px4_frames import (
     quaternion_to_euler,
     yaw_enu_to_ned,
 )
-from flightops.fly.links.px4_link_state import HealthLog, Px4StateBuilder, SetpointClock
+from flightops.fly.links.px4_link_state import (LANDED_STATE_RATE_HZ, STATE_RATE_HZ, HealthLog, Px4StateBuilder,
+                                                SetpointClock)
 from flightops.fly.links.px4_mission import MissionItem
 from flightops.fly.links.px4_sequences import (arm_and_start_mission, arm_then_enter_offboard, disarm_when_landed,
                                                must_hold_before_arming, no_trajectory_memory, seconds_left)
@@ -157,6 +158,7 @@ class MavsdkLink:
         self._closed = False
         self._lock = threading.Lock()
         self.hover_from_vehicle: float | None = None
+        self.rates_requested: dict[str, float] = {}  # stream -> Hz the vehicle accepted
         self.mission_progress: tuple[int, int] | None = None
         self.sent = 0
 
@@ -260,6 +262,20 @@ class MavsdkLink:
         except Exception as exc:  # not fatal: PX4's default hover thrust stands
             log.info("%s: MPC_THR_HOVER not read (%s); using %.2f", self.name, _describe(exc),
                      self.thrust_map.hover_normalised)
+        await self._request_rates(max(0.2, timeout - (time.monotonic() - start)))
+
+    async def _request_rates(self, left: float) -> None:
+        """Ask for the state streams at the rates the loop needs (MAVSDK sends SET_MESSAGE_INTERVAL); a
+        refusal is reported, not fatal: the preflight checks the rate that arrives."""
+        telemetry = self._telemetry
+        for name, setter, hz in (("position_velocity_ned", telemetry.set_rate_position_velocity_ned, STATE_RATE_HZ),
+                                 ("attitude_quaternion", telemetry.set_rate_attitude_quaternion, STATE_RATE_HZ),
+                                 ("landed_state", telemetry.set_rate_landed_state, LANDED_STATE_RATE_HZ)):
+            try:
+                await asyncio.wait_for(setter(hz), timeout=min(1.5, left))
+                self.rates_requested[name] = hz
+            except Exception as exc:
+                self._health.report(f"asking for {name} at {hz:g} Hz: {_describe(exc)}")
 
     async def _guard(self, stream) -> None:
         try:
@@ -485,7 +501,8 @@ class MavsdkLink:
             extra={"setpoint_age_s": self._setpoints.age(), "mavsdk_resend_hz": MAVSDK_RESEND_HZ,
                    "hover_thrust": self.thrust_map.hover_normalised,
                    "hover_thrust_from_vehicle": self.hover_from_vehicle is not None,
-                   "setpoints_sent": self.sent, "mission_progress": self.mission_progress})
+                   "setpoints_sent": self.sent, "mission_progress": self.mission_progress,
+                   "rates_requested": dict(self.rates_requested)})
 
     def health(self) -> str | None:
         return self._health.pop()

@@ -19,6 +19,13 @@ from flightops.fly.link import LinkState
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
+#: The rates both PX4 links ask for (Hz): the state our loop closes on (LOCAL_POSITION_NED and
+#: ATTITUDE_QUATERNION; PX4's onboard link sends the position at 30 Hz by default, a telemetry radio's
+#: link at a few Hz) and the land detector's verdict (EXTENDED_SYS_STATE). What arrives is checked
+#: before take-off (:func:`flightops.fly.preflight.check_vehicle`), not assumed.
+STATE_RATE_HZ = 50.0
+LANDED_STATE_RATE_HZ = 5.0
+
 
 class RateMeter:
     """Events per second over the last ``window`` seconds."""

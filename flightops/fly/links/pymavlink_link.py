@@ -50,7 +50,8 @@ from flightops.fly.links.px4_frames import (  # noqa: E402
     quaternion_to_euler,
     yaw_enu_to_ned,
 )
-from flightops.fly.links.px4_link_state import HealthLog, Px4StateBuilder, SetpointClock  # noqa: E402
+from flightops.fly.links.px4_link_state import (LANDED_STATE_RATE_HZ, STATE_RATE_HZ, HealthLog,  # noqa: E402
+                                                Px4StateBuilder, SetpointClock)
 from flightops.fly.links.px4_mission import MissionItem  # noqa: E402
 from flightops.fly.links.px4_sequences import (arm_and_start_mission, arm_then_enter_offboard,  # noqa: E402
                                                disarm_when_landed, must_hold_before_arming, no_trajectory_memory,
@@ -115,6 +116,7 @@ class PymavlinkLink:
         self.mission_reached: list[int] = []
         self.mission_current: int | None = None
         self.hover_from_vehicle: float | None = None
+        self.rates_requested: dict[str, float] = {}  # message name -> Hz the vehicle accepted
         self._priming: threading.Event | None = None
         self._worker: queue.Queue = queue.Queue()
 
@@ -127,6 +129,7 @@ class PymavlinkLink:
         if not self._wait(lambda: self._heartbeat_fresh(), timeout):
             raise LinkError(f"{self.name}: no PX4 autopilot heartbeat within {timeout:.1f} s "
                             f"(is the vehicle or simulator sending to {self.url}?)")
+        self._request_rates(deadline)
         if self.hover_from_vehicle is None:
             hover = self.read_param("MPC_THR_HOVER", min(2.0, seconds_left(deadline)))
             if hover is not None and 0.0 < hover < 1.0:
@@ -137,6 +140,20 @@ class PymavlinkLink:
         if not fresh:
             raise LinkError(f"{self.name}: the autopilot answered but sent no fresh local position and "
                             f"attitude within {timeout:.1f} s")
+
+    def _request_rates(self, deadline: float) -> None:
+        """Ask for the state streams at the rates the loop needs (MAV_CMD_SET_MESSAGE_INTERVAL); a refusal
+        is reported, not fatal: the preflight checks the rate that arrives."""
+        for message_id, hz in ((M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, STATE_RATE_HZ),
+                               (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, STATE_RATE_HZ),
+                               (M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, LANDED_STATE_RATE_HZ)):
+            name = M.mavlink_map[message_id].msgname
+            try:
+                self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, [message_id, 1e6 / hz], min(1.5, seconds_left(deadline)),
+                             f"asking for {name} at {hz:g} Hz")
+                self.rates_requested[name] = hz
+            except LinkError as exc:
+                self._health.report(str(exc))
 
     def _open(self) -> None:
         try:
@@ -253,8 +270,8 @@ class PymavlinkLink:
             if msg.voltages[0] != 65535:
                 cells = [v for v in msg.voltages if v != 65535]
                 self._state.set_status(battery_voltage=sum(cells) / 1000.0)
-        elif kind == "SYS_STATUS":
-            if math.isnan(self._state.battery_voltage) and msg.voltage_battery not in (0, 65535):
+        elif kind == "SYS_STATUS":  # the same battery as BATTERY_STATUS, at 5 Hz against 0.5 Hz on PX4
+            if msg.voltage_battery not in (0, 65535):
                 self._state.set_status(battery_voltage=msg.voltage_battery / 1000.0)
         elif kind == "EXTENDED_SYS_STATE":
             landed = {M.MAV_LANDED_STATE_ON_GROUND: True, M.MAV_LANDED_STATE_UNDEFINED: None}
@@ -550,6 +567,7 @@ class PymavlinkLink:
                          extra={"setpoint_age_s": self._setpoints.age(), "round_trip_s": self._rtt,
                                 "hover_thrust": self.thrust_map.hover_normalised,
                                 "hover_thrust_from_vehicle": self.hover_from_vehicle is not None,
+                                "rates_requested": dict(self.rates_requested),
                                 "mission_current": self.mission_current, "mission_reached": list(self.mission_reached)})
 
     def health(self) -> str | None:

@@ -1,9 +1,10 @@
 """Telemetry streams at PX4's rates, SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_MESSAGE.
 
-Default rates are those of a PX4 SITL onboard link (MAVLink mode "onboard" on 14540) as far as a
-ground station needs them: attitude and local position at 50 Hz, odometry 30 Hz, global position
-50 Hz, extended state 5 Hz, SYS_STATUS and BATTERY_STATUS 2 Hz, HOME_POSITION and MISSION_CURRENT
-1 Hz. Every message is built from the vehicle's estimate (the physics core's noisy measurement)
+Default rates are those of a PX4 SITL onboard link (MAVLink mode "onboard" on 14540; PX4's
+``mavlink_main.cpp``, ``MAVLINK_MODE_ONBOARD``) as far as a ground station needs them: ATTITUDE
+100 Hz, ATTITUDE_QUATERNION 50 Hz, LOCAL_POSITION_NED and ODOMETRY 30 Hz, global position 50 Hz,
+extended state and SYS_STATUS 5 Hz, MISSION_CURRENT and SYSTEM_TIME 1 Hz, BATTERY_STATUS and
+HOME_POSITION 0.5 Hz. A ground station that needs more asks (SET_MESSAGE_INTERVAL), as on PX4. Every message is built from the vehicle's estimate (the physics core's noisy measurement)
 and converted to NED/FRD here.
 """
 
@@ -59,15 +60,15 @@ class Telemetry:
         self._lock = threading.Lock()
         self.streams: dict[int, Stream] = {}
         for message_id, name, hz, build in (
-            (ID_ATTITUDE, "ATTITUDE", 50.0, self.attitude),
+            (ID_ATTITUDE, "ATTITUDE", 100.0, self.attitude),
             (ID_ATTITUDE_QUATERNION, "ATTITUDE_QUATERNION", 50.0, self.attitude_quaternion),
-            (ID_LOCAL_POSITION_NED, "LOCAL_POSITION_NED", 50.0, self.local_position_ned),
+            (ID_LOCAL_POSITION_NED, "LOCAL_POSITION_NED", 30.0, self.local_position_ned),
             (ID_ODOMETRY, "ODOMETRY", 30.0, self.odometry),
             (ID_GLOBAL_POSITION_INT, "GLOBAL_POSITION_INT", 50.0, self.global_position_int),
             (ID_EXTENDED_SYS_STATE, "EXTENDED_SYS_STATE", 5.0, self.extended_sys_state),
-            (ID_SYS_STATUS, "SYS_STATUS", 2.0, self.sys_status),
-            (ID_BATTERY_STATUS, "BATTERY_STATUS", 2.0, self.battery_status),
-            (ID_HOME_POSITION, "HOME_POSITION", 1.0, self.home_position),
+            (ID_SYS_STATUS, "SYS_STATUS", 5.0, self.sys_status),
+            (ID_BATTERY_STATUS, "BATTERY_STATUS", 0.5, self.battery_status),
+            (ID_HOME_POSITION, "HOME_POSITION", 0.5, self.home_position),
             (ID_MISSION_CURRENT, "MISSION_CURRENT", 1.0, lambda: self.peer.mission.current_message()),
             (ID_SYSTEM_TIME, "SYSTEM_TIME", 1.0, self.system_time),
         ):

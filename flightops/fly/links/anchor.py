@@ -1,0 +1,153 @@
+"""Fly a plan in a vehicle's own local frame: :class:`AnchoredLink` translates between the two.
+
+A plan lives in the mission's frame (the workspace box, the obstacles, the first setpoint above the
+start). A motion-capture system, and our simulators, give the vehicle's position in that same frame.
+A PX4 vehicle does not: its local frame (LOCAL_POSITION_NED) starts wherever its estimator
+initialised, usually where it was switched on, and its height origin drifts with the barometer (PX4's
+SIH shows 0.2-0.7 m at rest). So a plan is anchored: with ``--anchor start`` the spot the vehicle
+rests on when the flight is prepared is the plan's first setpoint projected to the ground (z = 0),
+and every position crossing the link is translated by that offset (a pure translation: the plan's
+axes are east, north, up, as PX4's local frame is once rotated from NED). The geofence, the
+obstacles and the targets then sit where the plan put them relative to the start. ``--anchor plan``
+leaves the frames as they are (a positioning system in the mission's frame): the preflight then
+refuses a vehicle that does not sit below the first setpoint.
+
+The offset is measured once, as the mean of the states over ``window`` s after the inner link's
+``prepare`` (the vehicle on the ground, its estimator settled), and never changes during the flight:
+a drift of the vehicle's estimate is a drift of the vehicle, which our loop and its failsafes see.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Sequence
+
+import numpy as np
+
+from flightops.errors import InputError
+from flightops.fly.link import FullStateSetpoint, LinkError, LinkState, TrajectoryPiece, VehicleLink
+
+ANCHORS = ("plan", "start")
+#: the links whose local frame is the vehicle's own (the rest are in the mission's frame)
+ANCHORED_BY_DEFAULT = frozenset({"px4", "mavlink"})
+
+
+def default_anchor(scheme: str) -> str:
+    """``start`` for a PX4 vehicle (its own local frame), ``plan`` for the rest."""
+    return "start" if scheme in ANCHORED_BY_DEFAULT else "plan"
+
+
+def check_anchor(anchor: str) -> str:
+    if anchor not in ANCHORS:
+        raise InputError("--anchor", "", "one of " + ", ".join(ANCHORS), anchor)
+    return anchor
+
+
+class AnchoredLink:
+    """``inner`` seen in the plan's frame: positions out of it minus :attr:`anchor_offset`, into it plus.
+
+    Parameters
+    ----------
+    inner
+        The link in the vehicle's frame.
+    start
+        The plan's first setpoint (m, the mission's frame); its ground projection is where the
+        vehicle is taken to rest.
+    window
+        Seconds of states averaged to measure where it rests.
+    """
+
+    def __init__(self, inner: VehicleLink, start, window: float = 0.5):
+        self.inner = inner
+        self.name = inner.name
+        self.capabilities = inner.capabilities
+        self._ground = np.array([float(start[0]), float(start[1]), 0.0])
+        self._window = float(window)
+        self.anchor_offset: np.ndarray | None = None  # vehicle frame - plan frame (m), once measured
+
+    def __getattr__(self, name):  # what the executor does not know a link by (stats extras, missions)
+        return getattr(self.inner, name)
+
+    # --- the frame --------------------------------------------------------------------------------
+    def _measure_offset(self, timeout: float) -> None:
+        samples, seen = [], None
+        end = time.monotonic() + max(self._window, 0.05)
+        give_up = time.monotonic() + max(timeout, self._window)
+        while time.monotonic() < end or (not samples and time.monotonic() < give_up):
+            state = self.inner.latest_state()
+            if state is not None and state.received != seen:
+                seen = state.received
+                samples.append(np.asarray(state.position, dtype=float))
+            time.sleep(0.01)
+        if not samples:
+            raise LinkError(f"{self.name}: no state to anchor the plan at the vehicle's start")
+        self.anchor_offset = np.mean(samples, axis=0) - self._ground
+
+    def _to_plan(self, state: LinkState | None) -> LinkState | None:
+        if state is None or self.anchor_offset is None:
+            return state
+        return dataclasses.replace(state, position=np.asarray(state.position, dtype=float) - self.anchor_offset)
+
+    def _to_vehicle(self, position) -> np.ndarray:
+        return np.asarray(position, dtype=float) + (self.anchor_offset if self.anchor_offset is not None else 0.0)
+
+    # --- VehicleLink ------------------------------------------------------------------------------
+    def connect(self, timeout: float) -> None:
+        self.inner.connect(timeout)
+
+    def prepare(self, timeout: float, own_tracking: bool = False) -> None:
+        started = time.monotonic()
+        self.inner.prepare(timeout, own_tracking=own_tracking)
+        self._measure_offset(max(1.0, timeout - (time.monotonic() - started)))
+
+    def latest_state(self) -> LinkState | None:
+        return self._to_plan(self.inner.latest_state())
+
+    def last_heard(self) -> float | None:
+        return self.inner.last_heard()
+
+    def arm(self, timeout: float) -> None:
+        self.inner.arm(timeout)
+
+    def disarm(self, timeout: float) -> None:
+        self.inner.disarm(timeout)
+
+    def send_attitude(self, setpoint) -> None:
+        self.inner.send_attitude(setpoint)
+
+    def send_full_state(self, setpoint: FullStateSetpoint) -> None:
+        self.inner.send_full_state(dataclasses.replace(setpoint, position=self._to_vehicle(setpoint.position)))
+
+    def takeoff(self, height: float, duration: float) -> None:
+        self.inner.takeoff(height, duration)
+
+    def land(self, duration: float) -> None:
+        self.inner.land(duration)
+
+    def upload_trajectory(self, pieces: Sequence[TrajectoryPiece], timeout: float) -> None:
+        shift = self.anchor_offset if self.anchor_offset is not None else np.zeros(3)
+        moved = []
+        for piece in pieces:
+            coefficients = np.array(piece.coefficients, dtype=float, copy=True)
+            coefficients[:3, 0] += shift  # the constant term of x, y, z
+            moved.append(dataclasses.replace(piece, coefficients=coefficients))
+        self.inner.upload_trajectory(moved, timeout)
+
+    def start_trajectory(self) -> None:
+        self.inner.start_trajectory()
+
+    def emergency_stop(self) -> None:
+        self.inner.emergency_stop()
+
+    def stats(self):
+        stats = self.inner.stats()
+        if self.anchor_offset is not None:
+            stats.extra = {**stats.extra, "anchor_offset_m": [round(float(v), 3) for v in self.anchor_offset]}
+        return stats
+
+    def health(self) -> str | None:
+        return self.inner.health()
+
+    def close(self) -> None:
+        self.inner.close()
