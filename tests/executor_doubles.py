@@ -39,6 +39,7 @@ class Faults:
     battery_sag_at: float = math.inf
     push_at: float = math.inf  # a strong push (m/s^2) along x from this time
     push: float = 0.0
+    spool_up: float = 0.0  # s after arming before the rotors push (PX4's spool-up and land detector)
 
 
 class PointMassVehicle:
@@ -60,6 +61,7 @@ class PointMassVehicle:
         self.states: list[LinkState] = []
         self.last_state_t = -1.0
         self.ground = 0.0
+        self.armed_at = 0.0
 
     def advance_to(self, deadline: float, dt: float = 0.002) -> None:
         while self.t < deadline - 1e-12:
@@ -81,7 +83,7 @@ class PointMassVehicle:
             cmd = AttitudeSetpoint(roll, pitch, 0.0, 0.0, thrust)
         else:
             cmd = self.cmd
-        if self.motors_off or not self.armed:
+        if self.motors_off or not self.armed or self.t < self.armed_at + f.spool_up:
             cmd = AttitudeSetpoint(0, 0, 0, 0, 0)
         alpha = min(1.0, dt / 0.03)
         self.att += alpha * (np.array([cmd.roll, cmd.pitch, cmd.yaw]) - self.att)
@@ -144,6 +146,7 @@ class PointMassLink:
         """Nothing to ready."""
 
     def arm(self, timeout: float) -> None:
+        self.vehicle.armed_at = self.vehicle.t
         self.vehicle.armed = True
         self.vehicle.motors_off = False
 

@@ -313,3 +313,38 @@ def test_preflight_refuses_a_state_stream_too_slow_for_the_stale_bound():
     with pytest.raises(PreflightRefused, match=r"arrives at 22 Hz; the 100 ms stale-state bound needs at least 30 Hz"):
         ex.run()
     assert not vehicle.armed
+
+
+def test_a_vehicle_that_moves_on_its_own_clock_flies_the_mission_on_it():
+    """PX4 SITL's simulation runs in lockstep with the autopilot's clock, below real time on a busy host:
+    the mission's reference advances on the vehicle's clock (here 0.8 s per executor second), so the
+    mission takes 1/0.8 as long on the host and is flown at the plan's pace in the vehicle's time."""
+    import dataclasses
+
+    class SlowClockLink(PointMassLink):
+        moves_on_vehicle_clock = True
+
+        def latest_state(self):
+            state = super().latest_state()
+            return None if state is None else dataclasses.replace(state, vehicle_time=0.8 * state.received)
+
+    table = _table()
+    vehicle = PointMassVehicle()
+    link = SlowClockLink(vehicle)
+    config = ExecutorConfig(rate_hz=100, control="onboard", limits=FlightLimits(tracking_error_bound=2.0))
+    report = FlightExecutor(link, table, config, controller=PDOuterLoop(), recorder=ListRecorder()).run()
+    assert report.outcome == Outcome.COMPLETED, report.as_dict()
+    phases = dict((p, t) for t, p in report.phases)
+    assert phases["LAND"] - phases["MISSION"] == pytest.approx(table.duration / 0.8, abs=0.05)
+    assert report.mission_time_flown == pytest.approx(table.duration, abs=0.05)
+
+
+def test_the_mission_waits_for_a_vehicle_that_leaves_the_ground_late():
+    """A PX4 vehicle spools up and leaves the ground seconds after arming: the mission starts once it is near
+    the first setpoint, not when the take-off reference says, so it does not start with its failsafe tripped."""
+    report, vehicle, _, recorder, _ = _fly(Faults(spool_up=6.0), control="onboard")
+    assert report.outcome == Outcome.COMPLETED, report.as_dict()
+    assert report.failsafes == []
+    phases = dict((p, t) for t, p in report.phases)
+    assert phases["MISSION"] - phases["TAKEOFF"] > 6.0  # it leaves the ground 6 s after arming
+    assert report.tracking_rms < 0.1

@@ -105,7 +105,12 @@ def test_qgc_plan_structure(demo_plan):
     assert doc["mission"]["plannedHomePosition"][2] == 488.0
     no_return = json.loads(qgc.qgc_plan(demo_plan.tour.waypoints, demo_plan.tour.waypoint_targets, home, spec.start,
                                         spec.workspace.lower, spec.workspace.upper, 1.0, 0.2, 1.0, False))
-    assert no_return["mission"]["items"][-1]["command"] == qgc.MAV_CMD_NAV_RETURN_TO_LAUNCH
+    last = no_return["mission"]["items"][-1]  # lands where the tour ends: no RTL through the ceiling
+    assert last["command"] == qgc.MAV_CMD_NAV_LAND and last["Altitude"] == 0.0
+    e, n = _geodetic_to_enu(np.array([last["params"][4]]), np.array([last["params"][5]]), home[0], home[1])
+    assert np.allclose([e[0], n[0]], demo_plan.tour.waypoints[-1, :2], atol=1e-3)
+    assert not any(i["command"] == qgc.MAV_CMD_NAV_RETURN_TO_LAUNCH for i in no_return["mission"]["items"])
+    assert all(i["params"][1] == spec.arrival_distance for i in waypoints)  # no 0: PX4's NAV_ACC_RAD cuts corners
 
 
 @pytest.mark.parametrize("text", ["47.3", "north,8", "95,8,0", "47,8,0,1", "nan,8"])

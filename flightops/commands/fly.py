@@ -53,6 +53,9 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                         help=f"state age that triggers HOLD (default {defaults.stale_state_bound} s)")
     parser.add_argument("--stall-bound", type=float, default=defaults.loop_stall_bound, metavar="S",
                         help=f"control-loop cycle lateness that triggers HOLD (default {defaults.loop_stall_bound} s)")
+    parser.add_argument("--steady-bound", type=float, default=None, metavar="M",
+                        help="the position estimate's std at rest that preflight accepts (default 0.05 m; 0.3 m on "
+                             "PX4 links, whose estimate is the vehicle's own GNSS and barometer)")
     parser.add_argument("--battery-min", type=float, default=None, metavar="V", help="refuse to take off below this")
     parser.add_argument("--battery-land", type=float, default=None, metavar="V", help="land below this in flight")
     parser.set_defaults(func=run)
@@ -69,6 +72,10 @@ def limits_from(args: argparse.Namespace) -> FlightLimits:
             raise InputError(f"--{name.replace('_', '-')}", "", "a positive number", value)
     limits = replace(FlightLimits(), geofence_margin=args.geofence_margin, tracking_error_bound=args.tracking_bound,
                      stale_state_bound=args.stale_bound, loop_stall_bound=args.stall_bound)
+    if args.steady_bound is not None:
+        if not args.steady_bound > 0:
+            raise InputError("--steady-bound", "", "a positive number", args.steady_bound)
+        limits = replace(limits, steady_position_std=args.steady_bound)
     if args.battery_min is not None:
         limits = replace(limits, battery_min_v=args.battery_min)
     if args.battery_land is not None:

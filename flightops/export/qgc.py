@@ -2,8 +2,11 @@
 
 The mission: take off at home to the start's height, set the cruise speed to the vehicle's
 speed limit, fly the waypoints (``MAV_CMD_NAV_WAYPOINT``; a target holds for the dwell time in
-param 1 and its acceptance radius is the arrival distance d_arv), then land at home (with
-return-to-home) or return to launch (without). Altitudes are relative to home
+param 1; every waypoint's acceptance radius is the arrival distance d_arv: with 0, PX4 takes its
+NAV_ACC_RAD, 2 m by default, and turns that early, cutting corners the planner never checked),
+then land at home (with return-to-home, the tour's last leg brings it there) or where the tour ends
+(without): never PX4's return to launch, which climbs to RTL_RETURN_ALT (60 m by default) through
+the workspace's ceiling and flies straight home over whatever the roadmap went round. Altitudes are relative to home
 (``MAV_FRAME_GLOBAL_RELATIVE_ALT``): our z is the height above the ground plane z = 0. The
 geofence is an inclusion polygon over the workspace's x-y rectangle (QGC's polygon fence has no
 ceiling; PX4's ``GF_MAX_VER_DIST`` sets one).
@@ -111,7 +114,7 @@ def qgc_plan(waypoints: np.ndarray, waypoint_targets: np.ndarray, home: tuple[fl
     start : m, shape (3,): the take-off point (home is the ground below it).
     workspace_lower, workspace_upper : m, shape (3,): the geofence's rectangle (x-y).
     dwell : s, the hold at a target. arrival_distance : m, a target's acceptance radius.
-    max_speed : m/s, the cruise speed. return_home : land at home at the end (else RTL).
+    max_speed : m/s, the cruise speed. return_home : land at home at the end (else where the tour ends).
     """
     lat0, lon0, alt0 = home
     waypoints = np.asarray(waypoints, dtype=float)
@@ -127,15 +130,12 @@ def qgc_plan(waypoints: np.ndarray, waypoint_targets: np.ndarray, home: tuple[fl
         jump += 1
         is_target = int(waypoint_targets[k]) >= 0
         hold = float(dwell) if is_target else 0.0
-        accept = float(arrival_distance) if is_target else 0.0
+        accept = float(arrival_distance)
         items.append(_item(jump, MAV_CMD_NAV_WAYPOINT, [hold, accept, 0, None, float(lat[k]), float(lon[k]),
                                                         float(waypoints[k, 2])], altitude=float(waypoints[k, 2])))
     jump += 1
-    if return_home:
-        items.append(_item(jump, MAV_CMD_NAV_LAND, [0, 0, 0, None, float(home_lat[0]), float(home_lon[0]), 0],
-                           altitude=0.0))
-    else:
-        items.append(_item(jump, MAV_CMD_NAV_RETURN_TO_LAUNCH, [0, 0, 0, 0, 0, 0, 0], frame=MAV_FRAME_MISSION))
+    land_lat, land_lon = (home_lat[0], home_lon[0]) if return_home else (lat[-1], lon[-1])
+    items.append(_item(jump, MAV_CMD_NAV_LAND, [0, 0, 0, None, float(land_lat), float(land_lon), 0], altitude=0.0))
     lo, hi = np.asarray(workspace_lower, dtype=float), np.asarray(workspace_upper, dtype=float)
     corners_e = np.array([lo[0], hi[0], hi[0], lo[0]])
     corners_n = np.array([lo[1], lo[1], hi[1], hi[1]])

@@ -111,6 +111,9 @@ class ExecutorConfig:
     arm_timeout: float = 5.0
     preflight_window: float = 1.0
     takeoff_settle: float = 1.0  # s after the take-off move ends before the mission starts
+    #: s more the take-off waits for a vehicle that is not yet near the first setpoint (PX4 spools up and
+    #: leaves the ground late); then the mission starts anyway and the tracking failsafe judges
+    takeoff_patience: float = 5.0
     landed_height: float = 0.05  # m: below this, still for landed_still s, counts as landed
     landed_still: float = 0.3
 
@@ -160,6 +163,11 @@ class FlightReport:
             "link": self.link_stats,
             "log": self.log_path,
         }
+
+
+#: What of a link's ``stats().extra`` the report carries: the rates the vehicle granted, where the plan was
+#: anchored, the hover thrust the thrust map used
+REPORTED_LINK_EXTRAS = ("rates_requested", "anchor_offset_m", "hover_thrust", "hover_thrust_from_vehicle")
 
 
 class FlightExecutor:
@@ -369,7 +377,14 @@ class FlightExecutor:
         self._enter(Phase.MISSION, "at the first setpoint")
         if self.config.control == "uploaded":
             self.link.start_trajectory()
+        if self._on_vehicle_clock():
             self._mission_start_vehicle = self._vehicle_clock()
+
+    def _on_vehicle_clock(self) -> bool:
+        """Whether the mission runs on the vehicle's clock: a trajectory it flies from its own memory, and a
+        vehicle whose link says it moves on its clock (``moves_on_vehicle_clock``: PX4, whose SITL
+        simulation runs in lockstep with the autopilot's clock, below real time on a busy host)."""
+        return self.config.control == "uploaded" or bool(getattr(self.link, "moves_on_vehicle_clock", False))
 
     def _vehicle_clock(self) -> float | None:
         """The vehicle's clock now (s): the newest state's timestamp plus the time since it arrived; None
@@ -383,8 +398,9 @@ class FlightExecutor:
         """Mission time (s) at executor time ``t``. A vehicle flying its uploaded trajectory flies it on its
         own clock, so it is supervised on that clock: the SITL firmware's runs some per cent slow on a
         busy host (its clock is the scheduler's tick count), and on the host's clock its trajectory
-        would seem to fall further behind every second."""
-        if self.config.control == "uploaded" and self._mission_start_vehicle is not None:
+        would seem to fall further behind every second. So is a vehicle that moves on its clock
+        (:meth:`_on_vehicle_clock`); on a real vehicle the two clocks agree and nothing changes."""
+        if self._mission_start_vehicle is not None:
             now = self._vehicle_clock()
             if now is not None:
                 return now - self._mission_start_vehicle
@@ -546,7 +562,9 @@ class FlightExecutor:
     def _advance_phase(self, t: float, state: LinkState | None, fresh: bool) -> None:
         cfg = self.config
         if self.phase == Phase.TAKEOFF:
-            if t >= self._reference.end_time + cfg.takeoff_settle:
+            settled = self._reference.end_time + cfg.takeoff_settle
+            if t >= settled and (self._near_first_setpoint(state if fresh else None)
+                                 or t >= settled + cfg.takeoff_patience):
                 self._start_mission(t)
         elif self.phase == Phase.MISSION:
             self._mission_time = self._mission_elapsed(t)
@@ -559,6 +577,14 @@ class FlightExecutor:
         elif self.phase == Phase.LAND:
             if self._is_landed(t, state, fresh):
                 self._finish_landing(t)
+
+    def _near_first_setpoint(self, state: LinkState | None) -> bool:
+        """Within half the tracking-error bound of the mission's first setpoint (so that the mission does not
+        start with its failsafe half tripped)."""
+        if state is None:
+            return False
+        off = float(np.linalg.norm(state.position - self.table.position[0]))
+        return off <= 0.5 * self.limits.tracking_error_bound
 
     def _is_landed(self, t: float, state: LinkState | None, fresh: bool) -> bool:
         if state is not None and fresh:
@@ -832,7 +858,8 @@ class FlightExecutor:
         try:
             stats = self._flight_stats or self.link.stats()
             link_stats = {"state_rate_hz": stats.state_rate_hz, "command_rate_hz": stats.command_rate_hz,
-                          "latency_s": stats.latency_s, "loss": stats.loss}
+                          "latency_s": stats.latency_s, "loss": stats.loss,
+                          "extra": {k: stats.extra[k] for k in REPORTED_LINK_EXTRAS if k in stats.extra}}
         except Exception:
             link_stats = {}
         return FlightReport(

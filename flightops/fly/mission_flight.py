@@ -23,7 +23,7 @@ from flightops.fly.clock import MonotonicClock
 from flightops.fly.executor import FailsafeEvent, FlightReport
 from flightops.fly.link import CAP_MISSION, LinkError, LinkState
 from flightops.fly.phases import Failsafe, Outcome, Phase
-from flightops.fly.preflight import FlightLimits, PreflightRefused
+from flightops.fly.preflight import FlightLimits, PreflightRefused, steady_bound_for
 from flightops.fly.rate import RateMonitor
 
 
@@ -57,7 +57,7 @@ class MissionSupervisor:
             raise InputError("--link", "", "a PX4 link (px4:URL or mavlink:URL) to fly a .plan mission", link.name)
         self.link = link
         self.items = list(items)
-        self.limits = limits
+        self.limits = steady_bound_for(limits, "px4")
         self.recorder = recorder
         self.time_limit = time_limit
         self.clock = clock or MonotonicClock()
@@ -149,7 +149,8 @@ class MissionSupervisor:
             raise PreflightRefused("preflight: no fresh state estimate from the vehicle")
         spread = np.array([s.position for s in states]).std(axis=0).max() if len(states) > 1 else 0.0
         if spread > self.limits.steady_position_std:
-            raise PreflightRefused(f"preflight: the position estimate is not steady (std {spread * 100:.1f} cm)")
+            raise PreflightRefused(f"preflight: the position estimate is not steady (std {spread * 100:.1f} cm, "
+                                   f"bound {self.limits.steady_position_std * 100:.1f} cm)")
         volts = states[-1].battery_voltage
         if math.isfinite(self.limits.battery_min_v) and not (math.isfinite(volts) and volts >= self.limits.battery_min_v):
             raise PreflightRefused(f"preflight: battery at {volts:.2f} V, below {self.limits.battery_min_v:.2f} V")

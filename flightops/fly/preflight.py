@@ -9,7 +9,7 @@ nothing is connected or armed. The vehicle checks run on the live state stream b
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -51,10 +51,24 @@ class FlightLimits:
     battery_min_v: float = math.nan
     battery_land_v: float = math.nan
     start_tolerance: float = 0.3
-    steady_position_std: float = 0.05
+    steady_position_std: float | None = None  # m; None: the link's (steady_bound_for)
     ground_tilt_deg: float = 10.0  # the attitude estimate's tilt allowed on the ground before take-off
     takeoff_speed: float = 0.5
     landing_speed: float = 0.3
+
+
+#: How steady a resting vehicle's position estimate must be (std, m), by where the estimate comes from: a
+#: positioning system in the mission's frame (motion capture, Lighthouse, our simulators: millimetres), or a
+#: PX4 vehicle's own GNSS and barometer estimate (PX4 SIH's wanders 5-10 cm at rest, a GNSS receiver's more).
+STEADY_STD_DEFAULT = 0.05
+STEADY_STD_BY_LINK = {"px4": 0.3, "mavlink": 0.3}
+
+
+def steady_bound_for(limits: FlightLimits, scheme: str) -> FlightLimits:
+    """``limits`` with the link's steadiness bound where none was asked for."""
+    if limits.steady_position_std is not None:
+        return limits
+    return replace(limits, steady_position_std=STEADY_STD_BY_LINK.get(scheme, STEADY_STD_DEFAULT))
 
 
 def check_plan(table: SetpointTable, source: str, limits: FlightLimits) -> None:
@@ -116,9 +130,10 @@ def check_vehicle(states: list[LinkState], table: SetpointTable, limits: FlightL
     if not np.isfinite(positions).all():
         raise PreflightRefused("preflight: the state estimate contains non-finite positions")
     spread = positions.std(axis=0).max() if len(states) > 1 else 0.0
-    if spread > limits.steady_position_std:
+    steady = STEADY_STD_DEFAULT if limits.steady_position_std is None else limits.steady_position_std
+    if spread > steady:
         raise PreflightRefused(f"preflight: the position estimate is not steady (std {spread * 100:.1f} cm, "
-                               f"bound {limits.steady_position_std * 100:.1f} cm); is the positioning system on?")
+                               f"bound {steady * 100:.1f} cm); is the positioning system on?")
     if math.isfinite(limits.battery_min_v):
         volts = newest.battery_voltage
         if not math.isfinite(volts) or volts < limits.battery_min_v:

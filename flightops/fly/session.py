@@ -18,7 +18,7 @@ from flightops.errors import InputError
 from flightops.fly.envelope import flight_envelope
 from flightops.fly.executor import CONTROL_MODES, ExecutorConfig, FlightExecutor, FlightReport
 from flightops.fly.link import VehicleLink
-from flightops.fly.preflight import FlightLimits, check_plan
+from flightops.fly.preflight import FlightLimits, check_plan, steady_bound_for
 from flightops.fly.recording import FlightLogRecorder, log_path_for, read_plan_json
 from flightops.setpoints import SetpointTable, read_setpoints
 
@@ -85,7 +85,8 @@ def prepare_flight(request: FlightRequest, link_factory: Callable[..., VehicleLi
         raise InputError(request.setpoints if request.vehicle is None else "--vehicle", "vehicle",
                          "a known vehicle profile", profile_name) from None
     envelope = flight_envelope(profile)
-    limits = replace(request.limits, max_speed=min(request.limits.max_speed, envelope.max_speed),
+    limits = replace(steady_bound_for(request.limits, scheme),
+                     max_speed=min(request.limits.max_speed, envelope.max_speed),
                      max_acceleration=min(request.limits.max_acceleration, envelope.max_acceleration))
     check_plan(table, request.setpoints, limits)
     rate = request.rate_hz or DEFAULT_RATES.get(scheme, 100.0)

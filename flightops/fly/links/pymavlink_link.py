@@ -86,6 +86,9 @@ class PymavlinkLink:
     """
 
     capabilities = frozenset({CAP_ATTITUDE, CAP_FULL_STATE, CAP_MISSION})
+    #: LOCAL_POSITION_NED's time_boot_ms is the clock the vehicle moves in (the executor flies the mission on
+    #: it): the autopilot's on a real vehicle, the lockstep simulation's in PX4 SITL
+    moves_on_vehicle_clock = True
 
     def __init__(self, url: str, profile, source_system: int = 255, source_component: int = 190):
         self.url = url
