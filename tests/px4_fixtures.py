@@ -13,7 +13,9 @@ from flightops.sim.px4.server import Px4PeerConfig, SimulatedPx4, find_free_port
 from flightops.sim.quadrotor import build_quadrotor
 
 #: Parameters that make landings quick in tests (PX4's defaults: 0.7 m/s, 1 s, 2 s).
-QUICK = (("MPC_LAND_SPEED", 1.5), ("LNDMC_TRIG_TIME", 0.3), ("COM_DISARM_LAND", 0.3))
+#: Faster landings than PX4's defaults, and the offboard-loss action the executor requires (Land; PX4's
+#: default, Position, is refused: see flightops.fly.links.px4_failsafes)
+QUICK = (("MPC_LAND_SPEED", 1.5), ("LNDMC_TRIG_TIME", 0.3), ("COM_DISARM_LAND", 0.3), ("COM_OBL_RC_ACT", 4))
 START = (1.0, -2.0, 0.0)
 LINKS = ("mavsdk", "pymavlink")
 

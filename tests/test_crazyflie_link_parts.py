@@ -76,3 +76,12 @@ def test_statistics_count_the_log_packets_a_timestamp_gap_says_were_lost():
     figures = statistics.snapshot(1.0, 0.0)
     assert figures.loss == pytest.approx(20 / (99 + 20), rel=1e-9)  # ten gaps of two; the first packet has none
     assert figures.state_rate_hz == pytest.approx(100.0)
+
+
+def test_a_connection_still_receiving_gets_more_time_a_stalled_one_does_not():
+    from flightops.fly.links.cflib_connection import PATIENCE, STALL_S, _deadline
+
+    assert _deadline(100.0, 10.0, None) == 110.0  # nothing heard: the timeout
+    assert _deadline(100.0, 10.0, 103.0) == 110.0  # heard long ago: the timeout
+    assert _deadline(100.0, 10.0, 109.8) == pytest.approx(109.8 + STALL_S)  # still arriving: a little more
+    assert _deadline(100.0, 10.0, 150.0) == 100.0 + PATIENCE * 10.0  # never more than PATIENCE x the timeout

@@ -52,7 +52,8 @@ def _review(log_path, tmp_path):
 def test_firmware_flies_the_lab_mission_to_the_end_in_each_mode(cf_firmware_path, lab, tmp_path, control):
     with FirmwareVehicle(cf_firmware_path, lab.first, seed=2) as vehicle:
         result = _fly(lab, vehicle, tmp_path / "logs", control)
-        assert result.returncode == 0, result.stderr[-3000:]
+        pace = vehicle.vehicle.firmware_pace()  # a host too busy for the SITL shows here first
+        assert result.returncode == 0, f"firmware clock at {pace:.2f}x real time\n{result.stderr[-3000:]}"
         rest = vehicle.wait_at_rest_on_ground()
     report = result.report
     assert report["outcome"] == "completed" and result.phases == NOMINAL_PHASES

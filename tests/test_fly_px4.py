@@ -89,10 +89,10 @@ def hop_plan(tmp_path_factory):
 
 
 def _fly(setpoints, kind, peer, log_dir, control="nlhinf", duration=2.0, limits=QUICK_LIMITS, on_phase=None,
-         patch=None):
+         patch=None, **request):
     """One flight in the test process (so that a fault can be injected into the executor)."""
     session = prepare_flight(FlightRequest(setpoints=str(setpoints), link=link_spec(kind, peer), control=control,
-                                           log_dir=str(log_dir), duration=duration, limits=limits))
+                                           log_dir=str(log_dir), duration=duration, limits=limits, **request))
     if on_phase is not None:
         session.executor.on_phase = on_phase
     if patch is not None:
@@ -297,7 +297,7 @@ def test_link_cut_lets_px4_hold_then_the_executor_hands_it_the_landing(paper_sil
     peer = start_vehicle(start=PAPER_SIL_START, params=(("COM_OF_LOSS_T", 0.5), ("COM_OBL_RC_ACT", 5)))
     watch = TruthWatch(peer)
     try:
-        report = _fly(paper_sil, "mavlink", peer, tmp_path,
+        report = _fly(paper_sil, "mavlink", peer, tmp_path, accept_px4_failsafes=True,
                       on_phase=_at_takeoff(1.5, lambda: peer.cut_link(2.0)))
         kinds = _failsafes(report)
         assert Failsafe.LINK_LOST in kinds and Failsafe.LINK_RECOVERED in kinds
@@ -308,9 +308,38 @@ def test_link_cut_lets_px4_hold_then_the_executor_hands_it_the_landing(paper_sil
         assert_on_the_ground(peer, watch)
         log, _ = read_and_review(report.log_path)
         assert any("the vehicle lands itself" in text for text in log.events.text)
+        assert any("COM_OBL_RC_ACT 5 (Hold)" in text and "accepted with --accept-px4-failsafes" in text
+                   for text in log.events.text)
     finally:
         watch.stop()
         peer.stop()
+
+
+def test_a_vehicle_whose_offboard_loss_would_not_land_it_is_refused_until_told_to(paper_sil, tmp_path):
+    """PX4's default offboard-loss action is Position: a crashed ground station would leave the vehicle
+    hovering. The flight is refused, nothing armed; --px4-param COM_OBL_RC_ACT=4 sets Land, and it flies."""
+    peer = start_vehicle(start=PAPER_SIL_START, params=(("COM_OBL_RC_ACT", 0),))
+    try:
+        refused = run_cli("fly", str(paper_sil), "--link", link_spec("mavlink", peer), "--log", str(tmp_path),
+                          "--duration", "2", timeout=60)
+        assert refused.returncode == 4, refused.stderr
+        assert "COM_OBL_RC_ACT is 0 (Position)" in refused.stderr and "--px4-param COM_OBL_RC_ACT=4" in refused.stderr
+        assert not any(text.startswith("Armed") for text in peer_events(peer))
+        flown = run_cli("fly", str(paper_sil), "--link", link_spec("mavlink", peer), "--log", str(tmp_path),
+                        "--duration", "2", "--px4-param", "COM_OBL_RC_ACT=4", "--stale-bound", CLI_STALE_BOUND,
+                        "--tracking-bound", str(TRACKING_BOUND), "--json", timeout=90)
+        assert flown.returncode == 0, flown.stderr
+        assert peer.params["COM_OBL_RC_ACT"] == 4
+        log, _ = read_and_review(report_of(flown)["log"])
+        assert any(text.startswith("PX4 failsafes: COM_OF_LOSS_T 1, COM_OBL_RC_ACT 4 (Land)")
+                   for text in log.events.text), list(log.events.text)
+    finally:
+        peer.stop()
+
+
+def test_a_bad_px4_param_is_named():
+    process = run_cli("fly", "missing.setpoints.csv", "--px4-param", "COM_OBL_RC_ACT", timeout=30)
+    assert process.returncode == 2 and "--px4-param" in process.stderr and "NAME=VALUE" in process.stderr
 
 
 def test_a_stalled_loop_that_mavsdk_hides_from_px4_is_caught_by_the_executor(paper_sil, tmp_path):

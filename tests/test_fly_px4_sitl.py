@@ -43,8 +43,9 @@ def paper_sil(tmp_path_factory):
 
 
 def _fly(target, link: str, tmp_path, *options: str, timeout: float = 400.0):
+    # PX4's default offboard-loss action (Position) is refused; set Land through the link, as a user would
     process = subprocess.run([sys.executable, "-m", "flightops", "fly", str(target), "--link", link,
-                              "--log", str(tmp_path), "--json", *options],
+                              "--log", str(tmp_path), "--json", "--px4-param", "COM_OBL_RC_ACT=4", *options],
                              cwd=REPO, capture_output=True, text=True, timeout=timeout)
     report = json.loads(process.stdout) if process.stdout.strip().startswith("{") else None
     return process, report

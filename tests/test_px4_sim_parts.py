@@ -188,3 +188,35 @@ def test_battery_failsafe_lands_and_the_strongest_failsafe_wins():
     assert not commander.armed and peer.true_state().position[2] < 0.05
     texts = [text for _, text in peer.events]
     assert "Failsafe activated: battery emergency" in texts and "Landing detected" in texts
+
+
+def test_offboard_temporarily_rejected_is_asked_again_while_the_stream_goes_on_a_denial_is_not():
+    """PX4 answers "temporarily rejected" when it has not seen the setpoint stream long enough (a busy ground
+    station paused it): the arming sequence asks again; a denial ends it, disarmed."""
+    import time as _time
+
+    from flightops.fly.link import LinkError
+    from flightops.fly.links import px4_sequences
+
+    calls, undone = [], []
+
+    def enter(answers):
+        def enter_offboard(seconds, what):
+            calls.append(_time.monotonic())
+            answer = answers.pop(0)
+            if answer:
+                raise LinkError(f"x: {what}: the vehicle answered {answer}")
+        return enter_offboard
+
+    px4_sequences.OFFBOARD_PRIME, prime = 0.05, px4_sequences.OFFBOARD_PRIME
+    try:
+        px4_sequences.arm_then_enter_offboard("x", _time.monotonic() + 5.0, _time.monotonic(), lambda *a: None,
+                                              enter(["temporarily rejected", None]), lambda: undone.append(1))
+        assert len(calls) == 2 and not undone
+        calls.clear()
+        with pytest.raises(LinkError, match="denied"):
+            px4_sequences.arm_then_enter_offboard("x", _time.monotonic() + 5.0, _time.monotonic(), lambda *a: None,
+                                                  enter(["denied", None]), lambda: undone.append(1))
+        assert len(calls) == 1 and undone == [1]
+    finally:
+        px4_sequences.OFFBOARD_PRIME = prime

@@ -53,6 +53,12 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                         help=f"state age that triggers HOLD (default {defaults.stale_state_bound} s)")
     parser.add_argument("--stall-bound", type=float, default=defaults.loop_stall_bound, metavar="S",
                         help=f"control-loop cycle lateness that triggers HOLD (default {defaults.loop_stall_bound} s)")
+    parser.add_argument("--px4-param", action="append", default=[], metavar="NAME=VALUE",
+                        help="set a PX4 parameter before the preflight checks (repeatable), e.g. COM_OBL_RC_ACT=4: "
+                             "a flight is refused unless a lost ground station ends in PX4 landing the vehicle")
+    parser.add_argument("--accept-px4-failsafes", action="store_true",
+                        help="fly although PX4's offboard-loss action is not Land (a pilot with RC takes over): the "
+                             "refusal becomes an event in the log")
     parser.add_argument("--steady-bound", type=float, default=None, metavar="M",
                         help="the position estimate's std at rest that preflight accepts (default 0.05 m; 0.3 m on "
                              "PX4 links, whose estimate is the vehicle's own GNSS and barometer)")
@@ -112,6 +118,7 @@ def _report(report, console: Console) -> int:
 
 
 def run(args: argparse.Namespace, console: Console) -> int:
+    from flightops.fly.links.px4_failsafes import parse_overrides
     from flightops.fly.session import FlightRequest, prepare_flight, run_flight
 
     if args.setpoints.endswith(".plan"):
@@ -119,7 +126,9 @@ def run(args: argparse.Namespace, console: Console) -> int:
     request = FlightRequest(setpoints=args.setpoints, link=args.link, control=args.control, rate_hz=args.rate,
                             log_dir=args.log, vehicle=args.vehicle, controller=args.controller, seed=args.seed,
                             uncertainty=args.uncertainty, limits=limits_from(args),
-                            connect_timeout=args.connect_timeout, duration=args.duration, anchor=args.anchor)
+                            connect_timeout=args.connect_timeout, duration=args.duration, anchor=args.anchor,
+                            px4_params=parse_overrides(args.px4_param),
+                            accept_px4_failsafes=args.accept_px4_failsafes)
     session = prepare_flight(request)
     return _report(_with_signals(session.executor, console, lambda: run_flight(session)), console)
 

@@ -266,6 +266,9 @@ class FlightExecutor:
             self.link.connect(self.config.connect_timeout)
             self._enter(Phase.PREFLIGHT, "link up")
             self.link.prepare(self.config.prepare_timeout, own_tracking=self.config.control in ("onboard", "uploaded"))
+            failsafes = getattr(self.link, "failsafe_report", None)
+            if failsafes:
+                self._event("info", "vehicle_failsafes", failsafes)
             anchor = getattr(self.link, "anchor_offset", None)
             if anchor is not None:
                 self._event("info", "anchor", "the plan anchored at the vehicle's start: its frame is the vehicle's "

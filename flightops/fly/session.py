@@ -44,6 +44,8 @@ class FlightRequest:
     connect_timeout: float = 10.0
     duration: float | None = None  # fly only the first seconds of the file (tests, rehearsals)
     anchor: str | None = None  # plan or start (flightops.fly.links.anchor); None: the link's default
+    px4_params: dict = field(default_factory=dict)  # --px4-param: written to a PX4 vehicle before the checks
+    accept_px4_failsafes: bool = False  # fly although a lost ground station would not end in PX4 landing it
 
 
 @dataclass
@@ -105,6 +107,14 @@ def prepare_flight(request: FlightRequest, link_factory: Callable[..., VehicleLi
 
     anchor = check_anchor(request.anchor or default_anchor(scheme))
     link = (link_factory or _default_link)(scheme, rest, request, profile, table)
+    if request.px4_params:
+        if not hasattr(link, "parameter_overrides"):
+            raise InputError("--px4-param", "", "a PX4 link (px4:URL or mavlink:URL)", request.link)
+        link.parameter_overrides = dict(request.px4_params)
+    if request.accept_px4_failsafes:
+        if not hasattr(link, "accept_failsafes"):
+            raise InputError("--accept-px4-failsafes", "", "a PX4 link (px4:URL or mavlink:URL)", request.link)
+        link.accept_failsafes = True
     if anchor == "start":
         link = AnchoredLink(link, table.position[0])
     controller = None

@@ -6,7 +6,8 @@ What cflib does not do, and this module does:
   connection sequence and ``open_link`` waits forever (``SyncCrazyflie`` blocks; the callback API just
   never calls back). :func:`open_connection` opens the link on a worker thread and waits for cflib's
   ``connected`` (the log and parameter TOCs and the memories: what the link needs), within the
-  timeout; otherwise it tears the half-open link down on a cleanup thread and raises
+  timeout, or while packets still arrive up to :data:`PATIENCE` times it (a slow download is not a
+  stalled one); otherwise it tears the half-open link down on a cleanup thread and raises
   :class:`~flightops.fly.link.LinkError` saying how far the connection got. It does not wait for the
   parameter values (cflib's ``fully_connected``): hundreds of packets, seconds on a radio, and
   nothing the link reads (it writes the parameters it sets by name).
@@ -125,6 +126,21 @@ def shutdown_later(cf, wait: float = 0.0, after: threading.Thread | None = None)
     thread.join(timeout=wait)
 
 
+#: a connection still receiving (a packet within the last STALL_S) may take up to PATIENCE x the timeout: the
+#: TOC download of a real firmware is hundreds of packets, and a busy host or a noisy radio channel slows it
+#: without stalling it; one lost reply stalls it (cflib does not retry over UDP), and that ends it
+PATIENCE = 3.0
+STALL_S = 1.0
+
+
+def _deadline(opened: float, timeout: float, last_packet: float | None) -> float:
+    """When a connection opened at ``opened`` is given up: ``timeout`` s, or while packets still arrive
+    (the last one within STALL_S), STALL_S after the last one, up to PATIENCE x ``timeout``."""
+    if last_packet is None:
+        return opened + timeout
+    return max(opened + timeout, min(last_packet + STALL_S, opened + PATIENCE * timeout))
+
+
 def open_connection(uri: str, name: str, timeout: float, cache_dir: str | None, guarded: Callable,
                     callbacks: dict[str, Callable]):
     """A connected ``cflib.crazyflie.Crazyflie`` (its TOCs and memories read) within ``timeout`` s.
@@ -173,16 +189,18 @@ def open_connection(uri: str, name: str, timeout: float, cache_dir: str | None, 
 
     worker = threading.Thread(target=open_in_worker, name="cflib-open-link", daemon=True)
     worker.start()
-    deadline = time.monotonic() + timeout
+    opened = time.monotonic()
     while not (connected.is_set() or failed.is_set()):
-        remaining = deadline - time.monotonic()
+        remaining = _deadline(opened, timeout, progress["last_packet"]) - time.monotonic()
         if remaining <= 0:
             shutdown_later(cf, after=worker)
             seen = progress["packets"]
             detail = "nothing answered" if seen == 0 else (
                 f"{seen} packets received, the last {time.monotonic() - progress['last_packet']:.1f} s ago")
-            raise LinkError(f"{name}: no connection within the {timeout:g} s timeout, while {progress['stage']} "
-                            f"({detail}); cflib does not retry over UDP, so one lost reply stalls its connection")
+            waited = time.monotonic() - opened
+            raise LinkError(f"{name}: no connection within {waited:.0f} s (timeout {timeout:g} s, longer while packets "
+                            f"still arrive), while {progress['stage']} ({detail}); cflib does not retry over UDP, "
+                            "so one lost reply stalls its connection")
         connected.wait(min(remaining, 0.05))
     if failed.is_set() and not connected.is_set():
         shutdown_later(cf, after=worker)

@@ -55,6 +55,7 @@ from flightops.fly.links.px4_frames import (
     quaternion_to_euler,
     yaw_enu_to_ned,
 )
+from flightops.fly.links.px4_failsafes import FAILSAFE_PARAMS, is_integer, judge
 from flightops.fly.links.px4_link_state import (LANDED_STATE_RATE_HZ, STATE_RATE_HZ, HealthLog, Px4StateBuilder,
                                                 SetpointClock)
 from flightops.fly.links.px4_mission import MissionItem
@@ -159,6 +160,9 @@ class MavsdkLink:
         self._lock = threading.Lock()
         self.hover_from_vehicle: float | None = None
         self.rates_requested: dict[str, float] = {}  # stream -> Hz the vehicle accepted
+        self.parameter_overrides: dict[str, float] = {}  # --px4-param, written in prepare()
+        self.failsafe_report: str | None = None
+        self.accept_failsafes = False  # --accept-px4-failsafes: report the refusal instead
         self.mission_progress: tuple[int, int] | None = None
         self.sent = 0
 
@@ -407,7 +411,27 @@ class MavsdkLink:
     # ------------------------------------------------------------------ arming and modes
 
     def prepare(self, timeout: float, own_tracking: bool = False) -> None:
-        """Nothing to ready here: PX4 gates arming on its own estimator checks."""
+        """Write the ``--px4-param`` overrides and read PX4's failsafe parameters (:mod:`.px4_failsafes`):
+        PreflightRefused where a lost ground station would not end in a landing. PX4 gates arming on its
+        own estimator checks."""
+        values = self._run(self._failsafe_params(timeout), timeout + 1.0, "reading PX4's failsafe parameters")
+        self.failsafe_report = judge(values, self.accept_failsafes)
+
+    async def _failsafe_params(self, timeout: float) -> dict:
+        for name, value in self.parameter_overrides.items():
+            if is_integer(name, value):
+                await asyncio.wait_for(self._param.set_param_int(name, int(value)), timeout=min(3.0, timeout))
+            else:
+                await asyncio.wait_for(self._param.set_param_float(name, float(value)), timeout=min(3.0, timeout))
+        values: dict = {}
+        for name, (integer, _) in FAILSAFE_PARAMS.items():
+            getter = self._param.get_param_int if integer else self._param.get_param_float
+            try:
+                values[name] = float(await asyncio.wait_for(getter(name), timeout=min(2.0, timeout)))
+            except Exception as exc:  # reported as unknown; COM_OBL_RC_ACT unknown refuses the flight
+                log.info("%s: %s not read (%s)", self.name, name, _describe(exc))
+                values[name] = None
+        return values
 
     def arm(self, timeout: float) -> None:
         """Arm and enter OFFBOARD (streaming first, as PX4 requires); after upload_mission, arm only."""

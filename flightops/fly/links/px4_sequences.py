@@ -24,6 +24,7 @@ from flightops.fly.links.px4_link_state import HealthLog, Px4StateBuilder
 
 #: s of setpoint stream before asking for OFFBOARD (PX4 wants ~1 s of proof of life)
 OFFBOARD_PRIME = 1.2
+OFFBOARD_TRIES = 3  # OFFBOARD asked for at most this often while PX4 answers "temporarily rejected"
 #: the modes (MAVSDK's words) a vehicle is taken out of, into Hold, before an OFFBOARD arming
 LEAVE_BEFORE_ARMING = ("LAND", "RETURN_TO_LAUNCH", "MISSION", "TAKEOFF")
 
@@ -53,11 +54,18 @@ def arm_then_enter_offboard(name: str, deadline: float, primed_at: float, arm: C
         raise LinkError(f"{name}: no time left to stream setpoints before OFFBOARD")
     if wait > 0:
         time.sleep(wait)
-    try:
-        enter_offboard(seconds_left(deadline), "entering OFFBOARD")
-    except LinkError:
-        undo_arming()
-        raise
+    for attempt in range(OFFBOARD_TRIES):
+        try:
+            enter_offboard(seconds_left(deadline), "entering OFFBOARD")
+            return
+        except LinkError as exc:
+            # "temporarily rejected": PX4 has not yet seen the stream long enough (a busy ground station
+            # paused it); the priming stream goes on, so ask again, while there is time
+            again = "temporarily rejected" in str(exc) and attempt + 1 < OFFBOARD_TRIES
+            if not again or seconds_left(deadline) < OFFBOARD_PRIME:
+                undo_arming()
+                raise
+            time.sleep(OFFBOARD_PRIME)
 
 
 def disarm_when_landed(state: Px4StateBuilder, disarm: Command, timeout: float) -> None:

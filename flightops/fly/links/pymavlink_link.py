@@ -52,6 +52,7 @@ from flightops.fly.links.px4_frames import (  # noqa: E402
 )
 from flightops.fly.links.px4_link_state import (LANDED_STATE_RATE_HZ, STATE_RATE_HZ, HealthLog,  # noqa: E402
                                                 Px4StateBuilder, SetpointClock)
+from flightops.fly.links.px4_failsafes import FAILSAFE_PARAMS, is_integer, judge  # noqa: E402
 from flightops.fly.links.px4_mission import MissionItem  # noqa: E402
 from flightops.fly.links.px4_sequences import (arm_and_start_mission, arm_then_enter_offboard,  # noqa: E402
                                                disarm_when_landed, must_hold_before_arming, no_trajectory_memory,
@@ -120,6 +121,9 @@ class PymavlinkLink:
         self.mission_current: int | None = None
         self.hover_from_vehicle: float | None = None
         self.rates_requested: dict[str, float] = {}  # message name -> Hz the vehicle accepted
+        self.parameter_overrides: dict[str, float] = {}  # --px4-param, written in prepare()
+        self.failsafe_report: str | None = None
+        self.accept_failsafes = False  # --accept-px4-failsafes: report the refusal instead
         self._priming: threading.Event | None = None
         self._worker: queue.Queue = queue.Queue()
 
@@ -431,7 +435,14 @@ class PymavlinkLink:
         return stop
 
     def prepare(self, timeout: float, own_tracking: bool = False) -> None:
-        """Nothing to ready here: PX4 gates arming on its own estimator checks."""
+        """Write the ``--px4-param`` overrides and read PX4's failsafe parameters (:mod:`.px4_failsafes`):
+        PreflightRefused where a lost ground station would not end in a landing. PX4 gates arming on its
+        own estimator checks."""
+        deadline = time.monotonic() + timeout
+        for name, value in self.parameter_overrides.items():
+            self.write_param(name, value, min(3.0, seconds_left(deadline)), integer=is_integer(name, value))
+        values = {name: self.read_param(name, min(2.0, seconds_left(deadline))) for name in FAILSAFE_PARAMS}
+        self.failsafe_report = judge(values, self.accept_failsafes)
 
     def arm(self, timeout: float) -> None:
         """Arm and enter OFFBOARD (streaming first, as PX4 requires); after upload_mission, arm only."""

@@ -152,6 +152,8 @@ class FirmwareCrazyflie:
         self._motor_packets = 0
         self._imu_packets = 0
         self._dropped_port9 = 0
+        self._pace_first: tuple[float, int] | None = None  # (host s, firmware ms) of the first log packet
+        self._pace_last: tuple[float, int] | None = None
         self._steps = 0
         self._origin = 0.0
         self.overruns = 0
@@ -265,6 +267,24 @@ class FirmwareCrazyflie:
         """Replace the fault plan; its times count from now."""
         self._faults.replace(plan, time.monotonic())
 
+    def _note_firmware_time(self, datagram: bytes) -> None:
+        """A log data packet (port 5, channel 2: block id, 24-bit millisecond timestamp) dates the firmware's
+        clock; the first and the newest give :meth:`firmware_pace`."""
+        if len(datagram) >= 5 and datagram[0] >> 4 == LOG_PORT and datagram[0] & 0x03 == 2:
+            stamp = (time.monotonic(), int.from_bytes(datagram[2:5], "little"))
+            if self._pace_first is None or stamp[1] < self._pace_first[1]:  # the first, or the 24 bits wrapped
+                self._pace_first = stamp
+            self._pace_last = stamp
+
+    def firmware_pace(self) -> float:
+        """Firmware seconds per host second over the log packets relayed so far (nan before two seconds of
+        them). Its clock is the FreeRTOS tick, which a busy host slows (0.67-0.97 measured here); the
+        physics runs in real time regardless, so a slow firmware is a slow controller, not a slow world."""
+        first, last = self._pace_first, self._pace_last
+        if first is None or last is None or last[0] - first[0] < 2.0:
+            return float("nan")
+        return (last[1] - first[1]) * 1e-3 / (last[0] - first[0])
+
     def link_counters(self) -> LinkCounters:
         return self._faults.snapshot()
 
@@ -335,6 +355,7 @@ class FirmwareCrazyflie:
                     self._stabilizing.set()
                 continue
             self._resend.answered(datagram)
+            self._note_firmware_time(datagram)
             self._to_client(datagram)
 
     # --- the client's side (the radio link) --------------------------------------------------------
