@@ -280,7 +280,7 @@ def test_connect_to_a_port_where_nothing_answers_fails_within_the_timeout(lab, t
         except OSError:
             pass
     assert result.returncode == 3
-    assert "within the 2 s timeout" in result.stderr and "nothing answered" in result.stderr
+    assert "no connection within 2 s (timeout 2 s" in result.stderr and "nothing answered" in result.stderr
     assert heard and not any(datagram[0] >> 4 in (3, 7, 8, 9) for datagram in heard)  # no commander, no arming
 
 
@@ -293,7 +293,7 @@ def test_connect_to_a_peer_that_stops_answering_fails_within_the_timeout(lab, tm
         counters = vehicle.peer.link_counters()
         armed = vehicle.peer.supervisor.armed
     assert result.returncode == 3
-    assert "within the 3 s timeout" in result.stderr and "packets received" in result.stderr
+    assert "no connection within 3 s (timeout 3 s" in result.stderr and "packets received" in result.stderr
     assert counters.dropped_out > 0  # it did go silent
     assert not armed and not vehicle.thrust_ever_commanded()
     assert not set(counters.by_port_in) & {3, 7, 8, 9}  # no commander, high-level or supervisor packet arrived
