@@ -393,9 +393,7 @@ class FlightExecutor:
         """The vehicle's clock now (s): the newest state's timestamp plus the time since it arrived; None
         without one."""
         state = self.link.latest_state()
-        if state is None or not math.isfinite(state.vehicle_time):
-            return None
-        return state.vehicle_time + (self.clock.now() - state.received)
+        return None if state is None else state.vehicle_clock(self.clock.now())
 
     def _mission_elapsed(self, t: float) -> float:
         """Mission time (s) at executor time ``t``. A vehicle flying its uploaded trajectory flies it on its

@@ -52,6 +52,13 @@ class LinkState:
         """Seconds since the ground received this state (``now`` from ``time.monotonic()``)."""
         return now - self.received
 
+    def vehicle_clock(self, now: float) -> float | None:
+        """The vehicle's clock at host time ``now`` (s): this state's own timestamp plus the time since it
+        arrived; None where the link gives no timestamp."""
+        if not math.isfinite(self.vehicle_time):
+            return None
+        return self.vehicle_time + (now - self.received)
+
 
 @dataclass(frozen=True)
 class AttitudeSetpoint:

@@ -360,9 +360,8 @@ class CflibLink:
         arrived (the host's monotonic clock before the first state)."""
         state = self._stream.latest
         now = time.monotonic()
-        if state is None or not math.isfinite(state.vehicle_time):
-            return now
-        return state.vehicle_time + (now - state.received)
+        clock = None if state is None else state.vehicle_clock(now)
+        return now if clock is None else clock
 
     def last_heard(self) -> float | None:
         """Monotonic time of the last ping echo or state from the vehicle (the link's pulse)."""
