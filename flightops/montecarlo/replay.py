@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from flightops.montecarlo import missions, passes
 from flightops.montecarlo.missions import MissionStudy
@@ -25,7 +26,16 @@ START_TIME_NS = 1_700_000_000_000_000_000
 
 
 def replay(name: str, context, seed: int, index: int, path: str | Path) -> dict:
-    """Re-fly run ``index`` and write its log to ``path``; return ``{"row", "log", ...}``."""
+    """Re-fly run ``index`` and write its log to ``path``; return ``{"row", "log", ...}``.
+
+    With the BLAS library on one thread, as the runner runs every run (see ``runner._call_batch``),
+    so the replay repeats the stored row to the last bit.
+    """
+    with threadpool_limits(limits=1):
+        return _replay(name, context, seed, index, path)
+
+
+def _replay(name: str, context, seed: int, index: int, path: str | Path) -> dict:
     if isinstance(context, MissionStudy):
         run = missions.run_missions(context, seed, [index], record=True)[0]
         table = run.plan.setpoints if run.plan is not None else None

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from flightops.errors import InputError
 
@@ -77,11 +78,23 @@ def _checked(study: Study, index: int, row: dict) -> dict:
 def _call(study: Study, context: Any, seed: int, index: int) -> dict:
     if study.run is None:
         return _call_batch(study, context, seed, [index])[0]
-    return _checked(study, index, study.run(context, seed, index))
+    with threadpool_limits(limits=1):
+        return _checked(study, index, study.run(context, seed, index))
 
 
 def _call_batch(study: Study, context: Any, seed: int, indices: list[int], channel=None, tag: int = 0) -> list[dict]:
-    """Run a batch (or, without a batch function, its runs one by one); ``channel`` gets (tag, done)."""
+    """Run a batch (or, without a batch function, its runs one by one); ``channel`` gets (tag, done).
+
+    The work runs with the BLAS library on one thread: a multi-threaded BLAS may split a product
+    differently with another thread count, and a Dask worker or a pool process sets its own (Dask
+    sets 1), so the same run would differ in its last bits between a local and a cluster run
+    (seen on an AMD EPYC machine with OpenBLAS). The runs are parallel across processes anyway.
+    """
+    with threadpool_limits(limits=1):
+        return _call_batch_here(study, context, seed, indices, channel, tag)
+
+
+def _call_batch_here(study: Study, context: Any, seed: int, indices: list[int], channel, tag: int) -> list[dict]:
     indices = [int(k) for k in indices]
 
     def report(done: float) -> None:
