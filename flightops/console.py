@@ -23,6 +23,8 @@ def _jsonable(value: Any) -> Any:
     if isinstance(value, (list, tuple)):
         return [_jsonable(v) for v in value]
     if isinstance(value, np.ndarray):
+        if value.dtype.kind in "iub" or (value.dtype.kind == "f" and np.isfinite(value).all()):
+            return value.tolist()  # plain numbers already: no need to walk them one by one
         return _jsonable(value.tolist())
     if isinstance(value, (np.integer,)):
         return int(value)

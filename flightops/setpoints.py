@@ -140,10 +140,6 @@ class SetpointTable:
 # Writing
 
 
-def _fmt(value: float) -> str:
-    text = f"{value:.6f}"
-    return "0.000000" if text == "-0.000000" else text
-
 
 def _vec(values) -> str:
     return " ".join(f"{float(v):g}" for v in values)
@@ -172,9 +168,15 @@ def format_setpoints(table: SetpointTable) -> str:
         out.write(f"# {key}: {value}\n")
     out.write(",".join(COLUMNS + (TARGET_COLUMN,)) + "\n")
     rows = np.column_stack([table.t, table.position, table.velocity, table.acceleration, table.yaw])
-    for row, target in zip(rows, table.target):
-        out.write(",".join(_fmt(v) for v in row))
-        out.write(f",{int(target)}\n")
+    # One %-format per row (the C formatter; 5-10x faster than formatting value by value). A
+    # value that rounds to zero from below prints "-0.000000"; it is written "0.000000" (the
+    # text "-0.000000" cannot occur inside another field: every field has exactly six decimals).
+    row_format = ",".join(["%.6f"] * rows.shape[1]) + ",%d"
+    targets = np.asarray(table.target, dtype=np.int64).tolist()
+    body = "\n".join(row_format % (*row, target) for row, target in zip(rows.tolist(), targets))
+    out.write(body.replace("-0.000000", "0.000000"))
+    if body:
+        out.write("\n")
     return out.getvalue()
 
 

@@ -320,3 +320,66 @@ def test_inflating_nothing_returns_the_fit_and_twice_is_refused():
     assert np.allclose(grown.semi_axes, 1.2) and np.allclose(grown.theta[:2], -1 / 1.44)
     with pytest.raises(ValueError, match="already inflated"):
         risk.inflate_obstacle(grown, 0.1)
+
+
+def test_a_one_sided_observation_is_as_cautious_as_a_full_one():
+    # The same unit circle seen all round and through a 90 degree arc: one conic, one risk field.
+    # Normalised at the points' mean (the earlier rule), the arc's field was 4x weaker.
+    full = np.arange(12) * 2.0 * math.pi / 12
+    arc = np.linspace(0.0, 0.5 * math.pi, 8)
+    circle = lambda phi: np.column_stack([np.cos(phi), np.sin(phi)])  # noqa: E731
+    round_model = risk.fit_obstacle(Obstacle("full", circle(full), 0.0, 3.0))
+    arc_model = risk.fit_obstacle(Obstacle("arc", circle(arc), 0.0, 3.0))
+    probes = np.array([[1.5 * math.cos(t), 1.5 * math.sin(t), 1.0] for t in np.linspace(0, 2 * math.pi, 24)])
+    full_risk = risk.risk_of((round_model,), probes, 0.1)
+    arc_risk = risk.risk_of((arc_model,), probes, 0.1)
+    assert np.all(arc_risk >= full_risk * (1 - 1e-6))
+    assert full_risk[0] == pytest.approx(0.1 / (1.5 ** 2 - 1.0), rel=1e-6)  # f = 1 - r^2 about the centre
+    assert np.allclose(arc_model.centre, [0.0, 0.0], atol=1e-9) and np.allclose(arc_model.theta[3:], 0.0)
+
+
+def _scattered_models(seed, count=25):
+    rng = np.random.default_rng(seed)
+    models = []
+    for k in range(count):
+        centre = rng.uniform(-20.0, 20.0, 2)
+        models.append(_model(rng, centre=centre, a=rng.uniform(0.5, 2.0), b=0.4, angle=rng.uniform(0, 3),
+                             top=rng.uniform(1.0, 4.0), count=12))
+    return tuple(models)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_pruned_tests_agree_with_testing_every_obstacle(seed):
+    # Pruning by reach must not change a single answer: compare with the unpruned definitions.
+    models = _scattered_models(seed)
+    rng = np.random.default_rng(100 + seed)
+    lam, bound = 0.1, 0.2
+    points = rng.uniform([-22, -22, 0], [22, 22, 5], (6000, 3))
+    ends = points + rng.normal(0.0, 2.0, points.shape)
+    assert np.array_equal(risk.risk_within(models, points, lam, bound), risk.risk_of(models, points, lam) <= bound)
+    assert np.array_equal(risk.segment_risk_within(models, points, ends, lam, bound),
+                          risk.segment_max_risk(models, points, ends, lam) <= bound)
+    every_inside = np.zeros(len(points), dtype=bool)
+    every_hit = np.zeros(len(points), dtype=bool)
+    for m in models:
+        every_inside |= (points[:, 2] <= m.top) & (risk.conic_value(m, points[:, :2]) >= 0.0)
+        every_hit |= risk._segment_conic_peak(m, points, ends) >= 0.0
+    assert np.array_equal(risk.inside_any(models, points), every_inside)
+    assert np.array_equal(risk.segment_hits(models, points, ends), every_hit)
+    assert every_inside.any() and every_hit.sum() > every_inside.sum()  # the test sees both kinds
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_clearance_and_its_minimum_agree_with_every_obstacle(seed):
+    models = _scattered_models(seed)
+    rng = np.random.default_rng(200 + seed)
+    points = rng.uniform([-22, -22, 0], [22, 22, 5], (5000, 3))
+    every = np.full(len(points), np.inf)
+    for m in models:
+        below = points[:, 2] <= m.top
+        every[below] = np.minimum(every[below], risk._ellipse_distance(m, points[below, :2]))
+    assert np.array_equal(risk.clearance(models, points), every)
+    outside = points[every > 0.0]  # a minimum that is a clearance, not a depth
+    assert risk.min_clearance(models, outside) == np.min(every[every > 0.0])
+    assert risk.min_clearance(models, points) == np.min(every)
+    assert risk.min_clearance(models, points + [0, 0, 10]) == math.inf

@@ -39,6 +39,7 @@ def test_nominal_obstacles_are_the_planners_fits(path):
 
 def test_true_obstacles_refit_the_perturbed_points_like_eq_9():
     spec = load_mission(MISSIONS / "paper_sil.yaml")
+    rng_probe = np.random.default_rng(99)
     for seed in range(20):
         truth = true_obstacles(spec.obstacles, np.random.default_rng(seed))
         rng = np.random.default_rng(seed)  # the same draws, in the same order
@@ -46,8 +47,13 @@ def test_true_obstacles_refit_the_perturbed_points_like_eq_9():
             perturbed = obstacle.points + rng.normal(0.0, obstacle.sigma, size=obstacle.points.shape)
             centre, theta = _raw_least_squares(perturbed)
             assert true.model is not None  # these priors always fit an ellipse at Table I's sigma
-            np.testing.assert_allclose(true.model.centre, centre, rtol=0, atol=1e-12)
-            np.testing.assert_allclose(true.model.theta, theta, rtol=1e-8, atol=1e-10)
+            # the same conic, written about the fitted centre and scaled to f = 1 there
+            probes = rng_probe.uniform(-6.0, 6.0, (50, 2))
+            raw = lambda xy: np.column_stack([(xy - centre)[:, 0] ** 2, (xy - centre)[:, 1] ** 2,  # noqa: E731
+                                              (xy - centre)[:, 0] * (xy - centre)[:, 1],
+                                              xy - centre]) @ theta + 1.0
+            peak = raw(np.asarray(true.model.centre)[None])[0]
+            np.testing.assert_allclose(risk.conic_value(true.model, probes), raw(probes) / peak, rtol=1e-8, atol=1e-9)
     # the draws differ from the priors' fit (the world is uncertain)
     nominal = nominal_obstacles(spec.obstacles)
     assert not np.allclose(truth[0].model.semi_axes, nominal[0].model.semi_axes, atol=1e-3)

@@ -130,7 +130,7 @@ def clearance_check(spec: MissionSpec, models) -> Callable[[np.ndarray], np.ndar
     workspace = spec.workspace
     if p.risk_aware_links:
         bound = p.allowable_risk * (1.0 + RISK_TOLERANCE)
-        return lambda points: workspace.contains(points) & (risk_model.risk_of(models, points, p.risk_lambda) <= bound)
+        return lambda points: workspace.contains(points) & risk_model.risk_within(models, points, p.risk_lambda, bound)
     return lambda points: workspace.contains(points) & ~risk_model.inside_any(models, points)
 
 
@@ -258,8 +258,7 @@ def body_clearance(spec: MissionSpec, models, points: np.ndarray) -> np.ndarray:
 
 
 def _summary(spec, models, roadmap, targets, tour, roadmap_waypoints, trajectory, pos, vel, acc) -> dict:
-    clear = body_clearance(spec, models, pos)
-    finite = clear[np.isfinite(clear)]
+    nearest = risk_model.min_clearance(tuple(models), pos)
     waypoints = tour.waypoints
     return {
         "targets": len(targets),
@@ -270,7 +269,7 @@ def _summary(spec, models, roadmap, targets, tour, roadmap_waypoints, trajectory
         "roadmap_path_length_m": float(np.sum(np.linalg.norm(np.diff(roadmap_waypoints, axis=0), axis=1))),
         "tour_cost_m": float(tour.result.cost),
         "duration_s": float(trajectory.duration),
-        "min_clearance_m": float(finite.min()) if finite.size else None,
+        "min_clearance_m": float(nearest - spec.vehicle.radius) if math.isfinite(nearest) else None,
         "vehicle_radius_m": float(spec.vehicle.radius),
         "safety_margin_m": float(spec.planner.safety_margin),
         "max_speed_mps": float(np.linalg.norm(vel, axis=1).max()),
@@ -304,7 +303,7 @@ def plan_document(p: Plan) -> dict:
     """
     spec = p.spec
     segments = [{"t0": s.t0, "duration": s.duration, "kind": s.kind, "target": int(s.target),
-                 "coeffs": np.asarray(s.coeffs).tolist()} for s in p.trajectory.segments]
+                 "coeffs": np.asarray(s.coeffs)} for s in p.trajectory.segments]
     doc = {
         "format": PLAN_FORMAT,
         "name": spec.name,
@@ -319,20 +318,20 @@ def plan_document(p: Plan) -> dict:
                                                      "semi_axes": m.semi_axes.tolist(), "angle": m.angle},
                        "inflation": _inflation_document(spec, m, g)}
                       for m, g in zip(p.models, p.inflated)],
-        "roadmap": {"nodes": p.targets.roadmap.nodes.tolist(), "edges": p.targets.roadmap.edges.tolist(),
-                    "base_nodes": int(len(p.roadmap.nodes)), "clusters": p.targets.labels.tolist()},
-        "targets": p.targets.points.tolist(),
-        "target_nodes": p.targets.node_index.tolist(),
-        "tour": p.tour.result.order.tolist(),
-        "waypoints": p.tour.waypoints.tolist(),
-        "roadmap_waypoints": p.roadmap_waypoints.tolist(),
-        "waypoint_targets": p.tour.waypoint_targets.tolist(),
+        "roadmap": {"nodes": p.targets.roadmap.nodes, "edges": p.targets.roadmap.edges,
+                    "base_nodes": int(len(p.roadmap.nodes)), "clusters": p.targets.labels},
+        "targets": p.targets.points,
+        "target_nodes": p.targets.node_index,
+        "tour": p.tour.result.order,
+        "waypoints": p.tour.waypoints,
+        "roadmap_waypoints": p.roadmap_waypoints,
+        "waypoint_targets": p.tour.waypoint_targets,
         "segments": segments,
         "limits": {"max_speed": spec.vehicle.max_speed, "max_acceleration": spec.vehicle.max_acceleration},
         "sensor_radius": spec.sensor_radius,
         "arrival": {"distance": spec.arrival_distance, "dwell": spec.dwell_time, "hold_margin": spec.hold_margin},
         "return_home": spec.planner.return_home,
-        "ga_history": p.tour.result.history.tolist(),
+        "ga_history": p.tour.result.history,
         "repaired_waypoints": list(p.trajectory.repaired_waypoints),
         "limit_stops": list(p.trajectory.limit_stops),
         "timings": dict(p.timings),

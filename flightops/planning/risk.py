@@ -5,9 +5,9 @@ normalised conic of eq. 8,
 
     f(u, v) = theta . [u^2, v^2, u v, u, v] + 1,
 
-by least squares (the pseudo-inverse of eq. 9) in coordinates ``(u, v) = (x, y) - centre``
-centred on the mean of the obstacle's own prior points, and refuse a fit that is not a real,
-bounded ellipse. The obstacle is the vertical elliptic cylinder ``f >= 0`` from the ground up to
+by least squares (the pseudo-inverse of eq. 9) in coordinates centred on the mean of the
+obstacle's own prior points, refuse a fit that is not a real, bounded ellipse, and write the
+result about the ellipse's own centre ``centre``. The obstacle is the vertical elliptic cylinder ``f >= 0`` from the ground up to
 its ``top``; above the top it carries no risk and may be overflown.
 
 Where we differ from the paper, and why
@@ -21,11 +21,18 @@ Where we differ from the paper, and why
   ellipse of any reasonable fit, the origin is always enclosed: ``f(0) = 1 > 0``, so ``f > 0``
   inside, ``f = 0`` on the boundary and ``f < 0`` outside, always. A fit for which this is not
   so (the quadratic form is not negative definite) is not an ellipse around its points and is
-  refused with an :class:`~flightops.errors.InputError`. It also makes the risk's scale
-  (``f = 1`` at the mean of the obstacle's points, near the ellipse's centre when the points
-  are spread around the boundary) independent of where the world origin happens to be; in the
-  paper the same obstacle has a different risk field, hence a different meaning of lambda,
-  depending on its distance from the world origin.
+  refused with an :class:`~flightops.errors.InputError`.
+* **The risk is normalised at the fitted centre.** Eq. 8's constant term sets ``f = 1`` at the
+  origin of its coordinates, so the origin fixes the risk's scale. In the paper that is the world
+  origin: the same obstacle has a different risk field, hence a different meaning of lambda,
+  depending on its distance from it. Normalised at the mean of the obstacle's points (the fit's
+  own coordinates), an obstacle observed from one side only gets a weaker field, because the
+  mean lies off-centre where ``f`` is below its peak: 0.5 m outside a unit circle the risk was
+  0.019 with a 90 degree arc of points against 0.080 with points all round -- the planner was
+  least cautious where it knew least. So after the fit, eq. 8 is re-written about the fitted
+  ellipse's centre and scaled to ``f = 1`` there: ``f(w) = 1 - w^T S w`` with ``S`` the
+  ellipse's shape matrix, the same conic, one risk field per ellipse whatever points found it
+  (``tests/test_risk.py`` checks a one-sided observation against a full one).
 * **Risk is infinite inside, not 1.** Alg. 3 sets ``P = 1`` for a point inside an obstacle, so
   with ``P_adm >= 1`` a node inside an obstacle would be admissible. :func:`risk_of` returns
   ``inf`` inside and on the boundary (below the top), so no threshold admits it.
@@ -102,6 +109,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import brentq
+from scipy.spatial import cKDTree
 
 from flightops.errors import InputError
 from flightops.world import MissionSpec, Obstacle
@@ -115,9 +123,10 @@ class ObstacleModel:
     ----------
     name : str
     centre : ndarray, shape (2,), m
-        Mean of the prior boundary points; the origin of the coordinates ``theta`` refers to.
+        The fitted ellipse's centre: the origin of the coordinates ``theta`` refers to, where
+        ``f = 1`` (the fit itself is made about the mean of the prior points; see the module notes).
     theta : ndarray, shape (5,)
-        Eq. 8's parameters for ``(u, v) = (x, y) - centre``.
+        Eq. 8's parameters for ``(u, v) = (x, y) - centre`` (the linear terms are 0).
     top : float, m
         Height of the obstacle's top.
     sigma : float, m
@@ -223,8 +232,12 @@ def fit_obstacle(obstacle: Obstacle, source: str = "<mission>", index: int = 0) 
         angle += math.pi
     elif angle > math.pi / 2:
         angle -= math.pi
+    # Eq. 8 again, re-centred on the fitted ellipse's centre and normalised there (f = 1 at the
+    # centre, 0 on the boundary): f(w) = 1 - w^T (-M / peak) w, no linear term. See the module notes.
+    shape = -quad / peak
+    normalised = np.array([-shape[0, 0], -shape[1, 1], -2.0 * shape[0, 1], 0.0, 0.0])
     return ObstacleModel(
-        name=obstacle.name, centre=_frozen(centre), theta=_frozen(theta), top=float(obstacle.top),
+        name=obstacle.name, centre=_frozen(centre + centre_offset), theta=_frozen(normalised), top=float(obstacle.top),
         sigma=float(obstacle.sigma), ellipse_center=_frozen(centre + centre_offset), semi_axes=_frozen(semi_axes),
         angle=float(angle),
     )
@@ -343,6 +356,107 @@ def _risk_from_conic(f: np.ndarray, lam: float) -> np.ndarray:
     return out
 
 
+# --------------------------------------------------------------------------------------------
+# Spatial pruning. A stage that tests many points or segments against many obstacles only needs
+# the pairs that are close: outside the disc of radius ``a`` (the semi-major axis) about an
+# ellipse's centre a point is outside it, and outside the disc of radius ``a sqrt(1 + lam / P)``
+# its risk is below P (with ``f = 1 - q`` and ``q >= |w|^2 / a^2``, risk = lam / (q - 1)). The
+# tests below evaluate the conic only for the pairs within reach, found with one vectorised
+# distance test per obstacle (cheap next to the conic), so their cost grows with the pairs that
+# matter, not with points x obstacles.
+
+
+def _reach(model: ObstacleModel, lam: float = 0.0, bound: float = math.inf) -> float:
+    """The radius (m) about ``model.centre`` beyond which a point is outside and its risk < ``bound``."""
+    a = float(model.semi_axes[0])
+    if not math.isfinite(bound) or lam == 0.0:
+        return a
+    return a * math.sqrt(1.0 + lam / bound)
+
+
+#: points or segments per block in the pruned tests (bounds their points x obstacles arrays to a few MB)
+_CHUNK = 4096
+
+
+def _geometry(models: tuple[ObstacleModel, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Centres (K, 2), semi-major axes, semi-minor axes and tops (K,) of the models."""
+    centres = np.array([m.centre for m in models], dtype=float).reshape(-1, 2)
+    major = np.array([float(m.semi_axes[0]) for m in models])
+    minor = np.array([float(m.semi_axes[1]) for m in models])
+    tops = np.array([float(m.top) for m in models])
+    return centres, major, minor, tops
+
+
+def _points_near(models: tuple[ObstacleModel, ...], points: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """(N, K): point n is below model k's top and within ``radii[k]`` horizontally of its centre."""
+    centres, _, _, tops = _geometry(models)
+    rel = points[:, None, :2] - centres[None, :, :]
+    return (points[:, 2][:, None] <= tops[None, :]) & (np.einsum("nkj,nkj->nk", rel, rel) <= (radii * radii)[None, :])
+
+
+def _segments_near(models: tuple[ObstacleModel, ...], a: np.ndarray, b: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """(E, K): segment e has a point below model k's top within ``radii[k]`` horizontally of its centre."""
+    centres, _, _, tops = _geometry(models)
+    d = b[:, :2] - a[:, :2]
+    rel = centres[None, :, :] - a[:, None, :2]
+    length2 = np.einsum("ej,ej->e", d, d)
+    safe = np.where(length2 > 0.0, length2, 1.0)
+    s = np.clip(np.einsum("ekj,ej->ek", rel, d) / safe[:, None], 0.0, 1.0) * (length2 > 0.0)[:, None]
+    gap = rel - s[..., None] * d[:, None, :]
+    low = np.minimum(a[:, 2], b[:, 2])[:, None] <= tops[None, :]
+    return low & (np.einsum("ekj,ekj->ek", gap, gap) <= (radii * radii)[None, :])
+
+
+def _near_points(models: tuple[ObstacleModel, ...], points: np.ndarray, radii: np.ndarray):
+    """(k, rows) for each model k with points within reach, block by block (rows index ``points``)."""
+    for start in range(0, len(points), _CHUNK):
+        near = _points_near(models, points[start:start + _CHUNK], radii)
+        for k in np.flatnonzero(near.any(axis=0)):
+            yield k, start + np.flatnonzero(near[:, k])
+
+
+def _near_segments(models: tuple[ObstacleModel, ...], a: np.ndarray, b: np.ndarray, radii: np.ndarray):
+    """(k, rows) for each model k with segments within reach, block by block (rows index ``a``, ``b``)."""
+    for start in range(0, len(a), _CHUNK):
+        near = _segments_near(models, a[start:start + _CHUNK], b[start:start + _CHUNK], radii)
+        for k in np.flatnonzero(near.any(axis=0)):
+            yield k, start + np.flatnonzero(near[:, k])
+
+
+def _reaches(models: tuple[ObstacleModel, ...], lam: float = 0.0, bound: float = math.inf) -> np.ndarray:
+    return np.array([_reach(m, lam, bound) for m in models])
+
+
+def risk_within(models: tuple[ObstacleModel, ...], points: np.ndarray, lam: float, bound: float) -> np.ndarray:
+    """Whether each point's risk (:func:`risk_of`) is <= ``bound``, testing only the obstacles within reach."""
+    points = np.atleast_2d(np.asarray(points, dtype=float))
+    ok = np.ones(points.shape[0], dtype=bool)
+    models = tuple(models)
+    if not models:
+        return ok
+    for k, rows in _near_points(models, points, _reaches(models, lam, bound)):
+        ok[rows] &= _risk_from_conic(conic_value(models[k], points[rows, :2]), lam) <= bound
+    return ok
+
+
+def segment_risk_within(models: tuple[ObstacleModel, ...], a: np.ndarray, b: np.ndarray, lam: float,
+                        bound: float) -> np.ndarray:
+    """Whether each segment's largest risk (:func:`segment_max_risk`) is <= ``bound``, pruned by reach."""
+    a = np.atleast_2d(np.asarray(a, dtype=float))
+    b = np.atleast_2d(np.asarray(b, dtype=float))
+    ok = np.ones(a.shape[0], dtype=bool)
+    models = tuple(models)
+    if not models:
+        return ok
+    for k, rows in _near_segments(models, a, b, _reaches(models, lam, bound)):
+        peak = _segment_conic_peak(models[k], a[rows], b[rows])
+        risk = np.zeros(len(rows))
+        present = peak > -np.inf
+        risk[present] = _risk_from_conic(peak[present], lam)
+        ok[rows] &= risk <= bound
+    return ok
+
+
 def risk_of(models: tuple[ObstacleModel, ...], points: np.ndarray, lam: float) -> np.ndarray:
     """Alg. 2 / Alg. 3: the largest collision risk at each point.
 
@@ -374,8 +488,11 @@ def inside_any(models: tuple[ObstacleModel, ...], points: np.ndarray) -> np.ndar
     """Whether each point (m, shape (N, 3)) lies inside or on an obstacle, below its top."""
     points = np.atleast_2d(np.asarray(points, dtype=float))
     hit = np.zeros(points.shape[0], dtype=bool)
-    for model in models:
-        hit |= (points[:, 2] <= model.top) & (conic_value(model, points[:, :2]) >= 0.0)
+    models = tuple(models)
+    if not models:
+        return hit
+    for k, rows in _near_points(models, points, _reaches(models)):
+        hit[rows] |= conic_value(models[k], points[rows, :2]) >= 0.0
     return hit
 
 
@@ -436,8 +553,11 @@ def segment_hits(models: tuple[ObstacleModel, ...], a: np.ndarray, b: np.ndarray
     a = np.atleast_2d(np.asarray(a, dtype=float))
     b = np.atleast_2d(np.asarray(b, dtype=float))
     hit = np.zeros(a.shape[0], dtype=bool)
-    for model in models:
-        hit |= _segment_conic_peak(model, a, b) >= 0.0
+    models = tuple(models)
+    if not models:
+        return hit
+    for k, rows in _near_segments(models, a, b, _reaches(models)):
+        hit[rows] |= _segment_conic_peak(models[k], a[rows], b[rows]) >= 0.0
     return hit
 
 
@@ -530,11 +650,54 @@ def clearance(models: tuple[ObstacleModel, ...], points: np.ndarray) -> np.ndarr
     """
     points = np.atleast_2d(np.asarray(points, dtype=float))
     result = np.full(points.shape[0], np.inf)
-    for model in models:
-        below = points[:, 2] <= model.top
-        if below.any():
-            result[below] = np.minimum(result[below], _ellipse_distance(model, points[below, :2]))
+    models = tuple(models)
+    if not models or not len(points):
+        return result
+    # Prune: the distance to an ellipse lies between |p - c| - a and |p - c| - b, so only the
+    # obstacles whose lower bound is below a point's smallest upper bound can be its nearest.
+    centres, major, minor, tops = _geometry(models)
+    for start in range(0, len(points), _CHUNK):
+        chunk = points[start:start + _CHUNK]
+        below = chunk[:, 2][:, None] <= tops[None, :]
+        centre_distance = np.linalg.norm(chunk[:, None, :2] - centres[None, :, :], axis=2)
+        upper = np.where(below, centre_distance - minor, np.inf).min(axis=1)
+        candidate = below & (centre_distance - major[None, :] <= upper[:, None])
+        part = result[start:start + _CHUNK]
+        for k, model in enumerate(models):
+            rows = np.flatnonzero(candidate[:, k])
+            if len(rows):
+                part[rows] = np.minimum(part[rows], _ellipse_distance(model, chunk[rows, :2]))
     return result
+
+
+def min_clearance(models: tuple[ObstacleModel, ...], points: np.ndarray, first_guess: float = 1.0) -> float:
+    """``clearance(models, points).min()``, found from the points near an obstacle only.
+
+    A point farther than ``a + R`` from an ellipse's centre is more than ``R`` from the ellipse,
+    so the points within ``a + R`` of each centre (a k-d tree query) hold every distance up to
+    ``R``; if their smallest is <= ``R`` it is the minimum, otherwise ``R`` doubles. ``inf`` when
+    every point is above every top (or there are none).
+    """
+    points = np.atleast_2d(np.asarray(points, dtype=float))
+    models = tuple(models)
+    if not models or not len(points):
+        return math.inf
+    _, major, _, tops = _geometry(models)
+    if not (points[:, 2].min() <= tops.max()):
+        return math.inf
+    tree = cKDTree(points[:, :2])
+    reach = float(first_guess)
+    span = float(np.ptp(points[:, :2], axis=0).max()) + 2.0 * float(major.max()) + 1.0
+    while True:
+        best = math.inf
+        for model, a in zip(models, major):
+            rows = np.asarray(tree.query_ball_point(model.centre, a + reach), dtype=int)
+            rows = rows[points[rows, 2] <= model.top] if len(rows) else rows
+            if len(rows):
+                best = min(best, float(_ellipse_distance(model, points[rows, :2]).min()))
+        if best <= reach or reach > span:
+            return best
+        reach *= 2.0
 
 
 def ellipse_outline(model: ObstacleModel, offset: float = 0.0, count: int = 181) -> np.ndarray:

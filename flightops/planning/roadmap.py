@@ -96,8 +96,8 @@ def risk_aware_config(models, allowable_risk: float, lam: float) -> RoadmapConfi
     return RoadmapConfig(
         name="risk-aware PRM (risk-aware links)",
         sampler=uniform_sampler,
-        node_valid=lambda p: risk_model.risk_of(models, p, lam) <= allowable_risk,
-        link_valid=lambda a, b: risk_model.segment_max_risk(models, a, b, lam) <= allowable_risk,
+        node_valid=lambda p: risk_model.risk_within(models, p, lam, allowable_risk),
+        link_valid=lambda a, b: risk_model.segment_risk_within(models, a, b, lam, allowable_risk),
         node_rule=f"a point outside every obstacle{_body_text(models)} whose risk is <= allowable_risk "
                   f"{allowable_risk:g} (Alg. 3)",
     )
@@ -109,7 +109,7 @@ def paper_config(models, allowable_risk: float, lam: float) -> RoadmapConfig:
     return RoadmapConfig(
         name="risk-aware PRM (paper: risk at nodes only)",
         sampler=uniform_sampler,
-        node_valid=lambda p: risk_model.risk_of(models, p, lam) <= allowable_risk,
+        node_valid=lambda p: risk_model.risk_within(models, p, lam, allowable_risk),
         link_valid=lambda a, b: ~risk_model.segment_hits(models, a, b),
         node_rule=f"a point outside every obstacle{_body_text(models)} whose risk is <= allowable_risk "
                   f"{allowable_risk:g} (Alg. 3)",

@@ -5,11 +5,13 @@
 2. The order: a genetic algorithm as in the paper (permutation encoding, tournament selection,
    ordered crossover, swap or inversion mutation, elitism), seeded, recording the best cost per
    generation (Fig. 4).
-3. Its result improved by local search: 2-opt and Or-opt moves to a local optimum, then
-   iterated (a random double-bridge "kick" followed by local search, kept when it is shorter).
-   The kicks are our addition: a GA plus one descent ends a few per cent above the optimum on
-   100 targets, and the kicks close most of that gap (``tools/bench_tour.py`` measures it
-   against LKH).
+3. Its result improved by local search (:mod:`~flightops.planning.route_search`, compiled):
+   2-opt and Or-opt over neighbour lists with don't-look bits to a local optimum, then iterated
+   (a local double-bridge "kick" followed by local search, kept when it is shorter); up to 14
+   targets it is solved exactly instead (Held-Karp). The local search is our addition: the GA
+   alone ends 8 % above the optimum at 25 targets and 2.25x at 100, and its cost grows with the
+   targets as O(P T G); the search is within 1 % of LKH at 100 and 500 targets in milliseconds
+   to a few hundred (``tools/bench_tour.py`` measures it against LKH and fast-tsp).
 
 The start is fixed first. With ``return_home`` the tour closes back at the start; without it
 the tour ends at its last target, which we model as a closed tour through an extra "free end"
@@ -20,12 +22,17 @@ search serves both.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
-
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
 from flightops.errors import PlanningError
+from flightops.planning.route_search import improve_route
+
+#: the iterated local search's default budget: kicks per target, and kicks in a row without
+#: improvement per target (measured on random 3-D instances of 30-1000 targets: 20 T stalls end
+#: within 0.4 % of a 200 T search, at most a few hundred ms at 500 targets)
+KICKS_PER_TARGET = 100
+STALL_KICKS_PER_TARGET = 20
 
 
 @dataclass(frozen=True)
@@ -211,115 +218,6 @@ def _route_length(matrix: np.ndarray, route: np.ndarray) -> float:
     return float(np.sum(matrix[route[:-1], route[1:]]))
 
 
-@lru_cache(maxsize=64)
-def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """The 2-opt moves (i, j), 1 <= i < j <= n-2, of a route of n entries."""
-    i_idx, j_idx = np.triu_indices(n - 1, k=1)
-    keep = i_idx >= 1
-    return i_idx[keep], j_idx[keep]
-
-
-def _two_opt(matrix: np.ndarray, route: np.ndarray) -> tuple[np.ndarray, bool]:
-    """Best-improvement 2-opt: reverse ``route[i..j]`` (1 <= i < j <= n-2) while it shortens the route."""
-    n = len(route)
-    if n < 4:
-        return route, False
-    i_idx, j_idx = _pairs(n)
-    improved = False
-    while True:
-        r = route
-        delta = (matrix[r[i_idx - 1], r[j_idx]] + matrix[r[i_idx], r[j_idx + 1]]
-                 - matrix[r[i_idx - 1], r[i_idx]] - matrix[r[j_idx], r[j_idx + 1]])
-        k = int(np.argmin(delta))
-        if not delta[k] < -1e-9:
-            return route, improved
-        i, j = int(i_idx[k]), int(j_idx[k])
-        route = np.concatenate([r[:i], r[i:j + 1][::-1], r[j + 1:]])
-        improved = True
-
-
-def _or_opt(matrix: np.ndarray, route: np.ndarray) -> tuple[np.ndarray, bool]:
-    """Best-improvement Or-opt: move a run of 1-3 targets, maybe reversed, to another gap."""
-    n = len(route)
-    improved = False
-    while True:
-        r = route
-        best_delta, best_move = -1e-9, None
-        gaps = np.arange(n - 1)  # insert between r[k] and r[k+1]
-        a_k, b_k = r[gaps], r[gaps + 1]
-        for length in (1, 2, 3):
-            starts = np.arange(1, n - length)  # runs r[s..s+length-1] inside 1..n-2
-            if len(starts) == 0:
-                break
-            ends = starts + length - 1
-            first, last = r[starts], r[ends]
-            removal = matrix[r[starts - 1], first] + matrix[last, r[ends + 1]] - matrix[r[starts - 1], r[ends + 1]]
-            base = matrix[a_k, b_k][None, :]
-            forward = matrix[a_k[None, :], first[:, None]] + matrix[last[:, None], b_k[None, :]] - base
-            backward = matrix[a_k[None, :], last[:, None]] + matrix[first[:, None], b_k[None, :]] - base
-            allowed = (gaps[None, :] < (starts - 1)[:, None]) | (gaps[None, :] > ends[:, None])
-            delta = np.where(allowed, np.minimum(forward, backward) - removal[:, None], np.inf)
-            s, k = np.unravel_index(int(np.argmin(delta)), delta.shape)
-            if delta[s, k] < best_delta:
-                best_delta = float(delta[s, k])
-                best_move = (int(starts[s]), length, int(k), bool(backward[s, k] < forward[s, k]))
-        if best_move is None:
-            return route, improved
-        s, length, k, reverse = best_move
-        run = r[s:s + length][::-1] if reverse else r[s:s + length]
-        rest = np.concatenate([r[:s], r[s + length:]])
-        anchor = k if k < s else k - length  # r[k]'s position in ``rest``
-        route = np.concatenate([rest[:anchor + 1], run, rest[anchor + 1:]])
-        improved = True
-
-
-def local_search(matrix: np.ndarray, route: np.ndarray) -> np.ndarray:
-    """2-opt and Or-opt until neither shortens ``route`` (ends fixed)."""
-    while True:
-        route, a = _two_opt(matrix, route)
-        route, b = _or_opt(matrix, route)
-        if not (a or b):
-            return route
-
-
-def _double_bridge(route: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """The 4-opt kick A B C D -> A C B D on the inner part of the route.
-
-    On fewer than 12 targets Or-opt (runs of up to 3) would often undo it, its segments being
-    short, so a short route is shuffled instead: a random restart, cheap at that size.
-    """
-    inner = route[1:-1]
-    n = len(inner)
-    if n < 12:
-        inner = rng.permutation(inner)
-    else:
-        p = np.sort(rng.choice(np.arange(1, n), size=3, replace=False))
-        inner = np.concatenate([inner[:p[0]], inner[p[1]:p[2]], inner[p[0]:p[1]], inner[p[2]:]])
-    return np.concatenate([route[:1], inner, route[-1:]])
-
-
-def iterated_local_search(matrix: np.ndarray, route: np.ndarray, rng: np.random.Generator, max_kicks: int,
-                          stall_kicks: int = 50) -> tuple[np.ndarray, int]:
-    """Local search, then double-bridge kicks each followed by local search, keeping improvements.
-
-    Stops after ``max_kicks`` kicks, or ``stall_kicks`` in a row without improvement.
-    Returns the best route and the number of kicks made.
-    """
-    best = local_search(matrix, route)
-    best_cost = _route_length(matrix, best)
-    stall = 0
-    kicks = 0
-    while kicks < max_kicks and stall < stall_kicks:
-        candidate = local_search(matrix, _double_bridge(best, rng))
-        kicks += 1
-        cost = _route_length(matrix, candidate)
-        if cost < best_cost - 1e-9:
-            best, best_cost, stall = candidate, cost, 0
-        else:
-            stall += 1
-    return best, kicks
-
-
 def solve_order(distances: np.ndarray, rng: np.random.Generator, *, return_home: bool = True, population: int = 60,
                 generations: int = 300, mutation_rate: float = 0.3, elite: int = 2, stall_generations: int = 80,
                 local: bool = True, max_kicks: int | None = None, stall_kicks: int | None = None) -> TourResult:
@@ -332,10 +230,12 @@ def solve_order(distances: np.ndarray, rng: np.random.Generator, *, return_home:
     rng : numpy Generator
     return_home : whether the tour ends back at the start.
     population, generations, mutation_rate, elite, stall_generations : the GA's parameters.
-    local : polish the GA's best with 2-opt / Or-opt and the kicks.
-    max_kicks, stall_kicks : the iterated local search stops after ``max_kicks`` double-bridge
-        kicks (default ``30 T``) or ``stall_kicks`` in a row that found nothing shorter (default
-        ``max(100, 4 T)``; within 1 % of LKH on 100 random targets, see ``tools/bench_tour.py``).
+    local : polish the GA's best with 2-opt / Or-opt and the kicks
+        (:func:`~flightops.planning.route_search.improve_route`).
+    max_kicks, stall_kicks : the iterated local search stops after ``max_kicks`` kicks (default
+        ``KICKS_PER_TARGET T``) or ``stall_kicks`` in a row that found nothing shorter (default
+        ``max(200, STALL_KICKS_PER_TARGET T)``; ``tools/bench_tour.py`` measures the result
+        against LKH).
 
     Returns
     -------
@@ -354,10 +254,10 @@ def solve_order(distances: np.ndarray, rng: np.random.Generator, *, return_home:
         matrix = _route_matrix(distances, return_home)
         route = np.concatenate([[0], genes, [targets + 1]])
         if max_kicks is None:
-            max_kicks = 30 * targets
+            max_kicks = KICKS_PER_TARGET * targets
         if stall_kicks is None:
-            stall_kicks = max(100, 4 * targets)
-        best_route, kicks = iterated_local_search(matrix, route, rng, max_kicks, stall_kicks)
+            stall_kicks = max(200, STALL_KICKS_PER_TARGET * targets)
+        best_route, kicks = improve_route(matrix, route, rng, max_kicks, stall_kicks)
         order = best_route[1:-1]
     order = np.asarray(order, dtype=int) - 1
     return TourResult(order=_frozen(order, int), cost=tour_cost(distances, order, return_home),
