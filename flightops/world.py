@@ -99,6 +99,9 @@ class VehicleLimits:
     max_acceleration: float  # m/s^2
     max_tilt: float  # rad
     radius: float = 0.0  # m
+    endurance: float | None = None  # s of flight on one battery; None: no limit (one flight)
+    reserve: float = 0.2  # share of the endurance kept in hand (vehicle.reserve)
+    swap_time: float = 120.0  # s between sorties: landing, battery swap, take-off (vehicle.swap_time)
 
 
 @dataclass(frozen=True)
@@ -167,6 +170,7 @@ class MissionSpec:
     home_geo: GeoHome | None
     source: str
     document: dict  # the spec as loaded, with defaults filled in (echoed into plan files)
+    min_coverage: float | None = None  # sensor.min_coverage: the share of the free volume to see
 
     @property
     def hold_time(self) -> float:
@@ -331,15 +335,20 @@ def parse_mission(document: Any, source: str = "<mission>") -> MissionSpec:
 
     obstacles = _parse_obstacles(source, top, workspace)
 
-    sensor = top.child("sensor", ("radius",))
+    sensor = top.child("sensor", ("radius", "min_coverage"))
     sensor_radius = sensor.number("radius", _REQUIRED, low=0.0, low_open=True, what="a sensor radius > 0 m")
+    min_coverage = None
+    if sensor.mapping.get("min_coverage") is not None:
+        min_coverage = sensor.number("min_coverage", _REQUIRED, low=0.0, low_open=True, high=1.0,
+                                     what="a share of the free volume in (0, 1], e.g. 0.99")
     arrival = top.child("arrival", ("distance", "dwell", "hold_margin"))
     arrival_distance = arrival.number("distance", _REQUIRED, low=0.0, low_open=True, what="a distance > 0 m")
     dwell = arrival.number("dwell", _REQUIRED, low=0.0, what="a dwell time >= 0 s")
     hold_margin = arrival.number("hold_margin", DEFAULT_HOLD_MARGIN, low=0.0, high=60.0,
                                  what="a hold margin of 0-60 s")
 
-    veh = top.child("vehicle", ("profile", "max_speed", "max_acceleration", "max_tilt_deg", "radius"))
+    veh = top.child("vehicle", ("profile", "max_speed", "max_acceleration", "max_tilt_deg", "radius", "endurance",
+                                "reserve", "swap_time"))
     profile = veh.text("profile", _REQUIRED, choices=PROFILE_NAMES)
     vehicle = VehicleLimits(
         profile=profile,
@@ -348,6 +357,11 @@ def parse_mission(document: Any, source: str = "<mission>") -> MissionSpec:
         max_tilt=math.radians(veh.number("max_tilt_deg", 25.0, low=0.0, low_open=True, high=80.0)),
         radius=veh.number("radius", PROFILES[profile].body_radius, low=0.0, high=MAX_CLEARANCE,
                           what=f"a body radius >= 0 and <= {MAX_CLEARANCE:g} m"),
+        endurance=(veh.number("endurance", _REQUIRED, low=10.0, high=36000.0,
+                              what="a flight time on one battery of 10 s to 10 h")
+                   if veh.mapping.get("endurance") is not None else None),
+        reserve=veh.number("reserve", 0.2, low=0.0, high=0.9, what="a share of the endurance of 0-0.9"),
+        swap_time=veh.number("swap_time", 120.0, low=0.0, high=36000.0, what="a time between sorties of 0 s to 10 h"),
     )
 
     planner = _parse_planner(top)
@@ -376,6 +390,7 @@ def parse_mission(document: Any, source: str = "<mission>") -> MissionSpec:
         name=name, workspace=workspace, start=start, obstacles=obstacles, sensor_radius=sensor_radius,
         arrival_distance=arrival_distance, dwell_time=dwell, hold_margin=hold_margin, vehicle=vehicle,
         planner=planner, trajectory=trajectory, setpoint_rate=rate, home_geo=home_geo, source=source, document=top.document,
+        min_coverage=min_coverage,
     )
 
 

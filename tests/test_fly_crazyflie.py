@@ -14,8 +14,8 @@ start 1 s late, a state may be 0.3 s old before a failsafe fires), the flights t
 ``QUIET_FLIGHT`` (0.5 s), and the assertions are on outcomes and bounds, never on timing.
 
 Tracking bounds (RMS of the true-vs-reference distance over the MISSION phase, computed from the
-log): what the three loops achieve today on the first 6 s of the lab mission (a 1.1 m climb, a
-dwell, the start of a 1.2 m traverse), with margin for a loaded machine. Measured: NLH∞ on the
+log): what the three loops achieve today on the first 6 s of the lab mission (a 1.6 m traverse
+along x climbing 0.3 m, and a dwell), with margin for a loaded machine. Measured: NLH∞ on the
 ground 0.013 m (0.06 m once, under load), the firmware-style onboard position controller 0.030 m,
 the uploaded trajectory through the high-level commander 0.028 m; the executor's own running
 figure agreed with the log's within 3 mm.
@@ -50,6 +50,14 @@ def lab(tmp_path_factory):
     return plan_lab_mission(tmp_path_factory.mktemp("lab"))
 
 
+def _planned_top(lab) -> float:
+    """The highest setpoint (m) of the shortened mission the flights fly."""
+    from flightops.setpoints import read_setpoints
+
+    table = read_setpoints(lab.setpoints)
+    return float(table.position[table.t <= float(MISSION_SECONDS), 2].max())
+
+
 def _assert_landed_and_safe(vehicle: SimulatedVehicle, locked_ok: bool = False):
     """The peer's truth: on the floor, still, motors off; and (unless allowed) not locked."""
     truth = vehicle.wait_at_rest_on_ground()
@@ -73,7 +81,7 @@ def test_flies_the_lab_mission_to_the_end_in_each_control_mode(lab, tmp_path, co
         assert result.phases == NOMINAL_PHASES
         assert report["mission_time_flown_s"] >= float(MISSION_SECONDS) - 0.02
         assert report["link"]["state_rate_hz"] > 30  # as measured in flight (it read 0 after the link closed)
-        assert vehicle.max_height() > 1.2  # it really flew the 1.1 m climb of the first leg
+        assert vehicle.max_height() > _planned_top(lab) - 0.1  # it really flew the plan's climb
         _assert_landed_and_safe(vehicle)
         streamed = vehicle.streamed_setpoints()
 
@@ -184,10 +192,11 @@ def test_long_link_loss_the_vehicle_stops_its_motors_and_the_executor_ends_on_th
 
 
 def test_tracking_error_holds_then_lands(lab, tmp_path):
-    # a 0.15 N push along +x (half the vehicle's weight) for 0.5 s, into the workspace: more than the
-    # 15 deg tilt envelope can hold (~2.6 m/s^2 of 5.5), so the error passes the bound, but short
-    # enough that the vehicle is caught well inside the fence
-    faults = FaultPlan(pushes=(Push((0.15, 0.0, 0.0), start=0.0, duration=0.5),))
+    # a 0.15 N push along +y (half the vehicle's weight) for 0.5 s, into the workspace and across the
+    # first leg (which runs along x at y = -0.85): more than the 15 deg tilt envelope can hold
+    # (~2.6 m/s^2 of 5.5), so the error passes the bound, but short enough that the vehicle is caught
+    # well inside the fence
+    faults = FaultPlan(pushes=(Push((0.0, 0.15, 0.0), start=0.0, duration=0.5),))
     result, truth, states = _fly_with_fault(lab, tmp_path, faults, "--tracking-bound", "0.3")
     assert _flight_ending(result.failsafes)[0] == "tracking_error" and "geofence" not in result.failsafes
     assert result.phases.index("HOLD") < result.phases.index("LAND")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from flightops.planning import risk
-from flightops.planning.planner import PLAN_FORMAT, plan, plan_document, plan_hash
+from flightops.planning.planner import PLAN_FORMAT, STAGES, plan, plan_document, plan_hash
 from flightops.setpoints import format_setpoints, parse_setpoints
 from flightops.world import load_mission
 
@@ -114,7 +114,9 @@ def test_the_plan_document_keeps_the_contract(planned):
         assert seg["kind"] in ("move", "hold") and np.shape(seg["coeffs"]) == (3, 4)
         assert isinstance(seg["target"], int)
     assert doc["plan_hash"] == plan_hash(doc)
-    assert set(doc["timings"]) == {"risk", "roadmap", "targets", "tour", "trajectory", "setpoints"}
+    assert set(doc["timings"]) == set(STAGES) == {"risk", "roadmap", "targets", "coverage", "tour", "trajectory",
+                                                  "sorties", "setpoints"}
+    assert doc["coverage"]["share"] == pytest.approx(doc["summary"]["coverage"], abs=1e-6) and doc["sorties"] == []
     # theta is eq. 8 centred on centre: f(prior point) ~ 0 on the boundary.
     ob = doc["obstacles"][0]
     u, v = (np.asarray(planned.spec.obstacles[0].points) - ob["centre"]).T
@@ -178,7 +180,7 @@ def test_shortcutting_keeps_the_targets_and_the_link_rule_and_shortens_the_path(
 def test_progress_reports_each_stage():
     seen = []
     plan(load_mission("default"), progress=seen.append)
-    assert seen == ["risk", "roadmap", "targets", "tour", "trajectory", "setpoints"]
+    assert seen == ["risk", "roadmap", "targets", "coverage", "tour", "trajectory", "sorties", "setpoints"]
 
 
 def test_the_hold_margin_lengthens_every_hold_and_zero_reproduces_the_paper():

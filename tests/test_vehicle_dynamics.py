@@ -1,5 +1,7 @@
 """The 6-DOF model (eq. 3) against independent methods, and the ground/crash/limit behaviour."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -157,10 +159,13 @@ def test_dynamics_agree_with_rotorpy(case):
 
     RotorPy's drag is quadratic parasitic plus rotor H-force drag, ours the paper's linear K_xi and
     K_eta: both are switched off (aero=False, K = 0) so the compared models are the same rigid body,
-    rotor-speed lag, thrust and reaction torque. RotorPy integrates each 2 ms step with scipy's
+    rotor-speed lag, thrust and drag torque. RotorPy integrates each 2 ms step with scipy's
     RK45; tolerance 1 mm and 1e-4 in the quaternion."""
     profile = PROFILES["crazyflie21"]
     p = dyn.BatchParameters.from_profile(profile, drag_translational=np.zeros((1, 3)), drag_rotational=np.zeros((1, 3)))
+    # RotorPy has no reaction torque of a rotor spinning up (its yaw torque is k_m omega^2 only):
+    # switched off here too, as the drag is (the profile's rotor_inertia is tested on its own).
+    p = dataclasses.replace(p, spin_reaction=np.zeros(4))
     x = dyn.hover_state(profile, [0.0, 0.0, 10.0])
     hover = x[0, dyn.ROTORS].copy()
     factor = {"hover": [1, 1, 1, 1], "thrust_step": [1.05] * 4, "torque_step": [1.004, 0.998, 1.001, 0.997]}[case]

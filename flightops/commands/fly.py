@@ -1,4 +1,9 @@
-"""``flightops fly SETPOINTS.csv --link LINK``: fly a setpoint file on a vehicle, logged to MCAP."""
+"""``flightops fly SETPOINTS.csv --link LINK``: fly a setpoint file on a vehicle, logged to MCAP.
+
+Also ``flightops fly NAME.mission.json``: a mission split into battery sorties, flown sortie
+after sortie (:mod:`flightops.fly.sorties`), and ``flightops fly NAME.plan``: a QGroundControl
+plan in PX4's AUTO.MISSION.
+"""
 
 from __future__ import annotations
 
@@ -19,8 +24,10 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                     "mode), or the link was lost for good; 4 preflight refused (nothing armed); 5 landed early "
                     "(a failsafe or Ctrl-C); 6 emergency stop.")
     parser.add_argument("setpoints", metavar="SETPOINTS.csv",
-                        help="a setpoint file from flightops plan, or a QGroundControl NAME.plan (flightops plan "
-                             "--export qgc) to fly in PX4's AUTO.MISSION over a px4:/mavlink: link")
+                        help="a setpoint file from flightops plan; a mission manifest NAME.mission.json (a "
+                             "mission split into battery sorties: flown sortie after sortie, landing for a battery "
+                             "swap between them); or a QGroundControl NAME.plan (flightops plan --export qgc) to "
+                             "fly in PX4's AUTO.MISSION over a px4:/mavlink: link")
     parser.add_argument("--link", default="sim",
                         help="sim (default), crazyflie:URI (radio://0/80/2M/E7E7E7E7E7, udp://127.0.0.1:19850), "
                              "px4:URL (MAVSDK, udpin://0.0.0.0:14540) or mavlink:URL (pymavlink, udpin:0.0.0.0:14540)")
@@ -64,6 +71,11 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                              "PX4 links, whose estimate is the vehicle's own GNSS and barometer)")
     parser.add_argument("--battery-min", type=float, default=None, metavar="V", help="refuse to take off below this")
     parser.add_argument("--battery-land", type=float, default=None, metavar="V", help="land below this in flight")
+    parser.add_argument("--no-wait", action="store_true",
+                        help="a mission manifest: fly the next sortie at once instead of waiting for the operator "
+                             "to swap the battery and press Enter (for the simulator)")
+    parser.add_argument("--from-sortie", type=int, default=1, metavar="K",
+                        help="a mission manifest: start at sortie K (resume a mission that stopped)")
     parser.set_defaults(func=run)
 
 
@@ -118,19 +130,64 @@ def _report(report, console: Console) -> int:
 
 
 def run(args: argparse.Namespace, console: Console) -> int:
-    from flightops.fly.links.px4_failsafes import parse_overrides
-    from flightops.fly.session import FlightRequest, prepare_flight, run_flight
+    from flightops.fly.session import prepare_flight, run_flight
 
     if args.setpoints.endswith(".plan"):
         return _run_mission(args, console)
-    request = FlightRequest(setpoints=args.setpoints, link=args.link, control=args.control, rate_hz=args.rate,
-                            log_dir=args.log, vehicle=args.vehicle, controller=args.controller, seed=args.seed,
-                            uncertainty=args.uncertainty, limits=limits_from(args),
-                            connect_timeout=args.connect_timeout, duration=args.duration, anchor=args.anchor,
-                            px4_params=parse_overrides(args.px4_param),
-                            accept_px4_failsafes=args.accept_px4_failsafes)
-    session = prepare_flight(request)
+    if args.setpoints.endswith(".mission.json"):
+        return _run_sorties(args, console)
+    session = prepare_flight(_request(args, args.setpoints))
     return _report(_with_signals(session.executor, console, lambda: run_flight(session)), console)
+
+
+def _request(args: argparse.Namespace, setpoints: str):
+    from flightops.fly.links.px4_failsafes import parse_overrides
+    from flightops.fly.session import FlightRequest
+
+    return FlightRequest(setpoints=setpoints, link=args.link, control=args.control, rate_hz=args.rate,
+                         log_dir=args.log, vehicle=args.vehicle, controller=args.controller, seed=args.seed,
+                         uncertainty=args.uncertainty, limits=limits_from(args),
+                         connect_timeout=args.connect_timeout, duration=args.duration, anchor=args.anchor,
+                         px4_params=parse_overrides(args.px4_param), accept_px4_failsafes=args.accept_px4_failsafes)
+
+
+def _run_sorties(args: argparse.Namespace, console: Console) -> int:
+    """A mission manifest: every sortie validated first, then flown in turn (:mod:`flightops.fly.sorties`)."""
+    import sys
+
+    from flightops.errors import InputError
+    from flightops.fly.session import prepare_flight, run_flight, summary_lines
+    from flightops.fly.sorties import fly_sorties, read_manifest
+
+    manifest = read_manifest(args.setpoints)
+    if not 1 <= args.from_sortie <= len(manifest.sorties):
+        raise InputError("--from-sortie", "", f"a sortie of 1..{len(manifest.sorties)}", args.from_sortie)
+    if not args.no_wait and args.from_sortie < len(manifest.sorties) and not sys.stdin.isatty():
+        raise InputError("--no-wait", "", "a terminal to confirm each battery swap on, or --no-wait to fly the "
+                         "sorties back to back", "standard input is not a terminal")
+    limits_from(args)  # the options' errors before anything flies (read_manifest checked every file)
+
+    def fly_one(sortie):
+        session = prepare_flight(_request(args, str(sortie.setpoints)))
+        report = _with_signals(session.executor, console, lambda: run_flight(session))
+        for line in summary_lines(report):
+            console.say("  " + line)
+        return report
+
+    def wait(sortie) -> bool:
+        console.say(f"land done: swap the battery, then press Enter to fly sortie {sortie.index} of "
+                    f"{len(manifest.sorties)} (Ctrl-C or 'q' to stop here)")
+        try:
+            return input().strip().lower() not in ("q", "quit", "n", "no")
+        except (EOFError, KeyboardInterrupt):
+            return False
+
+    result = fly_sorties(manifest, fly_one, None if args.no_wait else wait, args.from_sortie, console.say)
+    console.say(f"mission {manifest.mission}: {result.outcome.value}; "
+                f"{len(result.reports)} of {len(manifest.sorties)} sorties flown here"
+                + (f", resume with --from-sortie {result.resume_from}" if result.resume_from else ""))
+    console.result(result.as_dict())
+    return result.outcome.exit_code
 
 
 def _run_mission(args: argparse.Namespace, console: Console) -> int:

@@ -6,7 +6,9 @@ writes them, each atomically (:class:`~flightops.atomic.AtomicOutputs`): an erro
 leaves the output folder untouched (not even created).
 
 Files, in ``out_dir``: ``NAME.plan.json`` (the plan), ``NAME.setpoints.csv`` (the setpoint
-file), and on request ``NAME.poly7.csv`` (Crazyflie), ``NAME.plan`` (QGroundControl),
+file) -- or, for a mission split into battery sorties (``vehicle.endurance``), one
+``NAME.sNN.setpoints.csv`` per sortie and the manifest ``NAME.mission.json`` that
+``flightops fly`` takes --, and on request ``NAME.poly7.csv`` (Crazyflie), ``NAME.plan`` (QGroundControl),
 ``NAME.png`` (the picture). Everything but the plan JSON's ``timings`` is the same, byte for
 byte, for the same spec and seed.
 """
@@ -26,6 +28,8 @@ from flightops.setpoints import format_setpoints
 from flightops.world import load_mission
 
 EXPORTS = ("crazyflie", "qgc")
+#: the format of the mission manifest that lists a split mission's sorties
+MANIFEST_FORMAT = "flightops-mission-manifest/1"
 
 
 class _StageBar:
@@ -69,7 +73,13 @@ def render_files(p: Plan, out_dir: Path, exports: tuple[str, ...] = (), home: tu
     files: dict[str, tuple[Path, bytes]] = {}
     warnings: list[str] = []
     files["plan"] = (out_dir / f"{name}.plan.json", (to_json(plan_document(p), indent=1) + "\n").encode())
-    files["setpoints"] = (out_dir / f"{name}.setpoints.csv", format_setpoints(p.setpoints).encode())
+    if p.sorties:  # one file per battery, and the manifest that flies them in turn; no whole-mission file
+        for sortie in p.sorties:
+            files[f"sortie{sortie.index}"] = (out_dir / sortie_file_name(name, sortie.index),
+                                              format_setpoints(sortie.setpoints).encode())
+        files["manifest"] = (out_dir / f"{name}.mission.json", (to_json(manifest_document(p), indent=1) + "\n").encode())
+    else:
+        files["setpoints"] = (out_dir / f"{name}.setpoints.csv", format_setpoints(p.setpoints).encode())
     if "crazyflie" in exports:
         text, more = poly7_csv(p.trajectory.segments)
         warnings.extend(more)
@@ -85,6 +95,29 @@ def render_files(p: Plan, out_dir: Path, exports: tuple[str, ...] = (), home: tu
 
         files["plot"] = (out_dir / f"{name}.png", plan_png(p))
     return files, warnings
+
+
+def sortie_file_name(name: str, index: int) -> str:
+    """``NAME.s01.setpoints.csv``: the setpoint file of sortie ``index`` (1-based)."""
+    return f"{name}.s{index:02d}.setpoints.csv"
+
+
+def manifest_document(p: Plan) -> dict:
+    """The mission manifest (``NAME.mission.json``, format ``MANIFEST_FORMAT``) of a split plan.
+
+    Keys: format, mission, plan_hash, endurance_s, reserve, budget_s, swap_time_s, sorties (each:
+    index, setpoints -- the file name, beside the manifest --, targets, duration_s), and
+    mission_flight_time_s, the sum of the sorties' durations.
+    """
+    vehicle = p.spec.vehicle
+    return {
+        "format": MANIFEST_FORMAT, "mission": p.spec.name, "plan_hash": p.plan_hash,
+        "endurance_s": vehicle.endurance, "reserve": vehicle.reserve, "budget_s": p.summary["sortie_budget_s"],
+        "swap_time_s": vehicle.swap_time,
+        "sorties": [{"index": s.index, "setpoints": sortie_file_name(p.spec.name, s.index), "targets": s.targets,
+                     "duration_s": s.duration} for s in p.sorties],
+        "mission_flight_time_s": p.summary["mission_flight_time_s"],
+    }
 
 
 def plan_to_files(spec_path, out_dir, seed: int | None = None, exports: tuple[str, ...] = (), home: str | None = None,
@@ -159,5 +192,13 @@ def format_summary(summary: dict) -> str:
         f"{summary['augmentation_rounds']} augmentation rounds",
         f"  time {1000 * summary['timings']['total']:.0f} ms ({stages})",
     ]
+    if summary.get("sorties", 1) > 1:
+        durations = ", ".join(f"{d:.0f}" for d in summary["sortie_durations_s"])
+        lines.insert(2, f"  {summary['sorties']} battery sorties of at most {summary['sortie_budget_s']:.0f} s "
+                        f"({durations} s; {summary['mission_flight_time_s']:.0f} s of flight in all)")
+    if "coverage" in summary:
+        added = summary.get("coverage_targets_added", 0)
+        lines.insert(2, f"  coverage {100.0 * summary['coverage']:.1f} % of the free volume within the sensor radius"
+                        + (f" ({added} targets added for sensor.min_coverage)" if added else ""))
     lines += [f"  wrote {path}" for path in summary["files"].values()]
     return "\n".join(lines)

@@ -39,17 +39,22 @@ from typing import Callable
 import numpy as np
 
 from flightops.console import to_json
+from flightops.errors import PlanningError
 from flightops.planning import risk as risk_model
 from flightops.planning import roadmap as rm
 from flightops.planning.shortcut import shortcut_indices
-from flightops.planning.targets import Targets, find_targets
-from flightops.planning.tour import TourPlan, plan_tour
+from flightops.planning import coverage
+from flightops.planning.coverage import Coverage
+from flightops.planning.targets import Targets, find_targets, with_coverage_targets
+from flightops.planning.sorties import Sortie, rest_to_rest_time, split_order
+from flightops.planning.sorties import budget as sortie_budget
+from flightops.planning.tour import TourPlan, plan_tour, route_nodes
 from flightops.planning.trajectory import Trajectory, plan_trajectory
 from flightops.setpoints import SetpointMeta, SetpointTable
 from flightops.world import MissionSpec
 
 PLAN_FORMAT = "flightops-plan/1"
-STAGES = ("risk", "roadmap", "targets", "tour", "trajectory", "setpoints")
+STAGES = ("risk", "roadmap", "targets", "coverage", "tour", "trajectory", "sorties", "setpoints")
 #: relative slack on P_adm when checking trajectory samples (a sample on a link whose peak risk
 #: equals P_adm must not fail on rounding)
 RISK_TOLERANCE = 1e-9
@@ -77,6 +82,10 @@ class Plan:
     timings : seconds per stage (``STAGES``).
     summary : the figures of the plan (targets, waypoints, distance, duration, clearance, ...).
     plan_hash : sha256 of the canonical plan JSON without ``timings`` (see :func:`plan_document`).
+    coverage : the share of the free volume the targets see, and the cells they miss
+        (:func:`cover`).
+    sorties : the battery sorties (:class:`~flightops.planning.sorties.Sortie`) when
+        ``vehicle.endurance`` is set and one flight does not fit it; () otherwise.
     """
 
     spec: MissionSpec
@@ -93,6 +102,8 @@ class Plan:
     timings: dict
     summary: dict
     plan_hash: str
+    coverage: Coverage | None = None
+    sorties: tuple = ()
 
 
 def inflation_distance(spec: MissionSpec) -> float:
@@ -160,7 +171,7 @@ def plan(spec: MissionSpec, seed: int | None = None, progress: Callable[[str], N
     if seed is not None:
         spec = spec.with_seed(seed)
     seed = spec.planner.seed
-    streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3)]
+    streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4)]
     timings: dict[str, float] = {}
     clock = [time.perf_counter()]
 
@@ -188,6 +199,10 @@ def plan(spec: MissionSpec, seed: int | None = None, progress: Callable[[str], N
     targets = find_targets(roadmap, spec.sensor_radius, config, params, streams[1])
     end("targets")
 
+    begin("coverage")
+    targets, seen = cover(spec, inflated, config, params, targets, streams[3])
+    end("coverage")
+
     begin("tour")
     tp = spec.planner.tour
     tour = plan_tour(targets.roadmap.adjacency(), 0, targets.node_index, targets.roadmap.nodes, streams[2],
@@ -205,27 +220,175 @@ def plan(spec: MissionSpec, seed: int | None = None, progress: Callable[[str], N
                                  clearance_check(spec, inflated), tour.waypoint_targets)
     end("trajectory")
 
+    begin("sorties")
+    split = plan_sorties(spec, tour, trajectory, targets, config, inflated) if spec.vehicle.endurance is not None else ()
+    end("sorties")
+
     begin("setpoints")
     t, pos, vel, acc, held = trajectory.sample(spec.setpoint_rate)
     samples = (t, pos, vel, acc, np.zeros(len(t)), held)
-    summary = _summary(spec, models, roadmap, targets, tour, roadmap_waypoints, trajectory, pos, vel, acc)
+    summary = _summary(spec, models, roadmap, targets, tour, roadmap_waypoints, trajectory, pos, vel, acc, seen)
+    summary.update(_sortie_summary(spec, trajectory, split))
     partial = Plan(spec=spec, seed=seed, models=models, inflated=inflated, config_name=config.name, roadmap=roadmap,
                    targets=targets, tour=tour, roadmap_waypoints=roadmap_waypoints, trajectory=trajectory,
-                   setpoints=None, timings={}, summary=summary, plan_hash="")
+                   setpoints=None, timings={}, summary=summary, plan_hash="", coverage=seen)
     digest = plan_hash(plan_document(partial))
+    table = _table(spec, samples, {"plan_hash": digest, "seed": str(seed)})
+    sorties = tuple(replace(s, setpoints=_table(spec, _samples(s.trajectory, spec.setpoint_rate),
+                                                {"plan_hash": digest, "seed": str(seed),
+                                                 "sortie": f"{s.index}/{len(split)}"}))
+                    for s in split)
+    end("setpoints")
+    return Plan(spec=spec, seed=seed, models=models, inflated=inflated, config_name=config.name, roadmap=roadmap,
+                targets=targets, tour=tour, roadmap_waypoints=roadmap_waypoints, trajectory=trajectory,
+                setpoints=table, timings=dict(timings), summary=summary, plan_hash=digest, coverage=seen,
+                sorties=sorties)
+
+
+def _samples(trajectory: Trajectory, rate: float) -> tuple:
+    t, pos, vel, acc, held = trajectory.sample(rate)
+    return t, pos, vel, acc, np.zeros(len(t)), held
+
+
+def _table(spec: MissionSpec, samples: tuple, extra: dict) -> SetpointTable:
+    """The setpoint table of sampled ``(t, position, velocity, acceleration, yaw, target)``, read-only."""
     meta = SetpointMeta(mission=spec.name, vehicle=spec.vehicle.profile, rate_hz=spec.setpoint_rate,
                         workspace_center=tuple(float(v) for v in spec.workspace.center),
                         workspace_half_extents=tuple(float(v) for v in spec.workspace.half_extents),
                         max_speed=spec.vehicle.max_speed, max_acceleration=spec.vehicle.max_acceleration,
-                        max_tilt_deg=round(math.degrees(spec.vehicle.max_tilt), 6),
-                        extra={"plan_hash": digest, "seed": str(seed)})
+                        max_tilt_deg=round(math.degrees(spec.vehicle.max_tilt), 6), extra=extra)
     for array in samples:
         array.flags.writeable = False
-    table = SetpointTable(*samples, meta=meta)
-    end("setpoints")
-    return Plan(spec=spec, seed=seed, models=models, inflated=inflated, config_name=config.name, roadmap=roadmap,
-                targets=targets, tour=tour, roadmap_waypoints=roadmap_waypoints, trajectory=trajectory,
-                setpoints=table, timings=dict(timings), summary=summary, plan_hash=digest)
+    return SetpointTable(*samples, meta=meta)
+
+
+def route_plan(spec: MissionSpec, tour: TourPlan, nodes: np.ndarray, visit: list[int], config: rm.RoadmapConfig,
+               inflated) -> tuple[TourPlan, Trajectory]:
+    """The waypoints and Theorem 1 trajectory through ``visit`` (indices into ``tour.sources``: 0 the start).
+
+    The same steps as the whole tour's: the shortest paths' nodes, shortcut if the spec says so,
+    the trajectory within the limits and clear of the obstacles.
+    """
+    waypoint_nodes, held = route_nodes(tour.predecessors, tour.sources, visit)
+    order = np.array([k - 1 for k in visit[1:] if k > 0], dtype=int)
+    result = replace(tour.result, order=order, cost=float(np.sum(tour.distances[visit[:-1], visit[1:]])),
+                     history=tour.result.history[-1:], generations=0, kicks=0)
+    leg = replace(tour, result=result, waypoints=nodes[waypoint_nodes], waypoint_nodes=waypoint_nodes,
+                  waypoint_targets=held)
+    if spec.planner.shortcut_path:
+        leg = shortcut_tour(leg, config.link_valid)
+    trajectory = plan_trajectory(leg.waypoints, leg.waypoint_targets >= 0, spec.hold_time,
+                                 spec.trajectory.effort_weight, spec.vehicle.max_speed, spec.vehicle.max_acceleration,
+                                 clearance_check(spec, inflated), leg.waypoint_targets)
+    return leg, trajectory
+
+
+def plan_sorties(spec: MissionSpec, tour: TourPlan, trajectory: Trajectory, targets: Targets,
+                 config: rm.RoadmapConfig, inflated) -> tuple[Sortie, ...]:
+    """The tour split into battery sorties (:mod:`~flightops.planning.sorties`); () if one flight fits.
+
+    Every sortie starts at the start and ends there (whatever ``planner.return_home`` says: the
+    battery is swapped at home).
+    """
+    limit = sortie_budget(spec.vehicle.endurance, spec.vehicle.reserve)
+    nodes = np.asarray(targets.roadmap.nodes)
+    order = [int(k) + 1 for k in tour.result.order]  # source indices
+    if not order or (spec.planner.return_home and trajectory.duration <= limit):
+        return ()
+    vehicle = spec.vehicle
+    exact: dict[tuple[int, int], float] = {}
+
+    def leg(a: int, b: int) -> float:
+        if (a, b) not in exact:
+            exact[(a, b)] = route_plan(spec, tour, nodes, [a, b], config, inflated)[1].duration
+            scale[0] = max(scale[0], exact[(a, b)] / max(model(a, b), 1e-9))
+        return exact[(a, b)]
+
+    def model(a: int, b: int) -> float:
+        move = rest_to_rest_time(float(tour.distances[a, b]), vehicle.max_speed, vehicle.max_acceleration)
+        return move + (spec.hold_time if b > 0 else 0.0)
+
+    def estimate(a: int, b: int) -> float:
+        """The exact duration if planned, else the model scaled by how far the model fell short so far."""
+        if (a, b) in exact:
+            return exact[(a, b)]
+        return model(a, b) * scale[0]
+
+    # consecutive targets: the whole tour's arrival times (the hold at the next one included)
+    arrival = {int(t): float(time) for t, time in zip(tour.waypoint_targets, trajectory.waypoint_times) if t >= 0}
+    between = np.array([arrival[b - 1] - arrival[a - 1] for a, b in zip(order[:-1], order[1:])])
+    modelled = np.array([model(a, b) for a, b in zip(order[:-1], order[1:])])
+    ratios = between[modelled > 0] / modelled[modelled > 0]
+    scale = [float(np.percentile(ratios, 90)) if len(ratios) else 1.0]
+    if not spec.planner.return_home and leg(0, order[0]) + float(np.sum(between)) + leg(order[-1], 0) <= limit:
+        return ()
+    for _ in range(4 * len(order) + 4):
+        alone = [(k, estimate(0, k) + estimate(k, 0)) for k in order]
+        unsure = [k for k, total in alone if total > limit and not ((0, k) in exact and (k, 0) in exact)]
+        if unsure:  # a target that looks too far: plan its legs before refusing it
+            for k in unsure:
+                leg(0, k), leg(k, 0)
+            continue
+        out_legs = np.array([estimate(0, k) for k in order])
+        back_legs = np.array([estimate(k, 0) for k in order])
+        cuts = split_order(out_legs, between, back_legs, limit, spec.source, vehicle.swap_time)
+        missing = [(a, b) for first, last in cuts for a, b in ((0, order[first]), (order[last], 0))
+                   if (a, b) not in exact]
+        if missing:
+            for a, b in missing:
+                leg(a, b)
+            continue
+        sorties = []
+        for index, (first, last) in enumerate(cuts, start=1):
+            leg_plan, flown = route_plan(spec, tour, nodes, [0] + order[first:last + 1] + [0], config, inflated)
+            sorties.append(Sortie(index=index, targets=leg_plan.result.order, tour=leg_plan, trajectory=flown,
+                                  setpoints=None))
+        over = [s for s in sorties if s.duration > limit * (1.0 + 1e-9)]
+        if not over:
+            return tuple(sorties)
+        for s in over:  # the whole tour's legs did not add up here: plan this sortie's own legs
+            first, last = cuts[s.index - 1]
+            for j in range(first, last):
+                between[j] = leg(order[j], order[j + 1])
+    raise PlanningError(f"{spec.source}: the battery sorties did not settle; report this as a bug")
+
+
+def _sortie_summary(spec: MissionSpec, trajectory: Trajectory, split: tuple) -> dict:
+    if spec.vehicle.endurance is None:
+        return {}
+    limit = sortie_budget(spec.vehicle.endurance, spec.vehicle.reserve)
+    durations = [s.duration for s in split] if split else [float(trajectory.duration)]
+    return {"sortie_budget_s": float(limit), "sorties": len(durations),
+            "sortie_durations_s": [round(d, 6) for d in durations], "mission_flight_time_s": float(sum(durations))}
+
+
+def cover(spec: MissionSpec, inflated, config: rm.RoadmapConfig, params: rm.RoadmapParams, targets: Targets,
+          rng: np.random.Generator) -> tuple[Targets, Coverage]:
+    """The coverage of the free volume (:mod:`~flightops.planning.coverage`), raised to ``sensor.min_coverage``.
+
+    Without ``min_coverage`` the targets are measured only. With it, targets are added (each a
+    new roadmap node linked by Alg. 4) until the share is met, or a PlanningError names the
+    region that cannot be seen.
+    """
+    grid = coverage.free_grid(spec.workspace.lower, spec.workspace.upper, inflated, spec.sensor_radius)
+    if spec.min_coverage is not None:
+        nodes = [np.asarray(targets.roadmap.nodes)]
+        links: list[np.ndarray] = []
+
+        def joins(point: np.ndarray) -> bool:
+            current = np.vstack(nodes)
+            joined = rm.links_for_points(config, current, point[None], params, rng)[0]
+            if not len(joined):
+                return False
+            nodes.append(point[None])
+            links.append(joined)
+            return True
+
+        added = coverage.extend_coverage(grid, targets.points, spec.sensor_radius, spec.min_coverage,
+                                         config.node_valid, joins, rng, spec.source)
+        if added:
+            targets = with_coverage_targets(targets, added, links)
+    return targets, coverage.measure(grid, targets.points, spec.sensor_radius)
 
 
 def shortcut_tour(tour: TourPlan, link_valid) -> TourPlan:
@@ -257,7 +420,7 @@ def body_clearance(spec: MissionSpec, models, points: np.ndarray) -> np.ndarray:
     return risk_model.clearance(tuple(models), points) - spec.vehicle.radius
 
 
-def _summary(spec, models, roadmap, targets, tour, roadmap_waypoints, trajectory, pos, vel, acc) -> dict:
+def _summary(spec, models, roadmap, targets, tour, roadmap_waypoints, trajectory, pos, vel, acc, seen) -> dict:
     nearest = risk_model.min_clearance(tuple(models), pos)
     waypoints = tour.waypoints
     return {
@@ -282,6 +445,10 @@ def _summary(spec, models, roadmap, targets, tour, roadmap_waypoints, trajectory
         # and the summary is part of the plan hash.
         "algebraic_connectivity": float(f"{roadmap.algebraic_connectivity():.10g}"),
         "targets_from_mean": int(np.sum(targets.from_mean)),
+        # the share of the free volume within R_s of a held target, on a grid of its own (coverage.py)
+        "coverage": round(float(seen.share), 6),
+        "coverage_grid_m": round(float(seen.spacing), 6),
+        "coverage_targets_added": int(np.sum(targets.for_coverage)),
         "ga_generations": int(tour.result.generations),
         "ga_cost_m": float(tour.result.ga_cost),
         "repaired_waypoints": len(trajectory.repaired_waypoints),
@@ -298,7 +465,9 @@ def plan_document(p: Plan) -> dict:
     roadmap (nodes, edges, the base node count before the targets joined, clusters = each base
     node's sub-domain), targets, target_nodes, tour, waypoints (after shortcutting),
     roadmap_waypoints (before it), waypoint_targets, segments, limits, sensor_radius, arrival,
-    ga_history, repaired_waypoints, limit_stops, timings, summary. ``plan_hash`` and ``timings``
+    ga_history, coverage (share, grid spacing, cell counts, up to ``UNCOVERED_LISTED`` uncovered
+    cells, the indices of the targets added to meet ``sensor.min_coverage``), repaired_waypoints,
+    limit_stops, timings, summary. ``plan_hash`` and ``timings``
     are left out of the hash (the timings differ from run to run, everything else does not).
     """
     spec = p.spec
@@ -332,12 +501,30 @@ def plan_document(p: Plan) -> dict:
         "arrival": {"distance": spec.arrival_distance, "dwell": spec.dwell_time, "hold_margin": spec.hold_margin},
         "return_home": spec.planner.return_home,
         "ga_history": p.tour.result.history,
+        "coverage": _coverage_document(p.coverage, p.targets),
+        "sorties": [{"index": s.index, "targets": s.targets, "duration_s": s.duration,
+                     "waypoints": s.tour.waypoints, "waypoint_targets": s.tour.waypoint_targets} for s in p.sorties],
         "repaired_waypoints": list(p.trajectory.repaired_waypoints),
         "limit_stops": list(p.trajectory.limit_stops),
         "timings": dict(p.timings),
         "summary": p.summary,
     }
     return json.loads(to_json(doc))  # plain JSON types: numpy values to numbers, inf to null
+
+
+#: at most this many uncovered cells are listed in the plan file (evenly chosen)
+UNCOVERED_LISTED = 2000
+
+
+def _coverage_document(seen: Coverage | None, targets: Targets) -> dict | None:
+    """``coverage``: the figures, the coverage targets, and (up to ``UNCOVERED_LISTED``) uncovered cells."""
+    if seen is None:
+        return None
+    uncovered = seen.uncovered
+    if len(uncovered) > UNCOVERED_LISTED:
+        uncovered = uncovered[np.linspace(0, len(uncovered) - 1, UNCOVERED_LISTED).astype(int)]
+    return {**seen.summary(), "uncovered_cells": int(len(seen.uncovered)), "uncovered_listed": uncovered,
+            "targets_added": np.flatnonzero(targets.for_coverage)}
 
 
 def _inflation_document(spec: MissionSpec, fitted, grown) -> dict:

@@ -2,7 +2,8 @@
 
 The obstacles' fitted ellipses with a band of +-sigma (the prior points' uncertainty) along the
 boundary's normal and their prior points, the roadmap's links and nodes, the targets with their
-sensor radius, and the trajectory. The PNG is rendered without a timestamp or version in its
+sensor radius, the trajectory, and the cells of the free volume no target sees (the coverage
+check's grid, :mod:`~flightops.planning.coverage`). The PNG is rendered without a timestamp or version in its
 metadata, so the same plan gives the same bytes.
 """
 
@@ -78,6 +79,19 @@ def plan_png(plan, dpi: int = 100) -> bytes:
         side.add_patch(Rectangle((x_lo, 0.0), x_hi - x_lo, height, facecolor="tab:gray", alpha=0.5,
                                  edgecolor="black", linewidth=1.0))
 
+    seen = getattr(plan, "coverage", None)
+    if seen is not None and len(seen.uncovered):
+        # the share of each column (top view) or row (side view) of grid cells no target sees
+        for ax, (i, j, k) in ((top, (0, 1, 2)), (side, (0, 2, 1))):
+            bins = [np.arange(lower[a], upper[a] + seen.spacing, seen.spacing) for a in (i, j)]
+            depth = max(1.0, (upper[k] - lower[k]) / seen.spacing)
+            counts, xe, ye = np.histogram2d(seen.uncovered[:, i], seen.uncovered[:, j], bins=bins)
+            share = np.ma.masked_equal(np.minimum(counts / depth, 1.0), 0.0)
+            ax.pcolormesh(xe, ye, share.T, cmap="Reds", vmin=0.0, vmax=1.0, alpha=0.55, shading="flat",
+                          zorder=0.5)
+        top.plot([], [], "s", color="tab:red", alpha=0.55, markersize=7,
+                 label=f"not covered ({100.0 * (1.0 - seen.share):.1f} % of the free volume; darker: more of the column)")
+
     for target in targets:
         top.add_patch(Circle((target[0], target[1]), spec.sensor_radius, fill=False, edgecolor="black",
                              linewidth=0.5, alpha=0.4))
@@ -85,8 +99,9 @@ def plan_png(plan, dpi: int = 100) -> bytes:
                               linewidth=0.5, alpha=0.4))
 
     summary = plan.summary
+    covered = f", {100.0 * summary['coverage']:.1f} % covered" if "coverage" in summary else ""
     figure.suptitle(f"{spec.name}: {summary['targets']} targets, {summary['waypoints']} waypoints, "
-                    f"{summary['distance_m']:.1f} m in {summary['duration_s']:.1f} s ({plan.config_name}, "
+                    f"{summary['distance_m']:.1f} m in {summary['duration_s']:.1f} s{covered} ({plan.config_name}, "
                     f"seed {plan.seed})", fontsize=10)
     handles, labels = top.get_legend_handles_labels()
     figure.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)

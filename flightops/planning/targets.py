@@ -34,7 +34,9 @@ class Targets:
     points: target points, m, shape (T, 3). node_index: each target's index in ``roadmap.nodes``.
     labels: each original roadmap node's sub-domain, shape (N,). from_mean: whether the target is
     the cluster mean (True) or a cluster node that replaced it (False). roadmap: the augmented
-    roadmap G_aug, whose extra nodes are the mean targets.
+    roadmap G_aug, whose extra nodes are the mean targets (and the coverage targets).
+    for_coverage: whether each target was added to meet ``sensor.min_coverage``
+    (:func:`with_coverage_targets`); such targets have no sub-domain of their own.
     """
 
     points: np.ndarray
@@ -42,6 +44,7 @@ class Targets:
     labels: np.ndarray
     from_mean: np.ndarray
     roadmap: Roadmap
+    for_coverage: np.ndarray  # bool (T,): added by the coverage check, not Alg. 6
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
@@ -118,16 +121,10 @@ def find_targets(roadmap: Roadmap, sensor_radius: float, config: RoadmapConfig, 
             node_index.append(index)
         else:
             node_index.append(int(links))
-    all_nodes = np.vstack([nodes] + ([np.array(extra_nodes)] if extra_nodes else []))
-    edges = np.asarray(roadmap.edges, dtype=int).reshape(-1, 2)
-    if extra_edges:
-        edges = np.vstack([edges, np.array(extra_edges, dtype=int)])
-    weakness = np.concatenate([roadmap.weakness, np.full(len(extra_nodes), np.nan)])
-    augmented = Roadmap(nodes=_frozen(all_nodes), edges=_frozen(edges, int), weakness=_frozen(weakness),
-                        rounds=roadmap.rounds, added=roadmap.added, lambda2=roadmap.lambda2,
-                        samples_drawn=roadmap.samples_drawn, links_tested=roadmap.links_tested)
+    augmented = _augmented(roadmap, extra_nodes, extra_edges)
     return Targets(points=_frozen(np.array(points).reshape(-1, 3)), node_index=_frozen(node_index, int),
-                   labels=_frozen(labels, int), from_mean=_frozen(from_mean, bool), roadmap=augmented)
+                   labels=_frozen(labels, int), from_mean=_frozen(from_mean, bool), roadmap=augmented,
+                   for_coverage=_frozen(np.zeros(len(points), bool), bool))
 
 
 def _target_for(nodes, group, sensor_radius, config, params, rng):
@@ -149,3 +146,31 @@ def _target_for(nodes, group, sensor_radius, config, params, rng):
         return None
     best = eligible[np.argmin(np.linalg.norm(points[eligible] - mean, axis=1))]
     return points[best], False, np.int64(group[best])
+
+
+def with_coverage_targets(targets: Targets, points: list[np.ndarray], links: list[np.ndarray]) -> Targets:
+    """``targets`` with extra targets at ``points`` (m), each a new roadmap node linked to ``links``.
+
+    ``links[i]`` are the node indices (in the roadmap as it is with the earlier extra points
+    already added) point ``i`` links to by Alg. 4.
+    """
+    base = len(targets.roadmap.nodes)
+    extra_edges = [(int(j), base + i) for i, joined in enumerate(links) for j in joined]
+    augmented = _augmented(targets.roadmap, points, extra_edges)
+    return Targets(points=_frozen(np.vstack([targets.points] + [np.asarray(p)[None] for p in points]).reshape(-1, 3)),
+                   node_index=_frozen(np.concatenate([targets.node_index, base + np.arange(len(points))]), int),
+                   labels=targets.labels, from_mean=_frozen(np.concatenate([targets.from_mean,
+                                                                            np.zeros(len(points), bool)]), bool),
+                   roadmap=augmented, for_coverage=_frozen(np.concatenate([targets.for_coverage, np.ones(len(points), bool)]), bool))
+
+
+def _augmented(roadmap: Roadmap, extra_nodes: list, extra_edges: list) -> Roadmap:
+    """``roadmap`` with nodes appended (m, each shape (3,)) and edges (index pairs) added."""
+    nodes = np.vstack([roadmap.nodes] + [np.asarray(p, dtype=float).reshape(1, 3) for p in extra_nodes])
+    edges = np.asarray(roadmap.edges, dtype=int).reshape(-1, 2)
+    if extra_edges:
+        edges = np.vstack([edges, np.array(extra_edges, dtype=int)])
+    weakness = np.concatenate([roadmap.weakness, np.full(len(extra_nodes), np.nan)])
+    return Roadmap(nodes=_frozen(nodes), edges=_frozen(edges, int), weakness=_frozen(weakness),
+                   rounds=roadmap.rounds, added=roadmap.added, lambda2=roadmap.lambda2,
+                   samples_drawn=roadmap.samples_drawn, links_tested=roadmap.links_tested)

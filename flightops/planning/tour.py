@@ -60,6 +60,8 @@ class TourPlan:
     result: the order. distances: shortest-path lengths, m, shape (T+1, T+1), index 0 the start.
     waypoints: positions along the tour, m, shape (M, 3); waypoint_nodes: their roadmap node
     indices, shape (M,); waypoint_targets: the target index held at each waypoint (-1 if none).
+    sources: the roadmap nodes of the start and the targets, shape (T+1,); predecessors:
+    Dijkstra's predecessors from each source, shape (T+1, N) (for :func:`route_nodes`).
     """
 
     result: TourResult
@@ -67,6 +69,8 @@ class TourPlan:
     waypoints: np.ndarray
     waypoint_nodes: np.ndarray
     waypoint_targets: np.ndarray
+    sources: np.ndarray | None = None
+    predecessors: np.ndarray | None = None
 
 
 def _frozen(values, dtype=float) -> np.ndarray:
@@ -300,16 +304,26 @@ def plan_tour(adjacency, start_node: int, target_nodes: np.ndarray, nodes: np.nd
     distances = 0.5 * (distances + distances.T)  # exactly symmetric (Dijkstra's sums differ in the last bit)
     result = solve_order(distances, rng, return_home=return_home, **ga)
     visit = [0] + [int(k) + 1 for k in result.order] + ([0] if return_home else [])
-    route_nodes = [int(start_node)]
-    route_targets = [-1]
+    waypoint_nodes, route_targets = route_nodes(predecessors, sources, visit)
+    return TourPlan(result=result, distances=_frozen(distances), waypoints=_frozen(nodes[waypoint_nodes]),
+                    waypoint_nodes=_frozen(waypoint_nodes, int), waypoint_targets=_frozen(route_targets, int),
+                    sources=_frozen(sources, int), predecessors=_frozen(predecessors.astype(np.int32), np.int32))
+
+
+def route_nodes(predecessors: np.ndarray, sources: np.ndarray, visit: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """The roadmap nodes along the shortest paths through ``visit`` (indices into ``sources``).
+
+    Returns (nodes, held): consecutive repeats dropped; ``held`` is the target index (source
+    index - 1) held at each node where the visit reaches a target on its own turn, else -1.
+    """
+    nodes = [int(sources[visit[0]])]
+    held = [-1]
     for a, b in zip(visit[:-1], visit[1:]):
         path = path_nodes(predecessors[a], int(sources[a]), int(sources[b]))
         for node in path[1:]:
-            if node != route_nodes[-1]:
-                route_nodes.append(node)
-                route_targets.append(-1)
+            if node != nodes[-1]:
+                nodes.append(node)
+                held.append(-1)
         if b > 0:
-            route_targets[-1] = b - 1
-    waypoint_nodes = np.array(route_nodes, dtype=int)
-    return TourPlan(result=result, distances=_frozen(distances), waypoints=_frozen(nodes[waypoint_nodes]),
-                    waypoint_nodes=_frozen(waypoint_nodes, int), waypoint_targets=_frozen(route_targets, int))
+            held[-1] = b - 1
+    return np.array(nodes, dtype=int), np.array(held, dtype=int)
