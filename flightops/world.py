@@ -12,6 +12,7 @@ z = 0. Angles are radians in code; the spec gives the tilt limit in degrees (``m
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from dataclasses import dataclass, field
@@ -73,17 +74,24 @@ class Workspace:
 
 @dataclass(frozen=True)
 class Obstacle:
-    """A vertical obstacle known through a few uncertain points of its boundary (eq. 2).
+    """A vertical obstacle: known through a few uncertain points of its boundary (eq. 2), or exactly.
 
-    points: prior boundary points, m, shape (n, 2), n >= 5, the horizontal projection O^b_xy.
-    sigma: standard deviation of each boundary coordinate, m (the paper's sigma_dq).
+    points: for ``kind == "points"``, prior boundary points, m, shape (n, 2), n >= 5, the
+    horizontal projection O^b_xy; for ``"box"`` and ``"polygon"``, the exact footprint's
+    vertices in order (a box's four corners).
+    sigma: standard deviation of each boundary coordinate, m (the paper's sigma_dq; 0 when exact).
     top: the obstacle's top height h_max, m; above it the obstacle carries no risk.
+    kind: ``points`` (the paper's), ``box`` or ``polygon`` (known exactly: walls, buildings,
+    no-fly zones; see :mod:`flightops.planning.shapes`).
+    floor: the height of its bottom, m (0: it stands on the ground; a no-fly zone may start higher).
     """
 
     name: str
     points: np.ndarray
     sigma: float
     top: float
+    kind: str = "points"
+    floor: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -114,6 +122,7 @@ class TourParams:
     elite: int = 2
     stall_generations: int = 80
     local_search: bool = True
+    ga: bool | str = "auto"  # run the GA first: True, False, or "auto" (up to GA_AUTO_TARGETS targets)
 
 
 @dataclass(frozen=True)
@@ -405,6 +414,14 @@ def _parse_obstacles(source: str, top: _Reader, workspace: Workspace) -> tuple[O
     names = set()
     for index, item in enumerate(raw):
         path = f"obstacles[{index}]"
+        if isinstance(item, dict) and ("box" in item or "polygon" in item or "geojson" in item):
+            for obstacle, document in _exact_obstacles(source, item, path, workspace, top):
+                if obstacle.name in names:
+                    raise InputError(source, f"{path}.name", "a name no other obstacle has", obstacle.name)
+                names.add(obstacle.name)
+                obstacles.append(obstacle)
+            documents.append(document)
+            continue
         ob = _Reader(source, item, path, ("name", "points", "sigma", "top"))
         name = ob.text("name", f"obstacle_{index}", pattern=r"[A-Za-z0-9_.-]{1,64}",
                        what="a name of letters, digits, '_', '-' or '.'")
@@ -443,13 +460,140 @@ def _parse_obstacles(source: str, top: _Reader, workspace: Workspace) -> tuple[O
     return tuple(obstacles)
 
 
+def _exact_obstacles(source: str, item: dict, path: str, workspace: Workspace, top: "_Reader"):
+    """Obstacles known exactly: ``box``, ``polygon`` or ``geojson`` -> [(Obstacle, ...)], its document.
+
+    Yields (obstacle, document) pairs; a GeoJSON file gives one obstacle per Polygon feature (the
+    document is the entry itself, echoed once).
+    """
+    from flightops.planning.shapes import box_corners
+
+    kinds = [k for k in ("box", "polygon", "geojson") if k in item]
+    if len(kinds) > 1:
+        raise InputError(source, path, "one of box, polygon or geojson", kinds)
+    kind = kinds[0]
+    allowed = {"box": ("name", "box", "top", "floor"), "polygon": ("name", "polygon", "top", "floor"),
+               "geojson": ("geojson", "top", "floor", "name")}[kind]
+    ob = _Reader(source, item, path, allowed)
+    heights = ob.number("top", _REQUIRED if kind != "geojson" else None, low=0.0, low_open=True,
+                        what="the obstacle's top (ceiling) height > 0 m") if "top" in item or kind != "geojson" else None
+    floor = ob.number("floor", 0.0, low=0.0, what="the obstacle's floor height >= 0 m")
+    if heights is not None and not heights > floor:
+        raise InputError(source, f"{path}.top", f"a top above the floor ({floor:g} m)", heights)
+    if kind == "geojson":
+        entries = _geojson_polygons(source, item, path, top, heights, floor)
+        return [(Obstacle(name=n, points=_frozen(poly), sigma=0.0, top=t, kind="polygon", floor=f), ob.document)
+                for n, poly, t, f in entries]
+    name = ob.text("name", f"obstacle_{path[10:-1]}", pattern=r"[A-Za-z0-9_.-]{1,64}",
+                   what="a name of letters, digits, '_', '-' or '.'")
+    if kind == "box":
+        box = ob.child("box", ("center", "size", "yaw_deg"))
+        centre = box.vector("center", 2, _REQUIRED)
+        size = box.vector("size", 2, _REQUIRED, positive=True)
+        yaw = math.radians(box.number("yaw_deg", 0.0, low=-360.0, high=360.0))
+        polygon = box_corners(centre, size, yaw)
+    else:
+        polygon = _polygon_field(source, item.get("polygon"), f"{path}.polygon")
+        ob.document["polygon"] = polygon.tolist()
+    _inside_workspace(source, polygon, f"{path}.{kind}", workspace)
+    return [(Obstacle(name=name, points=_frozen(polygon), sigma=0.0, top=heights, kind=kind, floor=floor),
+             ob.document)]
+
+
+def _polygon_field(source: str, value, field: str) -> np.ndarray:
+    """A simple polygon's vertices from a list of [x, y] (closing vertex optional)."""
+    expectation = "a list of at least 3 vertices [x, y] in metres, in order, edges not crossing"
+    if not isinstance(value, list) or len(value) < 3 or not all(
+            isinstance(p, (list, tuple)) and len(p) == 2 and all(
+                not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) for v in p) for p in value):
+        raise InputError(source, field, expectation, value)
+    polygon = np.array(value, dtype=float)
+    if len(polygon) > 3 and np.allclose(polygon[0], polygon[-1]):
+        polygon = polygon[:-1]
+    x, y = polygon[:, 0], polygon[:, 1]
+    area = 0.5 * abs(float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)))
+    if len(polygon) < 3 or area <= 1e-6:
+        raise InputError(source, field, expectation, "a polygon with no area")
+    from flightops.planning.shapes import triangulate
+
+    try:
+        triangulate(polygon)
+    except ValueError:
+        raise InputError(source, field, expectation, "edges that cross") from None
+    return polygon
+
+
+def _inside_workspace(source: str, polygon: np.ndarray, field: str, workspace: Workspace) -> None:
+    inside = np.all(np.abs(polygon - workspace.center[:2]) <= workspace.half_extents[:2] + 1e-9, axis=1)
+    if not inside.all():
+        bad = polygon[~inside][0]
+        raise InputError(source, field, "a footprint inside the workspace's x-y extents",
+                         [round(float(bad[0]), 3), round(float(bad[1]), 3)])
+
+
+def _geojson_polygons(source: str, item: dict, path: str, top: "_Reader", default_top, floor: float):
+    """Polygon features of a GeoJSON file (WGS84 lon/lat) in the local ENU frame of ``home_geo``.
+
+    The conversion is the local tangent plane at ``home_geo`` (equirectangular: east = R cos(lat0)
+    dlon, north = R dlat with the WGS84 radii of curvature at lat0): within 1 cm over 1 km. Each
+    feature's ``properties`` may give ``name``, ``top`` and ``floor`` (m); otherwise the entry's.
+    """
+    raw = item.get("geojson")
+    field = f"{path}.geojson"
+    if not isinstance(raw, str):
+        raise InputError(source, field, "a GeoJSON file name (relative to the spec)", raw)
+    home = top.mapping.get("home_geo")
+    if not isinstance(home, dict) or "latitude" not in home or "longitude" not in home:
+        raise InputError(source, "home_geo", "a home_geo {latitude, longitude} to place GeoJSON obstacles", home)
+    file = Path(source).parent / raw if source not in ("<mission>", "<embedded>") else Path(raw)
+    try:
+        document = json.loads(file.read_text())
+    except FileNotFoundError:
+        raise InputError(source, field, "an existing GeoJSON file", str(file)) from None
+    except (OSError, ValueError) as exc:
+        raise InputError(str(file), "", "a GeoJSON file", str(exc)) from None
+    features = document.get("features") if isinstance(document, dict) else None
+    if document.get("type") == "Feature" if isinstance(document, dict) else False:
+        features = [document]
+    if not isinstance(features, list):
+        raise InputError(str(file), "features", "a FeatureCollection or a Feature", type(document).__name__)
+    lat0, lon0 = math.radians(float(home["latitude"])), float(home["longitude"])
+    a, e2 = 6378137.0, 6.69437999014e-3  # WGS84
+    north_radius = a * (1 - e2) / (1 - e2 * math.sin(lat0) ** 2) ** 1.5
+    east_radius = a / math.sqrt(1 - e2 * math.sin(lat0) ** 2) * math.cos(lat0)
+    out = []
+    for k, feature in enumerate(features):
+        geometry = feature.get("geometry") if isinstance(feature, dict) else None
+        if not isinstance(geometry, dict) or geometry.get("type") != "Polygon":
+            continue  # points and lines are not obstacles
+        props = feature.get("properties") or {}
+        ring = geometry.get("coordinates", [None])[0]
+        where = f"features[{k}].geometry.coordinates"
+        if not isinstance(ring, list) or len(ring) < 4:
+            raise InputError(str(file), where, "a closed ring of [longitude, latitude] positions", ring)
+        lonlat = np.array([p[:2] for p in ring], dtype=float)
+        east = np.radians(lonlat[:, 0] - lon0) * east_radius
+        north = (np.radians(lonlat[:, 1]) - lat0) * north_radius
+        polygon = _polygon_field(str(file), np.column_stack([east, north]).tolist(), where)
+        name = str(props.get("name", f"{item.get('name', 'geojson')}_{k}"))
+        height = props.get("top", default_top)
+        if not isinstance(height, (int, float)) or isinstance(height, bool) or not height > 0:
+            raise InputError(str(file), f"features[{k}].properties.top",
+                             f"a top height > 0 m (or {path}.top for every feature)", height)
+        bottom = props.get("floor", floor)
+        out.append((name, polygon, float(height), float(bottom)))
+    if not out:
+        raise InputError(str(file), "features", "at least one Polygon feature", "none")
+    return out
+
+
 def _parse_planner(top: _Reader) -> PlannerParams:
     pl = top.child("planner", ("seed", "nodes", "neighbour_distance", "links_per_node", "allowable_risk",
                                "risk_lambda", "safety_margin", "augmentation_nodes", "max_augmentation_rounds",
                                "risk_aware_links", "shortcut_path", "return_home", "tour"), required=False)
     defaults = PlannerParams()
     tour_reader = pl.child("tour", ("population", "generations", "mutation_rate", "elite", "stall_generations",
-                                    "local_search"), required=False)
+                                    "local_search", "ga"), required=False)
     td = TourParams()
     tour = TourParams(
         population=tour_reader.integer("population", td.population, low=4, high=100000),
@@ -458,7 +602,11 @@ def _parse_planner(top: _Reader) -> PlannerParams:
         elite=tour_reader.integer("elite", td.elite, low=0, high=1000),
         stall_generations=tour_reader.integer("stall_generations", td.stall_generations, low=1, high=1000000),
         local_search=tour_reader.boolean("local_search", td.local_search),
+        ga=_ga_choice(top.source, tour_reader),
     )
+    if tour.ga is False and not tour.local_search:
+        raise InputError(top.source, "planner.tour", "ga or local_search on (the paper's GA, the search, or both)",
+                         "both false")
     if tour.elite >= tour.population:
         raise InputError(top.source, "planner.tour.elite", f"fewer elite tours than the population ({tour.population})",
                          tour.elite)
@@ -479,6 +627,14 @@ def _parse_planner(top: _Reader) -> PlannerParams:
         return_home=pl.boolean("return_home", defaults.return_home),
         tour=tour,
     )
+
+
+def _ga_choice(source: str, reader: "_Reader") -> bool | str:
+    value = reader.mapping.get("ga", "auto")
+    if value not in (True, False, "auto") or isinstance(value, (int, float)) and not isinstance(value, bool):
+        raise InputError(source, "planner.tour.ga", "true, false or 'auto'", value)
+    reader.document["ga"] = value
+    return value
 
 
 def load_mission(path: str | Path) -> MissionSpec:

@@ -112,3 +112,19 @@ def test_random_clouds_respect_the_radius(seed):
     radius = float(rng.uniform(0.3, 3.0))
     targets = find_targets(roadmap, radius, config, params, np.random.default_rng(seed))
     _check(targets, roadmap, radius, config)
+
+
+def test_a_roadmap_cut_into_spatial_blocks_keeps_the_radius(sil_roadmap, monkeypatch):
+    # The memory bound of a large area: UPGMA per block of at most MAX_UPGMA_NODES nodes.
+    from flightops.planning import targets as targets_module
+
+    spec, models, config, params, roadmap = sil_roadmap
+    blocks = targets_module.spatial_blocks(roadmap.nodes, np.arange(len(roadmap.nodes)), 40)
+    assert all(len(b) <= 40 for b in blocks) and len(blocks) >= 4
+    assert sorted(np.concatenate(blocks).tolist()) == list(range(len(roadmap.nodes)))
+    monkeypatch.setattr(targets_module, "MAX_UPGMA_NODES", 40)
+    blocked = find_targets(roadmap, spec.sensor_radius, config, params, np.random.default_rng(1))
+    _check(blocked, roadmap, spec.sensor_radius, config)
+    monkeypatch.undo()
+    whole = find_targets(roadmap, spec.sensor_radius, config, params, np.random.default_rng(1))
+    assert len(blocked) >= len(whole)  # blocks cannot merge across their boundaries

@@ -115,3 +115,43 @@ def test_the_waypoint_path_follows_roadmap_links_and_stops_at_each_target_once(l
     assert np.allclose(plan.waypoints[plan.waypoint_targets >= 0], targets.points[held])
     length = np.sum(np.linalg.norm(np.diff(plan.waypoints, axis=0), axis=1))
     assert length == pytest.approx(plan.result.cost, rel=1e-9)
+
+
+def test_without_the_ga_the_search_starts_from_the_nearest_neighbour_tour():
+    rng = np.random.default_rng(21)
+    distances = _random_instance(rng, 60)
+    greedy, greedy_cost = tour.nearest_neighbour_order(distances)
+    assert sorted(greedy.tolist()) == list(range(1, 61))
+    assert greedy_cost == pytest.approx(tour.tour_cost(distances, greedy - 1, True))
+    searched = tour.solve_order(distances, np.random.default_rng(2), ga=False)
+    with_ga = tour.solve_order(distances, np.random.default_rng(2), ga=True)
+    assert searched.method == "search" and searched.generations == 0 and searched.ga_cost == greedy_cost
+    assert with_ga.method == "ga+search" and with_ga.generations > 0
+    assert searched.cost < greedy_cost and searched.cost == pytest.approx(with_ga.cost, rel=0.01)
+    with pytest.raises(ValueError):
+        tour.solve_order(distances, np.random.default_rng(2), ga=False, local=False)
+
+
+@pytest.mark.parametrize("value, ok", [(True, True), (False, True), ("auto", True), ("yes", False), (1, False)])
+def test_the_ga_choice_is_validated(value, ok):
+    from flightops.errors import InputError
+    from flightops.world import parse_mission
+
+    document = load_mission(MISSIONS / "paper_sil.yaml").document
+    document["planner"]["tour"] = {"ga": value}
+    if ok:
+        assert parse_mission(document, "m.yaml").planner.tour.ga == value
+    else:
+        with pytest.raises(InputError, match="planner.tour.ga"):
+            parse_mission(document, "m.yaml")
+    document["planner"]["tour"] = {"ga": False, "local_search": False}
+    with pytest.raises(InputError, match="planner.tour"):
+        parse_mission(document, "m.yaml")
+
+
+def test_auto_runs_the_ga_at_the_papers_scale_only():
+    from flightops.planning.planner import GA_AUTO_TARGETS, run_ga
+    from flightops.world import TourParams
+
+    assert run_ga(TourParams(ga="auto"), GA_AUTO_TARGETS) and not run_ga(TourParams(ga="auto"), GA_AUTO_TARGETS + 1)
+    assert run_ga(TourParams(ga=True), 10_000) and not run_ga(TourParams(ga=False), 5)

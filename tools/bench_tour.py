@@ -1,12 +1,16 @@
-"""Benchmark the tour solver (GA + 2-opt/Or-opt local search) against LKH (elkai) and fast-tsp.
+"""Benchmark the tour solver against LKH (elkai) and fast-tsp, and the paper's GA alone.
 
-Random 3-D instances of 10, 30 and 100 targets plus a start in a 10 m cube, closed tours (the
-planner's return-to-home). The peers get integer millimetres (elkai: LKH-3 is much worse on
-float metres; fast-tsp takes uint16 only), and their tours are costed back in metres. Figures
-per size: our gap to the best peer tour (%, mean and worst over the instances; goal within 1 %),
-and the times (s) of ours, elkai and fast-tsp, all measured in the same run. Run with ``nice``::
+Random 3-D instances of 30, 100, 250 and 500 targets plus a start in a 10 m cube, closed tours
+(the planner's return-to-home). The peers get integer millimetres (elkai: LKH-3 is much worse on
+float metres; fast-tsp takes uint16 only), and their tours are costed back in metres. Ours is
+``solve_order`` as the planner calls it by default (``planner.tour.ga: auto``: the GA up to
+``GA_AUTO_TARGETS`` targets, the nearest-neighbour tour above, then the compiled 2-opt / Or-opt
+search); "GA alone" is ``local=False``, the paper's Alg. 7. Figures per size, all measured in the same run:
+our gap to the best peer tour (%, mean and worst over the instances), the GA alone's gap, and
+the times (s, median) of ours, elkai and fast-tsp. Goals (issue "Real areas"): within 1 % of the
+LKH-quality reference at 100 targets in <= 100 ms, within 2 % at 500 in <= 2 s. Run with ``nice``::
 
-    nice /work/venv/bin/python tools/bench_tour.py [--instances 5] [--json]
+    nice .venv/bin/python tools/bench_tour.py [--instances 5] [--json]
 """
 
 from __future__ import annotations
@@ -22,7 +26,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from flightops.planning.planner import GA_AUTO_TARGETS  # noqa: E402
 from flightops.planning.tour import solve_order, tour_cost  # noqa: E402
+
+GOALS = {100: (1.0, 0.1), 500: (2.0, 2.0)}  # targets: (gap %, seconds)
 
 
 def cycle_cost(distances, cycle):
@@ -35,15 +42,18 @@ def main() -> int:
     import fast_tsp
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", type=int, nargs="+", default=[10, 30, 100])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[30, 100, 250, 500])
     parser.add_argument("--instances", type=int, default=5)
-    parser.add_argument("--fast-tsp-budget", type=float, default=0.05, help="fast-tsp's time budget, s")
+    parser.add_argument("--fast-tsp-budget", type=float, default=1.0, help="fast-tsp's time budget, s")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
 
+    warm = np.random.default_rng(0).uniform(0, 10, (40, 3))
+    solve_order(np.linalg.norm(warm[:, None] - warm[None], axis=2), np.random.default_rng(0))  # numba cache load
+
     figures = {}
     for n in args.sizes:
-        gaps, ours_t, elkai_t, fast_t = [], [], [], []
+        gaps, ga_gaps, ours_t, elkai_t, fast_t = [], [], [], [], []
         for instance in range(args.instances):
             rng = np.random.default_rng(1000 * n + instance)
             points = rng.uniform(0.0, 10.0, (n + 1, 3))
@@ -51,9 +61,11 @@ def main() -> int:
             millimetres = np.rint(distances * 1000.0).astype(int)
 
             start = time.perf_counter()
-            ours = solve_order(distances, np.random.default_rng(instance), return_home=True)
+            ours = solve_order(distances, np.random.default_rng(instance), return_home=True,
+                               ga=n <= GA_AUTO_TARGETS)  # what the planner runs (planner.tour.ga: auto)
             ours_t.append(time.perf_counter() - start)
             ours_cost = tour_cost(distances, ours.order, True)
+            ga = solve_order(distances, np.random.default_rng(instance), return_home=True, local=False)
 
             start = time.perf_counter()
             lkh = elkai.DistanceMatrix(millimetres.tolist()).solve_tsp(runs=10)
@@ -67,22 +79,30 @@ def main() -> int:
 
             reference = min(lkh_cost, fast_cost)
             gaps.append(100.0 * (ours_cost / reference - 1.0))
+            ga_gaps.append(100.0 * (ga.cost / reference - 1.0))
+        gap_goal, time_goal = GOALS.get(n, (None, None))
         figures[str(n)] = {
             "gap_percent_mean": statistics.mean(gaps), "gap_percent_worst": max(gaps),
+            "ga_alone_gap_percent_mean": statistics.mean(ga_gaps),
             "ours_s": statistics.median(ours_t), "elkai_s": statistics.median(elkai_t),
-            "fast_tsp_s": statistics.median(fast_t), "time_ratio_ours_to_elkai":
-                statistics.median(ours_t) / statistics.median(elkai_t),
-            "within_1_percent": max(gaps) <= 1.0,
+            "fast_tsp_s": statistics.median(fast_t),
+            "time_ratio_ours_to_elkai": statistics.median(ours_t) / statistics.median(elkai_t),
+            "goal": None if gap_goal is None else {"gap_percent": gap_goal, "seconds": time_goal,
+                                                   "met": max(gaps) <= gap_goal and max(ours_t) <= time_goal},
         }
     if args.json:
         print(json.dumps({"instances": args.instances, "sizes": figures}))
     else:
-        print(f"tour: ours (GA + 2-opt/Or-opt + kicks) against the better of elkai (LKH-3, mm) and fast-tsp "
-              f"({args.fast_tsp_budget:g} s budget), {args.instances} random 3-D instances per size")
+        print(f"tour: ours (GA up to {GA_AUTO_TARGETS} targets, then the compiled 2-opt/Or-opt search) against the better of elkai (LKH-3, 10 runs, mm) and "
+              f"fast-tsp ({args.fast_tsp_budget:g} s budget), {args.instances} random 3-D instances per size")
         for n, f in figures.items():
-            print(f"  {n:>4} targets: gap mean {f['gap_percent_mean']:.2f} %, worst {f['gap_percent_worst']:.2f} %; "
-                  f"time ours {1000 * f['ours_s']:.0f} ms, elkai {1000 * f['elkai_s']:.1f} ms, "
-                  f"fast-tsp {1000 * f['fast_tsp_s']:.0f} ms (ours/elkai {f['time_ratio_ours_to_elkai']:.1f}x)")
+            goal = f["goal"]
+            goal_text = (f"; goal <= {goal['gap_percent']:g} % in <= {goal['seconds']:g} s: "
+                         f"{'met' if goal['met'] else 'NOT met'}") if goal else ""
+            print(f"  {n:>4} targets: gap mean {f['gap_percent_mean']:.2f} %, worst {f['gap_percent_worst']:.2f} % "
+                  f"(the GA alone {f['ga_alone_gap_percent_mean']:.0f} %); time ours {1000 * f['ours_s']:.0f} ms, "
+                  f"elkai {1000 * f['elkai_s']:.0f} ms, fast-tsp {1000 * f['fast_tsp_s']:.0f} ms "
+                  f"(ours/elkai {f['time_ratio_ours_to_elkai']:.2f}x){goal_text}")
     return 0
 
 

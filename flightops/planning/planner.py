@@ -208,7 +208,7 @@ def plan(spec: MissionSpec, seed: int | None = None, progress: Callable[[str], N
     tour = plan_tour(targets.roadmap.adjacency(), 0, targets.node_index, targets.roadmap.nodes, streams[2],
                      return_home=spec.planner.return_home, population=tp.population, generations=tp.generations,
                      mutation_rate=tp.mutation_rate, elite=tp.elite, stall_generations=tp.stall_generations,
-                     local=tp.local_search)
+                     local=tp.local_search, ga=run_ga(tp, len(targets)))
     roadmap_waypoints = tour.waypoints
     if spec.planner.shortcut_path:
         tour = shortcut_tour(tour, config.link_valid)
@@ -362,6 +362,19 @@ def _sortie_summary(spec: MissionSpec, trajectory: Trajectory, split: tuple) -> 
             "sortie_durations_s": [round(d, 6) for d in durations], "mission_flight_time_s": float(sum(durations))}
 
 
+#: with ``planner.tour.ga: auto`` the paper's GA runs first up to this many targets (the paper's
+#: scale, where it costs tens of ms and Fig. 4 shows its convergence); above, the search starts
+#: from the nearest-neighbour tour: the GA's cost grows as population x targets x generations
+#: (0.3 s at 100 targets, 0.9 s at 500 on a loaded 2-core machine) and its best is then 2-4x the
+#: search's result, so it only delays the search.
+GA_AUTO_TARGETS = 60
+
+
+def run_ga(params, targets: int) -> bool:
+    """Whether the tour stage runs the GA (``planner.tour.ga``: true, false or auto)."""
+    return targets <= GA_AUTO_TARGETS if params.ga == "auto" else bool(params.ga)
+
+
 def cover(spec: MissionSpec, inflated, config: rm.RoadmapConfig, params: rm.RoadmapParams, targets: Targets,
           rng: np.random.Generator) -> tuple[Targets, Coverage]:
     """The coverage of the free volume (:mod:`~flightops.planning.coverage`), raised to ``sensor.min_coverage``.
@@ -449,6 +462,7 @@ def _summary(spec, models, roadmap, targets, tour, roadmap_waypoints, trajectory
         "coverage": round(float(seen.share), 6),
         "coverage_grid_m": round(float(seen.spacing), 6),
         "coverage_targets_added": int(np.sum(targets.for_coverage)),
+        "tour_method": tour.result.method,
         "ga_generations": int(tour.result.generations),
         "ga_cost_m": float(tour.result.ga_cost),
         "repaired_waypoints": len(trajectory.repaired_waypoints),

@@ -1,6 +1,7 @@
 """A picture of a plan: top (x-y) and side (x-z) views.
 
-The obstacles' fitted ellipses with a band of +-sigma (the prior points' uncertainty) along the
+The obstacles known exactly (boxes, polygons; hatched when they start above the ground), the
+uncertain ones' fitted ellipses with a band of +-sigma (the prior points' uncertainty) along the
 boundary's normal and their prior points, the roadmap's links and nodes, the targets with their
 sensor radius, the trajectory, and the cells of the free volume no target sees (the coverage
 check's grid, :mod:`~flightops.planning.coverage`). The PNG is rendered without a timestamp or version in its
@@ -61,7 +62,22 @@ def plan_png(plan, dpi: int = 100) -> bytes:
         top.plot(outline[:, 0], outline[:, 1], "--", color="black", linewidth=0.7, alpha=0.7)
     if plan.inflated:
         top.plot([], [], "--", color="black", linewidth=0.7, label="grown for the body")
-    for model, obstacle in zip(plan.models, spec.obstacles):
+    exact = [ob for ob in spec.obstacles if ob.kind != "points"]
+    for obstacle in exact:  # known exactly: the footprint, and its box in the side view
+        footprint = np.asarray(obstacle.points)
+        top.add_patch(Polygon(footprint, closed=True, facecolor="tab:gray", alpha=0.5, edgecolor="black",
+                              linewidth=1.0, hatch="//" if obstacle.floor > 0 else None))
+        top.annotate(f"{obstacle.name} ({obstacle.floor:g}-{obstacle.top:g} m)", footprint.mean(axis=0), fontsize=7,
+                     ha="center", va="center")
+        height = min(obstacle.top, upper[2] + 0.05 * float(np.max(upper - lower))) - obstacle.floor
+        side.add_patch(Rectangle((footprint[:, 0].min(), obstacle.floor), np.ptp(footprint[:, 0]), height,
+                                 facecolor="tab:gray", alpha=0.5, edgecolor="black", linewidth=1.0))
+    uncertain = [m for m in plan.models if m.sigma > 0 or "#" not in m.name]
+    by_name = {ob.name: ob for ob in spec.obstacles}
+    for model in uncertain:
+        obstacle = by_name.get(model.name)
+        if obstacle is None or obstacle.kind != "points":
+            continue
         outer = ellipse_outline(model, model.sigma)
         inner = ellipse_outline(model, -min(model.sigma, 0.95 * float(model.semi_axes[1])))
         band = np.vstack([outer, inner[::-1]])

@@ -108,7 +108,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 from scipy.spatial import cKDTree
 
 from flightops.errors import InputError
@@ -140,6 +139,10 @@ class ObstacleModel:
     inflation : float, m
         The clearance ``d`` this model was grown by from the fit (0 for the fit itself; see
         :func:`inflate_obstacle`): a point outside it is at least ``d`` from the fitted ellipse.
+    floor : float, m
+        Height of the obstacle's bottom: 0 for anything standing on the ground (every obstacle of
+        the paper); above 0 for a no-fly zone that starts in the air (:mod:`~flightops.planning.shapes`).
+        The obstacle occupies ``floor <= z <= top``; "below the top" in this module means that.
     """
 
     name: str
@@ -151,6 +154,16 @@ class ObstacleModel:
     semi_axes: np.ndarray
     angle: float
     inflation: float = 0.0
+    floor: float = 0.0
+
+    @property
+    def bottom(self) -> float:
+        """The floor as the tests use it: ``-inf`` for an obstacle on the ground (it has no underside)."""
+        return self.floor if self.floor > 0.0 else -math.inf
+
+    def spans(self, z: np.ndarray) -> np.ndarray:
+        """Whether heights ``z`` lie within the obstacle's extent, ``floor <= z <= top``."""
+        return (z <= self.top) & (z >= self.bottom)
 
     @property
     def quadratic(self) -> np.ndarray:
@@ -244,8 +257,26 @@ def fit_obstacle(obstacle: Obstacle, source: str = "<mission>", index: int = 0) 
 
 
 def fit_obstacles(spec: MissionSpec) -> tuple[ObstacleModel, ...]:
-    """Alg. 2: the fitted model of every obstacle of ``spec`` (see :func:`fit_obstacle`)."""
-    return tuple(fit_obstacle(ob, spec.source, k) for k, ob in enumerate(spec.obstacles))
+    """Alg. 2: the fitted model of every obstacle of ``spec`` (see :func:`fit_obstacle`).
+
+    An obstacle known exactly (a box or a polygon) gives the ellipses that cover it
+    (:func:`flightops.planning.shapes.polygon_cover`, named ``NAME#k``), so the result may hold
+    more models than the spec has obstacles; :func:`source_name` maps a model to its obstacle.
+    """
+    from flightops.planning.shapes import polygon_cover
+
+    models: list[ObstacleModel] = []
+    for k, ob in enumerate(spec.obstacles):
+        if ob.kind == "points":
+            models.append(fit_obstacle(ob, spec.source, k))
+        else:
+            models.extend(polygon_cover(ob.points, ob.name, ob.top, ob.floor))
+    return tuple(models)
+
+
+def source_name(model: ObstacleModel) -> str:
+    """The name of the spec obstacle a model stands for (a cover's ``NAME#k`` -> ``NAME``)."""
+    return model.name.split("#", 1)[0]
 
 
 def inflation_growth(a: float, b: float, distance: float) -> float:
@@ -281,6 +312,8 @@ def inflation_growth(a: float, b: float, distance: float) -> float:
 
     if cubic(mid) <= 0.0:  # a rounding-level root at the upper end of the bracket
         return d
+    from scipy.optimize import brentq  # here: importing scipy.optimize costs 0.35 s of every command's start
+
     h = brentq(cubic, b, mid, xtol=1e-15 * mid, rtol=4 * np.finfo(float).eps, maxiter=200)
     return d * mid / h
 
@@ -328,7 +361,7 @@ def inflate_obstacle(model: ObstacleModel, distance: float, raise_top: float = 0
     return ObstacleModel(
         name=model.name, centre=model.centre, theta=_frozen(theta), top=float(model.top) + float(raise_top),
         sigma=model.sigma, ellipse_center=model.ellipse_center, semi_axes=_frozen(semi), angle=model.angle,
-        inflation=d,
+        inflation=d, floor=max(0.0, float(model.floor) - float(raise_top)) if model.floor > 0.0 else 0.0,
     )
 
 
@@ -379,31 +412,34 @@ _CHUNK = 4096
 
 
 def _geometry(models: tuple[ObstacleModel, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Centres (K, 2), semi-major axes, semi-minor axes and tops (K,) of the models."""
+    """Centres (K, 2), semi-major axes, semi-minor axes, tops and floors (K,) of the models."""
     centres = np.array([m.centre for m in models], dtype=float).reshape(-1, 2)
     major = np.array([float(m.semi_axes[0]) for m in models])
     minor = np.array([float(m.semi_axes[1]) for m in models])
     tops = np.array([float(m.top) for m in models])
-    return centres, major, minor, tops
+    floors = np.array([m.bottom for m in models])
+    return centres, major, minor, tops, floors
 
 
 def _points_near(models: tuple[ObstacleModel, ...], points: np.ndarray, radii: np.ndarray) -> np.ndarray:
     """(N, K): point n is below model k's top and within ``radii[k]`` horizontally of its centre."""
-    centres, _, _, tops = _geometry(models)
+    centres, _, _, tops, floors = _geometry(models)
     rel = points[:, None, :2] - centres[None, :, :]
-    return (points[:, 2][:, None] <= tops[None, :]) & (np.einsum("nkj,nkj->nk", rel, rel) <= (radii * radii)[None, :])
+    z = points[:, 2][:, None]
+    return (z <= tops[None, :]) & (z >= floors[None, :]) & (np.einsum("nkj,nkj->nk", rel, rel) <= (radii * radii)[None, :])
 
 
 def _segments_near(models: tuple[ObstacleModel, ...], a: np.ndarray, b: np.ndarray, radii: np.ndarray) -> np.ndarray:
     """(E, K): segment e has a point below model k's top within ``radii[k]`` horizontally of its centre."""
-    centres, _, _, tops = _geometry(models)
+    centres, _, _, tops, floors = _geometry(models)
     d = b[:, :2] - a[:, :2]
     rel = centres[None, :, :] - a[:, None, :2]
     length2 = np.einsum("ej,ej->e", d, d)
     safe = np.where(length2 > 0.0, length2, 1.0)
     s = np.clip(np.einsum("ekj,ej->ek", rel, d) / safe[:, None], 0.0, 1.0) * (length2 > 0.0)[:, None]
     gap = rel - s[..., None] * d[:, None, :]
-    low = np.minimum(a[:, 2], b[:, 2])[:, None] <= tops[None, :]
+    low = ((np.minimum(a[:, 2], b[:, 2])[:, None] <= tops[None, :])
+           & (np.maximum(a[:, 2], b[:, 2])[:, None] >= floors[None, :]))
     return low & (np.einsum("ekj,ekj->ek", gap, gap) <= (radii * radii)[None, :])
 
 
@@ -477,7 +513,7 @@ def risk_of(models: tuple[ObstacleModel, ...], points: np.ndarray, lam: float) -
     points = np.atleast_2d(np.asarray(points, dtype=float))
     risk = np.zeros(points.shape[0])
     for model in models:
-        below = points[:, 2] <= model.top
+        below = model.spans(points[:, 2])
         if not below.any():
             continue
         risk[below] = np.maximum(risk[below], _risk_from_conic(conic_value(model, points[below, :2]), lam))
@@ -512,7 +548,7 @@ def _segment_conic_peak(model: ObstacleModel, a: np.ndarray, b: np.ndarray) -> n
     A = np.einsum("ni,ij,nj->n", dxy, quad, dxy)
     B = 2.0 * np.einsum("ni,ij,nj->n", u0, quad, dxy) + dxy @ lin
     C = np.einsum("ni,ij,nj->n", u0, quad, u0) + u0 @ lin + 1.0
-    # Interval of s in [0, 1] with z(s) <= top.
+    # Interval of s in [0, 1] with floor <= z(s) <= top.
     lo = np.zeros(len(a))
     hi = np.ones(len(a))
     az, dz = a[:, 2], d[:, 2]
@@ -520,10 +556,11 @@ def _segment_conic_peak(model: ObstacleModel, a: np.ndarray, b: np.ndarray) -> n
     falling = dz < 0.0
     with np.errstate(divide="ignore", invalid="ignore"):
         crossing = (model.top - az) / dz
-    hi = np.where(rising, np.minimum(hi, crossing), hi)
-    lo = np.where(falling, np.maximum(lo, crossing), lo)
+        under = (model.bottom - az) / dz
+    hi = np.where(rising, np.minimum(hi, crossing), np.where(falling, np.minimum(hi, under), hi))
+    lo = np.where(falling, np.maximum(lo, crossing), np.where(rising, np.maximum(lo, under), lo))
     level = ~(rising | falling)
-    empty = (lo > hi) | (level & (az > model.top))
+    empty = (lo > hi) | (level & ((az > model.top) | (az < model.bottom)))
     # Vertex of the concave parabola, clamped into [lo, hi]; A == 0 -> constant or linear in s.
     with np.errstate(divide="ignore", invalid="ignore"):
         vertex = np.where(A < 0.0, -B / (2.0 * A), np.where(B > 0.0, hi, lo))
@@ -655,10 +692,10 @@ def clearance(models: tuple[ObstacleModel, ...], points: np.ndarray) -> np.ndarr
         return result
     # Prune: the distance to an ellipse lies between |p - c| - a and |p - c| - b, so only the
     # obstacles whose lower bound is below a point's smallest upper bound can be its nearest.
-    centres, major, minor, tops = _geometry(models)
+    centres, major, minor, tops, floors = _geometry(models)
     for start in range(0, len(points), _CHUNK):
         chunk = points[start:start + _CHUNK]
-        below = chunk[:, 2][:, None] <= tops[None, :]
+        below = (chunk[:, 2][:, None] <= tops[None, :]) & (chunk[:, 2][:, None] >= floors[None, :])
         centre_distance = np.linalg.norm(chunk[:, None, :2] - centres[None, :, :], axis=2)
         upper = np.where(below, centre_distance - minor, np.inf).min(axis=1)
         candidate = below & (centre_distance - major[None, :] <= upper[:, None])
@@ -682,8 +719,8 @@ def min_clearance(models: tuple[ObstacleModel, ...], points: np.ndarray, first_g
     models = tuple(models)
     if not models or not len(points):
         return math.inf
-    _, major, _, tops = _geometry(models)
-    if not (points[:, 2].min() <= tops.max()):
+    _, major, _, tops, floors = _geometry(models)
+    if not (points[:, 2].min() <= tops.max() and points[:, 2].max() >= floors.min()):
         return math.inf
     tree = cKDTree(points[:, :2])
     reach = float(first_guess)
@@ -692,7 +729,7 @@ def min_clearance(models: tuple[ObstacleModel, ...], points: np.ndarray, first_g
         best = math.inf
         for model, a in zip(models, major):
             rows = np.asarray(tree.query_ball_point(model.centre, a + reach), dtype=int)
-            rows = rows[points[rows, 2] <= model.top] if len(rows) else rows
+            rows = rows[model.spans(points[rows, 2])] if len(rows) else rows
             if len(rows):
                 best = min(best, float(_ellipse_distance(model, points[rows, :2]).min()))
         if best <= reach or reach > span:

@@ -9,6 +9,11 @@ sensor's sphere). A cut at one height of the dendrogram, as the paper's "UPGMA(N
 suggests, does not guarantee this: average linkage bounds the mean pairwise distance between
 merged clusters, not the distance from a cluster's mean to its farthest node.
 
+A roadmap of more than ``MAX_UPGMA_NODES`` nodes is first cut into spatial blocks (median splits
+along the longest axis) that are clustered separately: UPGMA's O(N^2) distance matrix would not
+fit in memory for a large area, and no sub-domain across a block boundary is lost that the
+coverage guarantee needs (each block's sub-domains still satisfy it).
+
 The target of a cluster is its mean (Alg. 6), if the mean is a valid roadmap node (outside the
 obstacles, risk <= P_adm: the roadmap's node validity) and can join the roadmap by Alg. 4's link
 rules. Otherwise it is the cluster's node nearest to the mean among those that are themselves
@@ -25,6 +30,12 @@ import numpy as np
 from scipy.cluster.hierarchy import linkage
 
 from flightops.planning.roadmap import Roadmap, RoadmapConfig, RoadmapParams, links_for_points
+
+
+#: UPGMA needs all pairwise distances (O(N^2) memory: 117 MB at 5400 nodes, 3.6 GB at 30000), so a
+#: larger roadmap is first cut at the median of its longest axis into blocks of at most this many
+#: nodes, each clustered on its own; the R_s guarantee holds per sub-domain whatever the blocks.
+MAX_UPGMA_NODES = 6000
 
 
 @dataclass(frozen=True)
@@ -81,26 +92,9 @@ def find_targets(roadmap: Roadmap, sensor_radius: float, config: RoadmapConfig, 
     """
     nodes = np.asarray(roadmap.nodes)
     n = len(nodes)
-    if n == 1:
-        groups = [np.array([0])]
-        merges = None
-    else:
-        merges = linkage(nodes, method="average")
-        groups = None
-    members = cluster_members(merges, n) if merges is not None else groups
-    children = {n + k: (int(row[0]), int(row[1])) for k, row in enumerate(merges)} if merges is not None else {}
-    root = 2 * n - 2 if n > 1 else 0
-    stack = [root]
     chosen: list[tuple[np.ndarray, np.ndarray, bool, np.ndarray]] = []  # (members, target, from_mean, links)
-    while stack:
-        cluster = stack.pop()
-        group = np.sort(members[cluster])
-        found = _target_for(nodes, group, sensor_radius, config, params, rng)
-        if found is None:
-            left, right = children[cluster]
-            stack.extend([right, left])  # left first: a deterministic depth-first order
-            continue
-        chosen.append((group, *found))
+    for block in spatial_blocks(nodes, np.arange(n), MAX_UPGMA_NODES):
+        chosen.extend(_cut_dendrogram(nodes, block, sensor_radius, config, params, rng))
     # Order the sub-domains by their smallest node index, so the output does not depend on the
     # dendrogram's internal numbering.
     chosen.sort(key=lambda item: int(item[0][0]))
@@ -125,6 +119,39 @@ def find_targets(roadmap: Roadmap, sensor_radius: float, config: RoadmapConfig, 
     return Targets(points=_frozen(np.array(points).reshape(-1, 3)), node_index=_frozen(node_index, int),
                    labels=_frozen(labels, int), from_mean=_frozen(from_mean, bool), roadmap=augmented,
                    for_coverage=_frozen(np.zeros(len(points), bool), bool))
+
+
+def spatial_blocks(nodes: np.ndarray, index: np.ndarray, limit: int) -> list[np.ndarray]:
+    """``index`` cut at the median of its longest axis, recursively, into blocks of at most ``limit`` nodes."""
+    if len(index) <= limit:
+        return [index]
+    points = nodes[index]
+    axis = int(np.argmax(np.ptp(points, axis=0)))
+    order = index[np.argsort(points[:, axis], kind="stable")]
+    half = len(order) // 2
+    return spatial_blocks(nodes, np.sort(order[:half]), limit) + spatial_blocks(nodes, np.sort(order[half:]), limit)
+
+
+def _cut_dendrogram(nodes, block, sensor_radius, config, params, rng):
+    """The top-down cut of one block's UPGMA dendrogram -> [(members, target, from_mean, links)]."""
+    count = len(block)
+    if count == 1:
+        return [(block.copy(), *_target_for(nodes, block, sensor_radius, config, params, rng))]
+    merges = linkage(nodes[block], method="average")
+    members = cluster_members(merges, count)
+    children = {count + k: (int(row[0]), int(row[1])) for k, row in enumerate(merges)}
+    stack = [2 * count - 2]
+    chosen = []
+    while stack:
+        cluster = stack.pop()
+        group = np.sort(block[members[cluster]])
+        found = _target_for(nodes, group, sensor_radius, config, params, rng)
+        if found is None:
+            left, right = children[cluster]
+            stack.extend([right, left])  # left first: a deterministic depth-first order
+            continue
+        chosen.append((group, *found))
+    return chosen
 
 
 def _target_for(nodes, group, sensor_radius, config, params, rng):

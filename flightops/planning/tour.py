@@ -51,6 +51,7 @@ class TourResult:
     ga_cost: float
     generations: int
     kicks: int = 0
+    method: str = "ga+search"
 
 
 @dataclass(frozen=True)
@@ -222,9 +223,26 @@ def _route_length(matrix: np.ndarray, route: np.ndarray) -> float:
     return float(np.sum(matrix[route[:-1], route[1:]]))
 
 
+def nearest_neighbour_order(distances: np.ndarray, return_home: bool = True) -> tuple[np.ndarray, float]:
+    """The greedy tour from the start, always to the nearest unvisited target -> (permutation of 1..T, cost)."""
+    n = distances.shape[0] - 1
+    left = np.ones(n + 1, dtype=bool)
+    left[0] = False
+    order = []
+    here = 0
+    for _ in range(n):
+        row = np.where(left, distances[here], np.inf)
+        here = int(np.argmin(row))
+        left[here] = False
+        order.append(here)
+    order = np.array(order, dtype=int)
+    return order, float(_population_costs(distances, order[None], return_home)[0]) if n else 0.0
+
+
 def solve_order(distances: np.ndarray, rng: np.random.Generator, *, return_home: bool = True, population: int = 60,
                 generations: int = 300, mutation_rate: float = 0.3, elite: int = 2, stall_generations: int = 80,
-                local: bool = True, max_kicks: int | None = None, stall_kicks: int | None = None) -> TourResult:
+                local: bool = True, ga: bool = True, max_kicks: int | None = None,
+                stall_kicks: int | None = None) -> TourResult:
     """Eq. 13: the order of the targets that minimises the tour length from the start.
 
     Parameters
@@ -234,8 +252,11 @@ def solve_order(distances: np.ndarray, rng: np.random.Generator, *, return_home:
     rng : numpy Generator
     return_home : whether the tour ends back at the start.
     population, generations, mutation_rate, elite, stall_generations : the GA's parameters.
-    local : polish the GA's best with 2-opt / Or-opt and the kicks
+    local : polish the start with 2-opt / Or-opt and the kicks
         (:func:`~flightops.planning.route_search.improve_route`).
+    ga : start from the GA's best (Alg. 7); otherwise from the nearest-neighbour tour (``local``
+        must then be on). ``history``, ``ga_cost`` and ``generations`` describe the start either
+        way (the nearest-neighbour start has a one-entry history and 0 generations).
     max_kicks, stall_kicks : the iterated local search stops after ``max_kicks`` kicks (default
         ``KICKS_PER_TARGET T``) or ``stall_kicks`` in a row that found nothing shorter (default
         ``max(200, STALL_KICKS_PER_TARGET T)``; ``tools/bench_tour.py`` measures the result
@@ -249,9 +270,15 @@ def solve_order(distances: np.ndarray, rng: np.random.Generator, *, return_home:
     targets = distances.shape[0] - 1
     if targets == 0:
         return TourResult(order=_frozen([], int), cost=0.0, history=_frozen([0.0]), ga_cost=0.0, generations=0)
-    genes, ga_cost, history = genetic_order(distances, rng, return_home, population=population,
-                                            generations=generations, mutation_rate=mutation_rate, elite=elite,
-                                            stall_generations=stall_generations)
+    if ga:
+        genes, ga_cost, history = genetic_order(distances, rng, return_home, population=population,
+                                                generations=generations, mutation_rate=mutation_rate, elite=elite,
+                                                stall_generations=stall_generations)
+    else:
+        if not local:
+            raise ValueError("ga=False needs local=True: the nearest-neighbour tour alone is not a plan")
+        genes, ga_cost = nearest_neighbour_order(distances, return_home)
+        history = np.array([ga_cost])
     order = genes
     kicks = 0
     if local and targets >= 2:
@@ -265,7 +292,8 @@ def solve_order(distances: np.ndarray, rng: np.random.Generator, *, return_home:
         order = best_route[1:-1]
     order = np.asarray(order, dtype=int) - 1
     return TourResult(order=_frozen(order, int), cost=tour_cost(distances, order, return_home),
-                      history=_frozen(history), ga_cost=float(ga_cost), generations=len(history), kicks=kicks)
+                      history=_frozen(history), ga_cost=float(ga_cost), generations=len(history) if ga else 0,
+                      kicks=kicks, method=("ga+search" if local else "ga") if ga else "search")
 
 
 def plan_tour(adjacency, start_node: int, target_nodes: np.ndarray, nodes: np.ndarray, rng: np.random.Generator, *,

@@ -101,11 +101,11 @@ class CollisionChecker:
         self.sets = obstacle_sets
         self.radius = radius
         k = max((len(s) for s in obstacle_sets), default=0)
-        self.boxes = np.full((len(obstacle_sets), k, 5), np.nan)  # xmin, ymin, xmax, ymax, top
+        self.boxes = np.full((len(obstacle_sets), k, 6), np.nan)  # xmin, ymin, xmax, ymax, top, floor
         for i, s in enumerate(obstacle_sets):
             for j, o in enumerate(s):
                 lo, hi = o.polygon.min(axis=0) - radius, o.polygon.max(axis=0) + radius
-                self.boxes[i, j] = [lo[0], lo[1], hi[0], hi[1], o.top]
+                self.boxes[i, j] = [lo[0], lo[1], hi[0], hi[1], o.top, o.floor if o.floor > 0.0 else -np.inf]
         self.active = k > 0
 
     def check(self, positions: np.ndarray) -> np.ndarray:
@@ -116,7 +116,7 @@ class CollisionChecker:
         b = self.boxes
         with np.errstate(invalid="ignore"):
             near = ((p[..., 0] >= b[..., 0]) & (p[..., 0] <= b[..., 2]) & (p[..., 1] >= b[..., 1])
-                    & (p[..., 1] <= b[..., 3]) & (p[..., 2] < b[..., 4]))
+                    & (p[..., 1] <= b[..., 3]) & (p[..., 2] < b[..., 4]) & (p[..., 2] > b[..., 5]))
         for i, j in zip(*np.nonzero(near)):
             if collisions((self.sets[i][j],), positions[i:i + 1], self.radius)[0]:
                 hit[i] = True

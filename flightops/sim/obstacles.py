@@ -47,6 +47,7 @@ class TrueObstacle:
         A footprint polygon containing the obstacle: circumscribed about the fitted ellipse, or
         the convex hull itself when there is no ellipse.
     top : float, m
+    floor : float, m: the bottom (0 on the ground; an exactly known no-fly zone may start higher)
     model : ObstacleModel or None
         The fitted ellipse (eq. 8-9, :func:`flightops.planning.risk.fit_obstacle`) that is the
         obstacle, or None when the footprint is the convex hull ``polygon``.
@@ -56,6 +57,7 @@ class TrueObstacle:
     polygon: np.ndarray
     top: float
     model: ObstacleModel | None = None
+    floor: float = 0.0
 
 
 def circumscribed_polygon(model: ObstacleModel, vertices: int = POLYGON_VERTICES) -> np.ndarray:
@@ -75,7 +77,13 @@ def circumscribed_polygon(model: ObstacleModel, vertices: int = POLYGON_VERTICES
 
 
 def _truth(obstacle: Obstacle) -> TrueObstacle:
-    """The fitted ellipse of ``obstacle``'s points, or their convex hull if they fit no ellipse."""
+    """The fitted ellipse of ``obstacle``'s points, or their convex hull if they fit no ellipse.
+
+    An obstacle known exactly (a box, a polygon) is its footprint itself.
+    """
+    if obstacle.kind != "points":
+        return TrueObstacle(obstacle.name, np.asarray(obstacle.points, dtype=float), float(obstacle.top), None,
+                            float(obstacle.floor))
     try:
         model = fit_obstacle(obstacle)
     except InputError:
@@ -88,6 +96,9 @@ def true_obstacles(obstacles: tuple[Obstacle, ...] | list[Obstacle], rng: np.ran
     """Draw the true obstacles from the priors (eq. 2) with ``rng``: points + N(0, sigma), refitted."""
     out = []
     for obstacle in obstacles:
+        if obstacle.kind != "points":  # known exactly: no draw
+            out.append(_truth(obstacle))
+            continue
         points = np.asarray(obstacle.points, dtype=float)
         perturbed = points + rng.normal(0.0, obstacle.sigma, size=points.shape)
         out.append(_truth(Obstacle(obstacle.name, perturbed, obstacle.sigma, obstacle.top)))
@@ -116,6 +127,8 @@ def collisions(obstacles: tuple[TrueObstacle, ...], positions: np.ndarray, radiu
     hit = np.zeros(positions.shape[0], dtype=bool)
     for obstacle in obstacles:
         below = positions[:, 2] < obstacle.top
+        if obstacle.floor > 0.0:  # a zone that starts in the air: below it is free
+            below &= positions[:, 2] > obstacle.floor
         if not below.any():
             continue
         if obstacle.model is not None:
