@@ -25,6 +25,7 @@ COMMAND_MODULES = (
     "flightops.commands.log",
     "flightops.commands.demo",
     "flightops.commands.montecarlo",
+    "flightops.commands.control",
 )
 
 
