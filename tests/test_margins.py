@@ -54,7 +54,6 @@ def _with_delay(loop, delay, order=6):
     taylor = [(-delay) ** k / math.factorial(k) for k in range(2 * order + 1)]
     num, den = pade(taylor, order)
     ad, bd, cd, dd = signal.tf2ss(num.coeffs, den.coeffs)
-    n, m = loop.A.shape[0], ad.shape[0]
     # u_in = delay(u_out): states [loop; delay], u_out = C x
     a = np.block([[loop.A + loop.B @ (dd * loop.C), loop.B @ cd], [bd @ loop.C, ad]])
     return a
