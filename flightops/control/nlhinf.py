@@ -75,6 +75,7 @@ from flightops.control.command import (AttitudeBatch, AttitudeCommand, Limits, b
 from flightops.control.hinf import HinfController, HinfWeights, synthesise
 from flightops.control.inner_model import InnerModel, hold_delay, horizontal_model, vertical_model
 from flightops.setpoints import Setpoint
+from flightops.vehicle import table1
 from flightops.vehicle.dynamics import row_times_matrix
 from flightops.vehicle.profiles import GRAVITY, VehicleProfile
 
@@ -87,14 +88,14 @@ SPIN_RATE = 1.0
 DEFAULT_POSITION_TOLERANCE = 0.1
 #: Table I's disturbance force as an acceleration: (0.5 N + 2 x 0.3 N) / 0.75 kg (the simulator scales
 #: the force with the vehicle's mass, so the same acceleration holds for every profile), m/s^2.
-TABLE1_ACCELERATION = (0.5 + 2 * 0.3) / 0.75
+TABLE1_ACCELERATION = (table1.FORCE_MEAN + 2 * table1.FORCE_SIGMA) / table1.PAPER_MASS
 #: Table I's disturbance torque, 0.05 N·m + 2 x 0.05 N·m, for the paper vehicle (Ixx = 4e-3 kg·m^2), N·m.
-TABLE1_TORQUE = 0.05 + 2 * 0.05
-_PAPER_IXX = 4e-3
+TABLE1_TORQUE = table1.TORQUE_MEAN + 2 * table1.TORQUE_SIGMA
+_PAPER_IXX = table1.PAPER_IXX
 #: Table I's mass uncertainty: the hover thrust of the nominal mass is off by up to this share of g.
-TABLE1_MASS = 0.3
+TABLE1_MASS = table1.MASS
 #: Correlation time of the slowly varying disturbance (the simulator's gusts, ASSUMED), s.
-GUST_TIME_CONSTANT = 2.0
+GUST_TIME_CONSTANT = table1.GUST_TIME_CONSTANT
 
 
 @dataclass(frozen=True)

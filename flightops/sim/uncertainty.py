@@ -30,11 +30,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from flightops.vehicle import table1
 from flightops.vehicle.profiles import VehicleProfile
 from flightops.vehicle.sensors import SensorModel
 
-_PAPER_MASS = 0.75
-_PAPER_IXX = 4e-3
+_PAPER_MASS = table1.PAPER_MASS
+_PAPER_IXX = table1.PAPER_IXX
 
 
 @dataclass(frozen=True)
@@ -58,16 +59,16 @@ class UncertaintyModel:
     """Table I's uncertainty as distributions (see the module docstring for the reading)."""
 
     name: str = "table1"
-    mass: float = 0.30  # half-width of the uniform multiplicative factor
-    inertia: float = 0.30
-    drag: float = 0.50
-    force_mean: float = 0.5  # N (scaled to the profile)
-    force_sigma: float = 0.3  # N
-    torque_mean: float = 0.05  # N·m (scaled to the profile)
-    torque_sigma: float = 0.05  # N·m
+    mass: float = table1.MASS  # half-width of the uniform multiplicative factor
+    inertia: float = table1.INERTIA
+    drag: float = table1.DRAG
+    force_mean: float = table1.FORCE_MEAN  # N (scaled to the profile)
+    force_sigma: float = table1.FORCE_SIGMA  # N
+    torque_mean: float = table1.TORQUE_MEAN  # N·m (scaled to the profile)
+    torque_sigma: float = table1.TORQUE_SIGMA  # N·m
     gust_force_sigma: float = 0.2  # N, stationary std per axis (scaled); ASSUMED: 40 % of the mean force
     gust_torque_sigma: float = 0.01  # N·m (scaled); ASSUMED
-    gust_time_constant: float = 2.0  # s
+    gust_time_constant: float = table1.GUST_TIME_CONSTANT  # s
     measurement_noise: bool = True
 
     @classmethod

@@ -238,22 +238,6 @@ class VehicleProfile:
         """Largest collective thrust, N."""
         return 4.0 * self.rotors.thrust_max
 
-    @property
-    def attitude_time_constant(self) -> float:
-        """Rough time constant (s) of the tilt response to an attitude step, from the loop gains.
-
-        Attitude loop ``1 / K_att`` plus rate loop ``Ixx / K_rate`` plus the motor lag: the sum of
-        the lags in the cascade, an estimate the NLH∞ synthesis uses for the inner loop.
-        """
-        g = self.inner
-        return (1.0 / float(g.attitude_p[0]) + float(self.inertia[0, 0]) / float(g.rate_p[0])
-                + self.rotors.time_constant_up)
-
-    @property
-    def hover_fraction(self) -> float:
-        """Weight over the largest collective thrust."""
-        return self.weight / self.thrust_max
-
 
 def _diag3(x, y, z) -> np.ndarray:
     return _frozen([x, y, z])
