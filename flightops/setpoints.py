@@ -40,6 +40,9 @@ from flightops.atomic import write_atomic
 from flightops.errors import InputError
 
 FORMAT = "flightops-setpoints/1"
+#: the mission manifest that lists a split mission's sortie setpoint files (written by the planner,
+#: read by ``flightops fly``: :mod:`flightops.fly.sorties`)
+MANIFEST_FORMAT = "flightops-mission-manifest/1"
 COLUMNS = ("t", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "yaw")
 TARGET_COLUMN = "target"
 #: Tolerance on the limits: values are printed with 6 decimals and the planner's own sampling.

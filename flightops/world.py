@@ -475,8 +475,9 @@ def _exact_obstacles(source: str, item: dict, path: str, workspace: Workspace, t
     allowed = {"box": ("name", "box", "top", "floor"), "polygon": ("name", "polygon", "top", "floor"),
                "geojson": ("geojson", "top", "floor", "name")}[kind]
     ob = _Reader(source, item, path, allowed)
-    heights = ob.number("top", _REQUIRED if kind != "geojson" else None, low=0.0, low_open=True,
-                        what="the obstacle's top (ceiling) height > 0 m") if "top" in item or kind != "geojson" else None
+    heights = None  # a GeoJSON entry may leave the top to each feature's properties
+    if "top" in item or kind != "geojson":
+        heights = ob.number("top", _REQUIRED, low=0.0, low_open=True, what="the obstacle's top (ceiling) height > 0 m")
     floor = ob.number("floor", 0.0, low=0.0, what="the obstacle's floor height >= 0 m")
     if heights is not None and not heights > floor:
         raise InputError(source, f"{path}.top", f"a top above the floor ({floor:g} m)", heights)
@@ -514,12 +515,10 @@ def _polygon_field(source: str, value, field: str) -> np.ndarray:
     area = 0.5 * abs(float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)))
     if len(polygon) < 3 or area <= 1e-6:
         raise InputError(source, field, expectation, "a polygon with no area")
-    from flightops.planning.shapes import triangulate
+    from flightops.planning.shapes import is_simple
 
-    try:
-        triangulate(polygon)
-    except ValueError:
-        raise InputError(source, field, expectation, "edges that cross") from None
+    if not is_simple(polygon):
+        raise InputError(source, field, expectation, "edges that cross")
     return polygon
 
 
@@ -552,9 +551,9 @@ def _geojson_polygons(source: str, item: dict, path: str, top: "_Reader", defaul
         raise InputError(source, field, "an existing GeoJSON file", str(file)) from None
     except (OSError, ValueError) as exc:
         raise InputError(str(file), "", "a GeoJSON file", str(exc)) from None
-    features = document.get("features") if isinstance(document, dict) else None
-    if document.get("type") == "Feature" if isinstance(document, dict) else False:
-        features = [document]
+    features = None
+    if isinstance(document, dict):
+        features = [document] if document.get("type") == "Feature" else document.get("features")
     if not isinstance(features, list):
         raise InputError(str(file), "features", "a FeatureCollection or a Feature", type(document).__name__)
     lat0, lon0 = math.radians(float(home["latitude"])), float(home["longitude"])

@@ -157,11 +157,10 @@ def _run_sorties(args: argparse.Namespace, console: Console) -> int:
 
     from flightops.errors import InputError
     from flightops.fly.session import prepare_flight, run_flight, summary_lines
-    from flightops.fly.sorties import fly_sorties, read_manifest
+    from flightops.fly.sorties import check_first_sortie, fly_sorties, read_manifest
 
     manifest = read_manifest(args.setpoints)
-    if not 1 <= args.from_sortie <= len(manifest.sorties):
-        raise InputError("--from-sortie", "", f"a sortie of 1..{len(manifest.sorties)}", args.from_sortie)
+    check_first_sortie(manifest, args.from_sortie)
     if not args.no_wait and args.from_sortie < len(manifest.sorties) and not sys.stdin.isatty():
         raise InputError("--no-wait", "", "a terminal to confirm each battery swap on, or --no-wait to fly the "
                          "sorties back to back", "standard input is not a terminal")

@@ -20,9 +20,7 @@ from typing import Callable
 
 from flightops.errors import InputError
 from flightops.fly.phases import Outcome
-from flightops.setpoints import read_setpoints
-
-MANIFEST_FORMAT = "flightops-mission-manifest/1"
+from flightops.setpoints import MANIFEST_FORMAT, read_setpoints
 
 
 @dataclass(frozen=True)
@@ -107,6 +105,12 @@ class SortiesReport:
                 "resume_from": self.resume_from, "flights": [r.as_dict() for r in self.reports]}
 
 
+def check_first_sortie(manifest: Manifest, first: int) -> None:
+    """InputError unless ``first`` (``--from-sortie``) is a sortie of ``manifest``."""
+    if not 1 <= first <= len(manifest.sorties):
+        raise InputError("--from-sortie", "", f"a sortie of 1..{len(manifest.sorties)}", first)
+
+
 def fly_sorties(manifest: Manifest, fly_one: Callable[[ManifestSortie], object],
                 wait: Callable[[ManifestSortie], bool] | None, first: int = 1,
                 say: Callable[[str], None] = lambda text: None) -> SortiesReport:
@@ -119,8 +123,7 @@ def fly_sorties(manifest: Manifest, fly_one: Callable[[ManifestSortie], object],
         operator said no). None flies the next sortie at once.
     first : the 1-based sortie to start from.
     """
-    if not 1 <= first <= len(manifest.sorties):
-        raise InputError("--from-sortie", "", f"a sortie of 1..{len(manifest.sorties)}", first)
+    check_first_sortie(manifest, first)
     report = SortiesReport(reports=[], total=len(manifest.sorties), first=first)
     for sortie in manifest.sorties[first - 1:]:
         if report.reports and wait is not None and not wait(sortie):

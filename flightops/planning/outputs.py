@@ -24,12 +24,10 @@ from flightops.errors import InputError
 from flightops.export.crazyflie import poly7_csv
 from flightops.export.qgc import parse_home, qgc_plan
 from flightops.planning.planner import STAGES, Plan, plan, plan_document
-from flightops.setpoints import format_setpoints
+from flightops.setpoints import MANIFEST_FORMAT, format_setpoints
 from flightops.world import load_mission
 
 EXPORTS = ("crazyflie", "qgc")
-#: the format of the mission manifest that lists a split mission's sorties
-MANIFEST_FORMAT = "flightops-mission-manifest/1"
 
 
 class _StageBar:

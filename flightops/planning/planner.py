@@ -225,8 +225,8 @@ def plan(spec: MissionSpec, seed: int | None = None, progress: Callable[[str], N
     end("sorties")
 
     begin("setpoints")
-    t, pos, vel, acc, held = trajectory.sample(spec.setpoint_rate)
-    samples = (t, pos, vel, acc, np.zeros(len(t)), held)
+    samples = _samples(trajectory, spec.setpoint_rate)
+    _, pos, vel, acc, _, _ = samples
     summary = _summary(spec, models, roadmap, targets, tour, roadmap_waypoints, trajectory, pos, vel, acc, seen)
     summary.update(_sortie_summary(spec, trajectory, split))
     partial = Plan(spec=spec, seed=seed, models=models, inflated=inflated, config_name=config.name, roadmap=roadmap,
@@ -298,15 +298,22 @@ def plan_sorties(spec: MissionSpec, tour: TourPlan, trajectory: Trajectory, targ
     vehicle = spec.vehicle
     exact: dict[tuple[int, int], float] = {}
 
+    def model(a: int, b: int) -> float:
+        move = rest_to_rest_time(float(tour.distances[a, b]), vehicle.max_speed, vehicle.max_acceleration)
+        return move + (spec.hold_time if b > 0 else 0.0)
+
+    # consecutive targets: the whole tour's arrival times (the hold at the next one included)
+    arrival = {int(t): float(time) for t, time in zip(tour.waypoint_targets, trajectory.waypoint_times) if t >= 0}
+    between = np.array([arrival[b - 1] - arrival[a - 1] for a, b in zip(order[:-1], order[1:])])
+    modelled = np.array([model(a, b) for a, b in zip(order[:-1], order[1:])])
+    ratios = between[modelled > 0] / modelled[modelled > 0]
+    scale = [float(np.percentile(ratios, 90)) if len(ratios) else 1.0]  # how far the model falls short
+
     def leg(a: int, b: int) -> float:
         if (a, b) not in exact:
             exact[(a, b)] = route_plan(spec, tour, nodes, [a, b], config, inflated)[1].duration
             scale[0] = max(scale[0], exact[(a, b)] / max(model(a, b), 1e-9))
         return exact[(a, b)]
-
-    def model(a: int, b: int) -> float:
-        move = rest_to_rest_time(float(tour.distances[a, b]), vehicle.max_speed, vehicle.max_acceleration)
-        return move + (spec.hold_time if b > 0 else 0.0)
 
     def estimate(a: int, b: int) -> float:
         """The exact duration if planned, else the model scaled by how far the model fell short so far."""
@@ -314,12 +321,6 @@ def plan_sorties(spec: MissionSpec, tour: TourPlan, trajectory: Trajectory, targ
             return exact[(a, b)]
         return model(a, b) * scale[0]
 
-    # consecutive targets: the whole tour's arrival times (the hold at the next one included)
-    arrival = {int(t): float(time) for t, time in zip(tour.waypoint_targets, trajectory.waypoint_times) if t >= 0}
-    between = np.array([arrival[b - 1] - arrival[a - 1] for a, b in zip(order[:-1], order[1:])])
-    modelled = np.array([model(a, b) for a, b in zip(order[:-1], order[1:])])
-    ratios = between[modelled > 0] / modelled[modelled > 0]
-    scale = [float(np.percentile(ratios, 90)) if len(ratios) else 1.0]
     if not spec.planner.return_home and leg(0, order[0]) + float(np.sum(between)) + leg(order[-1], 0) <= limit:
         return ()
     for _ in range(4 * len(order) + 4):
@@ -365,8 +366,8 @@ def _sortie_summary(spec: MissionSpec, trajectory: Trajectory, split: tuple) -> 
 #: with ``planner.tour.ga: auto`` the paper's GA runs first up to this many targets (the paper's
 #: scale, where it costs tens of ms and Fig. 4 shows its convergence); above, the search starts
 #: from the nearest-neighbour tour: the GA's cost grows as population x targets x generations
-#: (0.3 s at 100 targets, 0.9 s at 500 on a loaded 2-core machine) and its best is then 2-4x the
-#: search's result, so it only delays the search.
+#: (0.3 s at 100 targets, 0.9 s at 500 on a loaded 2-core machine) and its best is then 1.8x (100
+#: targets) to 4.3x (500) the search's result (``tools/bench_tour.py``), so it only delays the search.
 GA_AUTO_TARGETS = 60
 
 
@@ -419,18 +420,6 @@ def shortcut_tour(tour: TourPlan, link_valid) -> TourPlan:
 
     return replace(tour, waypoints=frozen(tour.waypoints[keep]), waypoint_nodes=frozen(tour.waypoint_nodes[keep]),
                    waypoint_targets=frozen(tour.waypoint_targets[keep]))
-
-
-def body_clearance(spec: MissionSpec, models, points: np.ndarray) -> np.ndarray:
-    """Clearance (m) of the vehicle's body at each centre position (N, 3): distance to the fit minus the radius.
-
-    0 means the body touches a fitted ellipse, negative that it overlaps it; ``inf`` above every
-    obstacle's top (the simulator's collision rule: horizontal distance, below the top).
-    """
-    points = np.atleast_2d(np.asarray(points, dtype=float))
-    if not len(models):
-        return np.full(len(points), np.inf)
-    return risk_model.clearance(tuple(models), points) - spec.vehicle.radius
 
 
 def _summary(spec, models, roadmap, targets, tour, roadmap_waypoints, trajectory, pos, vel, acc, seen) -> dict:

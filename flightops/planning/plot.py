@@ -72,9 +72,8 @@ def plan_png(plan, dpi: int = 100) -> bytes:
         height = min(obstacle.top, upper[2] + 0.05 * float(np.max(upper - lower))) - obstacle.floor
         side.add_patch(Rectangle((footprint[:, 0].min(), obstacle.floor), np.ptp(footprint[:, 0]), height,
                                  facecolor="tab:gray", alpha=0.5, edgecolor="black", linewidth=1.0))
-    uncertain = [m for m in plan.models if m.sigma > 0 or "#" not in m.name]
     by_name = {ob.name: ob for ob in spec.obstacles}
-    for model in uncertain:
+    for model in plan.models:  # the fits of the uncertain ones (an exact footprint's cover is NAME#k)
         obstacle = by_name.get(model.name)
         if obstacle is None or obstacle.kind != "points":
             continue

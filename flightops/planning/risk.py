@@ -411,7 +411,7 @@ def _reach(model: ObstacleModel, lam: float = 0.0, bound: float = math.inf) -> f
 _CHUNK = 4096
 
 
-def _geometry(models: tuple[ObstacleModel, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _geometry(models: tuple[ObstacleModel, ...]) -> tuple[np.ndarray, ...]:
     """Centres (K, 2), semi-major axes, semi-minor axes, tops and floors (K,) of the models."""
     centres = np.array([m.centre for m in models], dtype=float).reshape(-1, 2)
     major = np.array([float(m.semi_axes[0]) for m in models])

@@ -24,6 +24,7 @@ its obstacle's ``top`` (the ceiling) and ``floor``: a no-fly zone may start abov
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -176,7 +177,7 @@ def polygon_cover(polygon: np.ndarray, name: str, top: float, floor: float = 0.0
     for piece in pieces:
         centre, length, width, angle = min_area_rectangle(piece)
         models.extend(rectangle_cover(centre, length, width, angle, name, top, floor))
-    return [_renamed(m, f"{name}#{k}") for k, m in enumerate(models)]
+    return [replace(m, name=f"{name}#{k}") for k, m in enumerate(models)]
 
 
 def is_convex(polygon: np.ndarray) -> bool:
@@ -195,8 +196,3 @@ def box_corners(centre, size, yaw: float) -> np.ndarray:
     local = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * half
     return local @ np.array([[c, s], [-s, c]]) + np.asarray(centre, dtype=float)
 
-
-def _renamed(model: ObstacleModel, name: str) -> ObstacleModel:
-    from dataclasses import replace
-
-    return replace(model, name=name)

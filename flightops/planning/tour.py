@@ -7,10 +7,10 @@
    generation (Fig. 4).
 3. Its result improved by local search (:mod:`~flightops.planning.route_search`, compiled):
    2-opt and Or-opt over neighbour lists with don't-look bits to a local optimum, then iterated
-   (a local double-bridge "kick" followed by local search, kept when it is shorter); up to 14
+   (a local double-bridge "kick" followed by local search, kept when it is shorter); up to 12
    targets it is solved exactly instead (Held-Karp). The local search is our addition: the GA
-   alone ends 8 % above the optimum at 25 targets and 2.25x at 100, and its cost grows with the
-   targets as O(P T G); the search is within 1 % of LKH at 100 and 500 targets in milliseconds
+   alone ends 7 % above LKH at 30 targets and 79 % above at 100 (``tools/bench_tour.py``), and its
+   cost grows with the targets as O(P T G); the search is within 1 % of LKH at 100 and 500 targets in milliseconds
    to a few hundred (``tools/bench_tour.py`` measures it against LKH and fast-tsp).
 
 The start is fixed first. With ``return_home`` the tour closes back at the start; without it
@@ -217,10 +217,6 @@ def _route_matrix(distances: np.ndarray, return_home: bool) -> np.ndarray:
         out[n, :n] = distances[0]
         out[:n, n] = distances[:, 0]
     return out
-
-
-def _route_length(matrix: np.ndarray, route: np.ndarray) -> float:
-    return float(np.sum(matrix[route[:-1], route[1:]]))
 
 
 def nearest_neighbour_order(distances: np.ndarray, return_home: bool = True) -> tuple[np.ndarray, float]:
