@@ -337,6 +337,28 @@ def test_a_vehicle_whose_offboard_loss_would_not_land_it_is_refused_until_told_t
         peer.stop()
 
 
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("kind", ["px4", "mavlink"])
+def test_a_px4_param_is_written_with_the_vehicles_own_type(paper_sil, tmp_path, kind):
+    """A whole number for a float parameter (MPC_XY_CRUISE=3) goes as a float, as the vehicle reports its type:
+    PX4 refuses a PARAM_SET of the wrong type ("param types mismatch"). A parameter the vehicle does not have
+    is named, and nothing is armed."""
+    peer = start_vehicle(start=PAPER_SIL_START)
+    try:
+        missing = run_cli("fly", str(paper_sil), "--link", link_spec(kind, peer), "--log", str(tmp_path),
+                          "--duration", "1", "--px4-param", "COM_OBL_RC_ACT=4", "--px4-param", "NO_SUCH_PARAM=1",
+                          timeout=60)
+        assert missing.returncode != 0 and "NO_SUCH_PARAM" in missing.stderr and "no such parameter" in missing.stderr
+        assert not any(text.startswith("Armed") for text in peer_events(peer))
+        flown = run_cli("fly", str(paper_sil), "--link", link_spec(kind, peer), "--log", str(tmp_path),
+                        "--duration", "1", "--px4-param", "COM_OBL_RC_ACT=4", "--px4-param", "MPC_XY_CRUISE=3",
+                        "--stale-bound", CLI_STALE_BOUND, "--tracking-bound", str(TRACKING_BOUND), timeout=90)
+        assert flown.returncode == 0, flown.stderr
+        assert peer.params["MPC_XY_CRUISE"] == 3.0 and peer.params["COM_OBL_RC_ACT"] == 4
+    finally:
+        peer.stop()
+
+
 @pytest.mark.parametrize("kind", ["px4", "mavlink"])
 def test_a_refused_auto_land_is_landed_from_the_ground_station(paper_sil, tmp_path, kind):
     """The vehicle's own controller flies the mission (onboard) and is asked to land itself at its end; PX4

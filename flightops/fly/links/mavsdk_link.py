@@ -55,7 +55,7 @@ from flightops.fly.links.px4_frames import (
     quaternion_to_euler,
     yaw_enu_to_ned,
 )
-from flightops.fly.links.px4_failsafes import FAILSAFE_PARAMS, is_integer, judge
+from flightops.fly.links.px4_failsafes import FAILSAFE_PARAMS, judge, known_integer
 from flightops.fly.links.px4_link_state import (LANDED_STATE_RATE_HZ, STATE_RATE_HZ, HealthLog, Px4StateBuilder,
                                                 SetpointClock)
 from flightops.fly.links.px4_mission import MissionItem
@@ -433,7 +433,10 @@ class MavsdkLink:
 
     async def _failsafe_params(self, timeout: float) -> dict:
         for name, value in self.parameter_overrides.items():
-            if is_integer(name, value):
+            integer = known_integer(name)
+            if integer is None:
+                integer = await self._param_is_integer(name, min(3.0, timeout))
+            if integer:
                 await asyncio.wait_for(self._param.set_param_int(name, int(value)), timeout=min(3.0, timeout))
             else:
                 await asyncio.wait_for(self._param.set_param_float(name, float(value)), timeout=min(3.0, timeout))
@@ -446,6 +449,21 @@ class MavsdkLink:
                 log.info("%s: %s not read (%s)", self.name, name, _describe(exc))
                 values[name] = None
         return values
+
+    async def _param_is_integer(self, name: str, timeout: float) -> bool:
+        """The vehicle's type of parameter ``name`` (MAVSDK's getters fail on the wrong type); LinkError if it
+        has none."""
+        try:
+            await asyncio.wait_for(self._param.get_param_float(name), timeout=timeout)
+            return False
+        except Exception as exc:
+            float_error = _describe(exc)
+        try:
+            await asyncio.wait_for(self._param.get_param_int(name), timeout=timeout)
+            return True
+        except Exception as exc:
+            raise LinkError(f"{self.name}: --px4-param {name}: the vehicle has no such parameter ({float_error}; "
+                            f"{_describe(exc)})") from None
 
     def arm(self, timeout: float) -> None:
         """Arm and enter OFFBOARD (streaming first, as PX4 requires); after upload_mission, arm only."""

@@ -49,10 +49,12 @@ def parse_overrides(items) -> dict[str, float]:
     return out
 
 
-def is_integer(name: str, value: float) -> bool:
-    """Whether ``name`` is written as an INT32 (the failsafe integers, or a whole number for another)."""
+def known_integer(name: str) -> bool | None:
+    """Whether ``name`` is one of the failsafe integers (True), floats (False), or not known here (None: ask
+    the vehicle its type; PX4 refuses a PARAM_SET of the wrong type, "param types mismatch", so a whole
+    number such as MPC_XY_VEL_P_ACC=3 must still go as a float)."""
     known = FAILSAFE_PARAMS.get(name)
-    return known[0] if known is not None else float(value).is_integer()
+    return None if known is None else known[0]
 
 
 def describe(values: dict[str, float | None]) -> str:

@@ -52,7 +52,7 @@ from flightops.fly.links.px4_frames import (  # noqa: E402
 )
 from flightops.fly.links.px4_link_state import (LANDED_STATE_RATE_HZ, STATE_RATE_HZ, HealthLog,  # noqa: E402
                                                 Px4StateBuilder, SetpointClock)
-from flightops.fly.links.px4_failsafes import FAILSAFE_PARAMS, is_integer, judge  # noqa: E402
+from flightops.fly.links.px4_failsafes import FAILSAFE_PARAMS, judge, known_integer  # noqa: E402
 from flightops.fly.links.px4_mission import MissionItem  # noqa: E402
 from flightops.fly.links.px4_sequences import (arm_and_start_mission, arm_then_enter_offboard,  # noqa: E402
                                                disarm_when_landed, must_hold_before_arming, no_trajectory_memory,
@@ -110,6 +110,7 @@ class PymavlinkLink:
         self._cv = threading.Condition()
         self._acks: dict[int, int] = {}
         self._params: dict[str, float] = {}
+        self._param_types: dict[str, int] = {}  # name -> MAV_PARAM_TYPE, as the vehicle reported it
         self._mission_requests: queue.Queue = queue.Queue()
         self._status_texts: list[str] = []
         self._heartbeat_time: float | None = None
@@ -303,6 +304,7 @@ class PymavlinkLink:
                 value = float(struct.unpack("<i", struct.pack("<f", value))[0])
             with self._cv:
                 self._params[name.split("\x00")[0]] = float(value)
+                self._param_types[name.split("\x00")[0]] = int(msg.param_type)
                 self._cv.notify_all()
         elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"):
             if getattr(msg, "target_system", self.source[0]) == self.source[0]:
@@ -446,7 +448,13 @@ class PymavlinkLink:
         own estimator checks."""
         deadline = time.monotonic() + timeout
         for name, value in self.parameter_overrides.items():
-            self.write_param(name, value, min(3.0, seconds_left(deadline)), integer=is_integer(name, value))
+            integer = known_integer(name)
+            if integer is None:
+                if self.read_param(name, min(3.0, seconds_left(deadline))) is None:
+                    raise LinkError(f"{self.name}: --px4-param {name}: the vehicle has no such parameter (or did not "
+                                    "answer)")
+                integer = self._param_types.get(name) != M.MAV_PARAM_TYPE_REAL32
+            self.write_param(name, value, min(3.0, seconds_left(deadline)), integer=integer)
         values = {name: self.read_param(name, min(2.0, seconds_left(deadline))) for name in FAILSAFE_PARAMS}
         self.failsafe_report = judge(values, self.accept_failsafes)
 

@@ -157,6 +157,9 @@ class ParameterProtocol:
             if name not in self.table:
                 peer.statustext(f"unknown parameter {name!r}", severity=4)
                 return
+            if msg.param_type != self.table.kind(name):  # PX4 answers PARAM_ERROR and keeps its value
+                peer.statustext(f"param types mismatch param: {name}", severity=3)
+                return
             value = decode_value(msg.param_value, self.table.kind(name))
             try:
                 self.table.set(name, value)
