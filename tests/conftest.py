@@ -19,7 +19,8 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 #: flights never share the machine's cores with each other; the CPU-bound tests run beside them.
 REALTIME_MODULES = frozenset({
     "test_cflib_link", "test_crazyflie_firmware_bridge", "test_flightlog_realtime", "test_fly_crazyflie",
-    "test_fly_crazyflie_firmware", "test_fly_px4", "test_fly_px4_sitl", "test_px4_links", "test_px4_sim_parts",
+    "test_fly_crazyflie_firmware", "test_fly_px4", "test_fly_px4_firmware", "test_fly_px4_sitl",
+    "test_px4_firmware_parts", "test_px4_links", "test_px4_sim_parts",
     "test_sim_crazyflie", "test_sim_faults",
 })
 

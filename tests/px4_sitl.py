@@ -27,6 +27,33 @@ from pathlib import Path
 import numpy as np
 
 READY = "Ready for takeoff"
+REPO = Path(__file__).resolve().parents[1]
+
+
+def plan_paper_sil_x500(folder: Path) -> Path:
+    """missions/paper_sil.yaml for the x500 profile, planned into ``folder`` with its QGC export; the folder."""
+    from flightops.console import Console
+    from flightops.planning.outputs import plan_to_files
+
+    spec = folder / "paper_sil_x500.yaml"
+    spec.write_text((REPO / "missions" / "paper_sil.yaml").read_text().replace("profile: paper\n",
+                                                                              "profile: px4_x500\n"))
+    plan_to_files(str(spec), folder, exports=("qgc",), console=Console(True))
+    return folder
+
+
+def fly_cli(target, link: str, log_dir, *options: str, timeout: float = 400.0):
+    """``flightops fly TARGET --json`` in a subprocess: (the process, its JSON report or None). PX4's default
+    offboard-loss action (Position) is refused by the preflight, so Land is set through the link, as a user
+    would."""
+    import json
+    import sys
+
+    process = subprocess.run([sys.executable, "-m", "flightops", "fly", str(target), "--link", link, "--log",
+                              str(log_dir), "--json", "--px4-param", "COM_OBL_RC_ACT=4", *options],
+                             cwd=REPO, capture_output=True, text=True, timeout=timeout)
+    report = json.loads(process.stdout) if process.stdout.strip().startswith("{") else None
+    return process, report
 EARTH_RADIUS = 6_371_000.0
 
 

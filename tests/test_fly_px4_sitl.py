@@ -9,7 +9,6 @@ PX4's estimator starts (``--anchor start``, the default for PX4 links).
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 from pathlib import Path
@@ -17,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from px4_sitl import Px4Sitl
+from px4_sitl import Px4Sitl, fly_cli, plan_paper_sil_x500
 
 pytestmark = [pytest.mark.px4_sitl, pytest.mark.timeout(600)]
 
@@ -31,24 +30,11 @@ RMS_BOUND = 0.30
 
 @pytest.fixture(scope="module")
 def paper_sil(tmp_path_factory):
-    from flightops.console import Console
-    from flightops.planning.outputs import plan_to_files
-
-    folder = tmp_path_factory.mktemp("paper_sil_px4")
-    spec = folder / "paper_sil_x500.yaml"
-    spec.write_text((REPO / "missions" / "paper_sil.yaml").read_text().replace("profile: paper\n",
-                                                                              "profile: px4_x500\n"))
-    plan_to_files(str(spec), folder, exports=("qgc",), console=Console(True))
-    return folder
+    return plan_paper_sil_x500(tmp_path_factory.mktemp("paper_sil_px4"))
 
 
 def _fly(target, link: str, tmp_path, *options: str, timeout: float = 400.0):
-    # PX4's default offboard-loss action (Position) is refused; set Land through the link, as a user would
-    process = subprocess.run([sys.executable, "-m", "flightops", "fly", str(target), "--link", link,
-                              "--log", str(tmp_path), "--json", "--px4-param", "COM_OBL_RC_ACT=4", *options],
-                             cwd=REPO, capture_output=True, text=True, timeout=timeout)
-    report = json.loads(process.stdout) if process.stdout.strip().startswith("{") else None
-    return process, report
+    return fly_cli(target, link, tmp_path, *options, timeout=timeout)
 
 
 def _assert_landed_softly(sitl: Px4Sitl) -> None:

@@ -38,6 +38,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                       help="bind --port ourselves and answer whoever sends (for udpout:// clients); by default "
                            "the vehicle sends to --host:--port, as PX4 SITL does, for udpin:// clients")
     link.add_argument("--system-id", type=int, default=1, help="MAVLink system id (default 1)")
+    link.add_argument("--firmware", metavar="BUILD_DIR",
+                      help="fly the real PX4: a PX4 SITL build folder (PX4-Autopilot/build/px4_sitl_default) "
+                           "run on our physics through PX4's simulator interface (TCP 4560+i) instead of "
+                           "the imitation; --param then sets any PX4 parameter")
     vehicle = add_vehicle_arguments(parser)
     vehicle.add_argument("--profile", default="px4_x500", help="vehicle profile (default px4_x500)")
     vehicle.add_argument("--mission", metavar="SPEC",
@@ -90,7 +94,10 @@ def config_from(args) -> tuple[Px4PeerConfig, tuple[float, float, float]]:
     params = []
     for item in args.param:
         name, _, value = item.partition("=")
-        if name not in known:
+        if getattr(args, "firmware", None):
+            if not name or not name.replace("_", "").isalnum() or name.upper() != name:
+                raise InputError("--param", name, "NAME=NUMBER with a PX4 parameter name such as COM_OBL_RC_ACT", item)
+        elif name not in known:
             raise InputError("--param", name, f"one of {', '.join(sorted(known))}", item)
         try:
             params.append((name, float(value)))
@@ -107,6 +114,10 @@ def config_from(args) -> tuple[Px4PeerConfig, tuple[float, float, float]]:
 
 def serve_px4(args, console=None) -> int:
     """Run the simulated PX4 the options describe until --duration or Ctrl-C."""
+    if getattr(args, "firmware", None):
+        from flightops.sim.px4_firmware.serve import serve_firmware_px4
+
+        return serve_firmware_px4(args, console)
     faults = fault_plan_from(args)
     config, start = config_from(args)
     duration = check_duration(args)

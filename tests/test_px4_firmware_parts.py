@@ -1,0 +1,203 @@
+"""The parts of ``flightops sim px4 --firmware`` checked without a PX4 build: the motor layout against PX4's
+allocation convention, the sensors against physics and the standard atmosphere, the ground link's frame
+filter, and the lockstep loop against a stand-in ``bin/px4`` (a script answering HIL_SENSOR with
+HIL_ACTUATOR_CONTROLS at the hover output: the vehicle must hover)."""
+
+from __future__ import annotations
+
+import math
+import os
+import stat
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+from flightops.errors import InputError
+from flightops.sim.px4.geo import GeoOrigin
+from flightops.sim.px4_firmware import sensors as hil
+from flightops.sim.px4_firmware.bridge import FirmwarePx4, MotorLayout
+from flightops.sim.px4_firmware.ground_link import split_frames, without_state
+from flightops.sim.px4_firmware.process import find_build
+from flightops.vehicle.profiles import get_profile
+
+
+def _px4_torques(params: dict, outputs) -> np.ndarray:
+    """PX4's control allocation read the way its rotor effectiveness defines it, written here from the
+    parameters alone: rotor j at (PX, PY) in FRD pushes -z with thrust T_j, giving the moment r x (0, 0, -T)
+    plus the yaw moment KM T (positive KM: a counter-clockwise rotor, a clockwise (positive FRD) reaction)."""
+    torque = np.zeros(3)
+    for j, thrust in enumerate(outputs):
+        r = np.array([params[f"CA_ROTOR{j}_PX"], params[f"CA_ROTOR{j}_PY"], 0.0])
+        torque += np.cross(r, [0.0, 0.0, -thrust]) + np.array([0.0, 0.0, params[f"CA_ROTOR{j}_KM"] * thrust])
+    return torque
+
+
+@pytest.mark.parametrize("name", ["px4_x500", "paper", "crazyflie21"])
+def test_motor_layout_gives_px4_the_torques_our_rotors_make(name):
+    profile = get_profile(name)
+    layout = MotorLayout.for_profile(profile)
+    params = layout.parameters()
+    assert sorted(layout.order) == [0, 1, 2, 3]
+    rng = np.random.default_rng(7)
+    allocation = profile.rotors.allocation()  # ours: [T, tx, ty, tz] in FLU from thrusts in our order
+    for _ in range(20):
+        px4_thrusts = rng.uniform(0.0, 1.0, 4)
+        ours = np.zeros(4)
+        ours[list(layout.order)] = px4_thrusts
+        wrench = allocation @ ours
+        flu_torque = wrench[1:]
+        frd_torque = np.array([flu_torque[0], -flu_torque[1], -flu_torque[2]])
+        np.testing.assert_allclose(_px4_torques(params, px4_thrusts), frd_torque, atol=1e-3)
+
+
+def test_motor_layout_hover_output_holds_the_weight():
+    profile = get_profile("px4_x500")
+    layout = MotorLayout.for_profile(profile)
+    hover = layout.parameters()["MPC_THR_HOVER"]
+    total = layout.rotor_thrusts([hover] * 4).sum()
+    assert total == pytest.approx(profile.mass * 9.81, rel=1e-3)
+    assert np.all(layout.rotor_thrusts([float("nan")] * 4) == 0.0)
+
+
+def test_imu_at_rest_and_turned():
+    sensors = hil.HilSensors(GeoOrigin(), np.random.default_rng(0), None, field_ned=np.array([0.2, 0.01, 0.43]))
+    rest = sensors.imu(0.004, 0.004, [0, 0, 0], [0, 0, 0], [1, 0, 0, 0], [0.1, 0.2, 0.3])
+    np.testing.assert_allclose(rest.accelerometer, [0, 0, -hil.PX4_GRAVITY])
+    np.testing.assert_allclose(rest.gyroscope, [0.1, -0.2, -0.3])  # FLU rates -> FRD
+    np.testing.assert_allclose(rest.magnetometer, [0.01, -0.2, 0.43])  # nose east: north is to the left
+    north = sensors.imu(0.008, 0.004, [0, 0, 0], [0, 0, 0], [math.cos(math.pi / 4), 0, 0, math.sin(math.pi / 4)],
+                        [0, 0, 0])
+    np.testing.assert_allclose(north.magnetometer, [0.2, 0.01, 0.43], atol=1e-12)  # nose north: the NED field
+    climbing = sensors.imu(0.012, 0.004, [0, 0, 0], [0, 0, 0.04], [1, 0, 0, 0], [0, 0, 0])
+    assert climbing.accelerometer[2] == pytest.approx(-hil.PX4_GRAVITY - 10.0)  # 0.04 m/s in 4 ms: 10 m/s^2 up
+
+
+def test_barometer_follows_the_standard_atmosphere():
+    # ISA table values: 1000 m 898.75 hPa 8.5 degC; 2000 m 794.95 hPa
+    assert hil.isa_pressure_hpa(1000.0) == pytest.approx(898.75, abs=0.05)
+    assert hil.isa_pressure_hpa(2000.0) == pytest.approx(794.95, abs=0.05)
+    assert hil.isa_temperature_c(1000.0) == pytest.approx(8.5)
+
+
+def test_earth_field_is_the_world_magnetic_model():
+    field = hil.earth_field_ned(GeoOrigin())  # Zurich: NOAA's WMM2025 calculator gives D ~ 3.7 deg, I ~ 63.5 deg
+    declination = math.degrees(math.atan2(field[1], field[0]))
+    inclination = math.degrees(math.atan2(field[2], math.hypot(field[0], field[1])))
+    assert declination == pytest.approx(3.7, abs=0.4)
+    assert inclination == pytest.approx(63.5, abs=0.5)
+    assert 0.45 < np.linalg.norm(field) < 0.51
+
+
+def test_gnss_is_reported_late_by_its_delay_and_where_it_was():
+    origin = GeoOrigin()
+    sensors = hil.HilSensors(origin, np.random.default_rng(0), None, field_ned=np.ones(3))
+    sensors.record_gnss(1.0, [10.0, -20.0, 5.0], [1.0, 2.0, 0.5])
+    assert sensors.gnss_due(1.0 + hil.GNSS_DELAY - 0.004) is None
+    fix = sensors.gnss_due(1.0 + hil.GNSS_DELAY)
+    np.testing.assert_allclose(origin.to_local(fix.latitude, fix.longitude, fix.altitude), [10.0, -20.0, 5.0],
+                               atol=1e-6)
+    np.testing.assert_allclose(fix.velocity_ned, [2.0, 1.0, -0.5])
+    assert hil.course_over_ground_cdeg(fix.velocity_ned) == round(math.degrees(math.atan2(1.0, 2.0)) * 100)
+    assert sensors.gnss_due(2.0) is None
+
+
+def test_ground_link_stall_filter_keeps_every_other_frame():
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    heartbeat = mav.heartbeat_encode(2, 12, 0, 0, 4).pack(mav)
+    position = mav.local_position_ned_encode(1000, 1.0, 2.0, -3.0, 0.0, 0.0, 0.0).pack(mav)
+    status = mav.sys_status_encode(0, 0, 0, 500, 12000, -1, 90, 0, 0, 0, 0, 0, 0).pack(mav)
+    datagram = heartbeat + position + status
+    assert [msgid for msgid, _ in split_frames(datagram)] == [0, 32, 1]
+    kept = without_state(datagram)
+    assert kept == heartbeat + status
+    assert without_state(position) == b""
+    assert split_frames(datagram + b"\xfd\x05")[-1] == (None, b"\xfd\x05")  # a torn tail is kept, not dropped
+
+
+def test_find_build_names_the_option_and_what_it_wants(tmp_path):
+    with pytest.raises(InputError, match="bin/px4"):
+        find_build(tmp_path)
+
+
+STAND_IN = r'''
+import os, socket, sys, time
+from pymavlink.dialects.v20 import common as mavlink2
+instance = int(sys.argv[sys.argv.index("-i") + 1])
+hover = float(os.environ["PX4_PARAM_MPC_THR_HOVER"])
+for _ in range(200):
+    try:
+        sock = socket.create_connection(("127.0.0.1", 4560 + instance))
+        break
+    except OSError:
+        time.sleep(0.05)
+mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+print("Ready for takeoff", flush=True)
+sensors = 0
+while True:
+    data = sock.recv(4096)
+    if not data:
+        break
+    for message in mav.parse_buffer(data) or ():
+        if message.get_type() == "HIL_SENSOR":
+            sensors += 1
+            armed = sensors > 250  # one second on the ground, then 10 % above the hover output
+            controls = [1.1 * hover if armed else 0.0] * 4 + [0.0] * 12
+            sock.sendall(mav.hil_actuator_controls_encode(message.time_usec, controls, 128 if armed else 0, 0).pack(mav))
+'''
+
+
+@pytest.fixture
+def stand_in_build(tmp_path):
+    """A build folder whose bin/px4 answers like PX4's simulator link (for the lockstep loop only)."""
+    (tmp_path / "bin").mkdir()
+    (tmp_path / "etc" / "init.d-posix").mkdir(parents=True)
+    (tmp_path / "etc" / "init.d-posix" / "rcS").write_text("# stand-in\n")
+    script = tmp_path / "bin" / "px4"
+    script.write_text(f"#!{sys.executable}\n" + textwrap.dedent(STAND_IN))
+    script.chmod(script.stat().st_mode | stat.S_IXUSR)
+    return tmp_path
+
+
+def test_lockstep_loop_flies_the_motor_outputs_it_is_sent(stand_in_build):
+    """The stand-in arms after 1 s of sensor readings and holds every motor at 1.1 MPC_THR_HOVER: the vehicle
+    climbs level at 0.1 g (less its drag), on PX4's clock, one motor output per sensor reading."""
+    peer = FirmwarePx4(stand_in_build, port=0, noise=None, boot_timeout=20.0)
+    with peer:
+        deadline = time.monotonic() + 20.0
+        while peer.snapshot().time < 4.0 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        snapshot = peer.snapshot()
+    assert not peer.errors(), peer.errors()
+    assert snapshot.armed and not snapshot.crashed
+    assert snapshot.actuator_messages >= snapshot.steps - 5  # one answer per sensor reading: lockstep
+    assert snapshot.time >= 4.0
+    climb = snapshot.time - 1.0
+    free = 0.5 * 0.1 * 9.81 * climb ** 2  # no drag
+    assert 0.85 * free < snapshot.position[2] < free, (snapshot.position, free)
+    assert np.linalg.norm(snapshot.position[:2]) < 0.01 and abs(snapshot.quaternion[0]) > 0.9999, snapshot
+    assert os.path.exists(peer.console_path)
+
+
+def test_a_fault_real_px4_cannot_feel_is_refused_before_anything_boots(stand_in_build):
+    from flightops.sim.faults import BatterySag, FaultPlan
+
+    with pytest.raises(InputError, match="sags"):
+        FirmwarePx4(stand_in_build, port=0, faults=FaultPlan(sags=(BatterySag(2.0, start=1.0),)))
+
+
+def test_sim_px4_firmware_refuses_the_imitations_own_options(stand_in_build):
+    import subprocess
+
+    for option in (["--refuse-arming"], ["--tick-hz", "100"], ["--record-setpoints", "x.json"]):
+        process = subprocess.run([sys.executable, "-m", "flightops", "sim", "px4", "--firmware", str(stand_in_build),
+                                  "--duration", "1", *option], capture_output=True, text=True, timeout=60)
+        assert process.returncode == 2, process.stderr
+        assert option[0] in process.stderr and "imitation only" in process.stderr
+    bad = subprocess.run([sys.executable, "-m", "flightops", "sim", "px4", "--firmware", str(stand_in_build),
+                          "--param", "lower=1", "--duration", "1"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--param" in bad.stderr, bad.stderr
