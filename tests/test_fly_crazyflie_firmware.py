@@ -141,9 +141,9 @@ def _true_rms(result, vehicle) -> float:
 
 
 @pytest.mark.xfail(strict=False, reason="measured 2026-12-21: the imitation's true RMS 0.012-0.013 m against the "
-                   "firmware's 0.009 m (35-48 % apart) on the same physics; the gap is below 1 Hz (0.0121 against "
-                   "0.0079 m), the attitude step responses agree within 15 %, the sensor noise and physics rate "
-                   "change nothing: not yet found")
+                   "firmware's 0.009 m (35-48 % apart) on the same physics; 2026-12-22: firmware 0.0082-0.0121 m, "
+                   "imitation 0.0125-0.0132 m (4-61 % apart): the firmware's own spread is the larger part; the "
+                   "imitation's error is mostly horizontal and fits +0.014 s x velocity, as if it ran ahead: not found")
 def test_the_imitation_tracks_within_30_percent_of_the_firmware(cf_firmware_path, lab, tmp_path):
     """The same plan, the same ground loop, the same physics, on our imitation and on the real firmware:
     the TRUE tracking errors (the physics against the reference: what each vehicle did, whatever its
