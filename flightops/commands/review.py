@@ -19,6 +19,7 @@ _ROWS = (
     ("MISSION: RMS error (m)", lambda m: m.get("mission_phase", {}).get("rms_error_m"), "{:.4f}"),
     ("MISSION: max error (m)", lambda m: m.get("mission_phase", {}).get("max_error_m"), "{:.4f}"),
     ("IADU thrust (N)", lambda m: m.get("iadu", {}).get("thrust_N"), "{:.3f}"),
+    ("IADU thrust (0..1)", lambda m: m.get("iadu", {}).get("thrust_normalised"), "{:.3f}"),
     ("IADU roll (rad)", lambda m: m.get("iadu", {}).get("roll_rad"), "{:.3f}"),
     ("IADU pitch (rad)", lambda m: m.get("iadu", {}).get("pitch_rad"), "{:.3f}"),
     ("peak tilt (deg)", lambda m: m.get("peak_tilt_deg"), "{:.2f}"),
@@ -26,6 +27,7 @@ _ROWS = (
      "{}"),
     ("coverage efficiency", lambda m: m.get("coverage", {}).get("efficiency"), "{:.4f}"),
     ("failsafes fired", lambda m: m.get("failsafes", {}).get("count"), "{}"),
+    ("aligned: clock shift (s)", lambda m: m.get("aligned_to", {}).get("shift_s"), "{:.3f}"),
     ("log complete", lambda m: m.get("complete_log"), "{}"),
 )
 
@@ -35,7 +37,9 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
         "review", parents=[common], help="review flight logs in rerun, with metrics and plots",
         description="Turn one or more flight logs into a rerun recording (3D scene, time series, modes, events) "
                     "and a metrics table; several logs are overlaid for comparison.")
-    parser.add_argument("logs", nargs="+", metavar="LOG.mcap", help="flight logs")
+    parser.add_argument("logs", nargs="+", metavar="LOG",
+                        help="flight logs (.mcap) and PX4 ULogs (.ulg); a ULog beside an MCAP log of the same flight "
+                             "is time-aligned and put in its plan frame, so the two overlay")
     parser.add_argument("-o", "--output", default=None, metavar="OUT.rrd",
                         help="the rerun recording to write (default: the first log with .rrd)")
     parser.add_argument("--spawn", action="store_true", help="open the rerun viewer on the recording")

@@ -32,13 +32,33 @@ def _names(paths: list[Path]) -> list[str]:
     return names
 
 
+def is_ulog(path) -> bool:
+    """A PX4 ULog by its name (``.ulg``), as PX4 and Flight Review name them."""
+    return Path(path).suffix.lower() == ".ulg"
+
+
+def load_flights(paths) -> list:
+    """Read each log (our MCAP or a PX4 ULog). A ULog given beside an MCAP log is taken for the
+    vehicle's own record of the same flight: it is put on the first MCAP log's mission time and
+    plan frame (:func:`flightops.flightlog.alignment.aligned`), so the two overlay."""
+    from flightops.flightlog.alignment import aligned
+    from flightops.flightlog.reader import read_log
+    from flightops.flightlog.ulog import read_ulog
+
+    logs = [read_ulog(p) if is_ulog(p) else read_log(p) for p in paths]
+    ground = next((log for p, log in zip(paths, logs) if not is_ulog(p)), None)
+    if ground is None:
+        return logs
+    return [aligned(log, ground) if is_ulog(p) else log for p, log in zip(paths, logs)]
+
+
 def review_logs(paths, rrd=None, *, spawn: bool = False, report_dir=None) -> ReviewResult:
     """Review one or more flight logs (overlaid in one recording and one metrics table).
 
     Parameters
     ----------
     paths
-        Flight logs (``.mcap``).
+        Flight logs: ours (``.mcap``) and PX4 ULogs (``.ulg``), see :func:`load_flights`.
     rrd
         The rerun recording to write (``.rrd``); None writes none (with ``spawn`` the viewer
         still gets the recording).
@@ -50,13 +70,13 @@ def review_logs(paths, rrd=None, *, spawn: bool = False, report_dir=None) -> Rev
     Raises
     ------
     InputError
-        A log is missing, empty, not MCAP or not a flight log. Nothing is written then.
+        A log is missing, empty, not MCAP (or ULog) or not a flight log, or a ULog does not match
+        the MCAP log beside it. Nothing is written then.
     """
-    from flightops.flightlog.reader import read_log
     from flightops.review.analysis import analyse
 
     paths = [Path(p) for p in paths]
-    flights = [analyse(read_log(p), name) for p, name in zip(paths, _names(paths))]
+    flights = [analyse(log, name) for log, name in zip(load_flights(paths), _names(paths))]
     rrd_path = None
     if rrd is not None or spawn:
         from flightops.review.recording import write_recording

@@ -41,19 +41,26 @@ def _arrival(log: FlightLog, geometry: PlanGeometry | None) -> tuple[float, floa
     return d, dwell, rs
 
 
+#: The mode that is the mission phase: our executor's MISSION, else PX4's own (a ULog): its mission mode, or
+#: OFFBOARD, in which our executor flies (from take-off to landing, so that window is wider).
+MISSION_MODES = ("MISSION", "AUTO_MISSION", "OFFBOARD")
+
+
 def mission_window(log: FlightLog) -> tuple[float, float] | None:
     """The MISSION phase (s, log time): from the first MISSION mode to the next other mode (or the log's end).
 
     A flight's whole-log error includes take-off and landing, where a vehicle that lands itself (PX4's
     AUTO.LAND, the Crazyflie's watchdog) leaves the executor's landing reference behind; the MISSION
     window is what the flight was planned for. None for logs without flight modes (``flightops sim``).
+    See :data:`MISSION_MODES`.
     """
     modes = [str(x) for x in log.mode.mode]
-    if "MISSION" not in modes:
+    phase = next((name for name in MISSION_MODES if name in modes), None)
+    if phase is None:
         return None
-    k = modes.index("MISSION")
+    k = modes.index(phase)
     start = float(log.mode.t[k])
-    later = [float(t) for t, mode in zip(log.mode.t[k + 1:], modes[k + 1:]) if mode != "MISSION"]
+    later = [float(t) for t, mode in zip(log.mode.t[k + 1:], modes[k + 1:]) if mode != phase]
     end = later[0] if later else float(log.state.t[-1]) if len(log.state) else start
     return start, end
 
@@ -107,7 +114,8 @@ def analyse(log: FlightLog, name: str | None = None) -> FlightAnalysis:
     if len(command) > 1:
         u = np.column_stack([command.thrust, command.roll, command.pitch, command.yaw_rate])
         iadu = m.iadu(u)
-        result["iadu"] = {"thrust_N": float(iadu[0]), "roll_rad": float(iadu[1]), "pitch_rad": float(iadu[2]),
+        thrust_key = "thrust_normalised" if log.vehicle.get("thrust_unit") == "normalised" else "thrust_N"
+        result["iadu"] = {thrust_key: float(iadu[0]), "roll_rad": float(iadu[1]), "pitch_rad": float(iadu[2]),
                           "yaw_rate_rad_s": float(iadu[3])}
         result["peak_commanded_roll_deg"] = float(np.degrees(np.abs(command.roll).max()))
         result["peak_commanded_pitch_deg"] = float(np.degrees(np.abs(command.pitch).max()))
@@ -133,6 +141,8 @@ def analyse(log: FlightLog, name: str | None = None) -> FlightAnalysis:
     result["failsafes"] = {"count": m.failsafes_fired(events.kind),
                            "events": [{"t": float(tt), "text": str(x)} for tt, x in zip(events.t[failsafe],
                                                                                          events.text[failsafe])]}
+    if "alignment" in log.mission:
+        result["aligned_to"] = {"log": log.mission.get("aligned_to", ""), **log.mission["alignment"]}
     return FlightAnalysis(name=name or log.name, log=log, geometry=geometry,
                           plan_hash=str(log.mission.get("plan_hash", "")), error=error, error_norm=error_norm,
                           error_scale=error_scale, roll_pitch=roll_pitch, metrics=result)

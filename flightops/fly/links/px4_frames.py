@@ -95,6 +95,25 @@ def quaternion_ned_frd_to_enu_flu(q_ned) -> np.ndarray:
     return _canonical(q)
 
 
+def _multiply_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products of (..., 4) quaternion arrays, row by row (broadcasting)."""
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], axis=-1)
+
+
+def quaternions_ned_frd_to_enu_flu(q_ned) -> np.ndarray:
+    """:func:`quaternion_ned_frd_to_enu_flu` of every row of an (N, 4) array (a logged attitude series).
+
+    Rows are normalised and given w >= 0; a row of zeros or NaN stays NaN.
+    """
+    q = _multiply_rows(_multiply_rows(_Q_ENU_TO_NED, np.asarray(q_ned, dtype=float)), _Q_FLU_TO_FRD)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., :1] < 0, -q, q)
+
+
 def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """Z-Y-X Euler angles (rad) -> (w, x, y, z), in whichever frame pair the angles are given."""
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
