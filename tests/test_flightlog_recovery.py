@@ -132,3 +132,35 @@ def test_recover_refuses_to_overwrite_its_input(tmp_path):
     with pytest.raises(InputError):
         recover_log(path, path)
     assert read_log(path).recovery.complete
+
+
+def test_a_damaged_chunk_is_skipped_and_the_chunks_after_it_are_kept(tmp_path):
+    """Bytes overwritten inside one chunk's compressed data (a bad sector, a bit flip): that chunk
+    is reported and skipped, every other chunk is read, and ``recover`` writes the rest."""
+    from flightops.flightlog.synthetic import synthetic_flight
+
+    full = tmp_path / "full.mcap"
+    synthetic_flight(rate_hz=100.0, duration=8.0, seed=1).write(full, chunk_seconds=0.5)
+    with open(full, "rb") as stream:
+        index = sorted(make_reader(stream).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    complete = read_log(full)
+    victim = index[len(index) // 2]
+    data = bytearray(full.read_bytes())
+    middle = victim.chunk_start_offset + victim.chunk_length // 2
+    data[middle:middle + 64] = np.random.default_rng(5).integers(0, 256, 64, dtype=np.uint8).tobytes()
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    log = read_log(damaged)
+    assert log.recovery.complete and len(log.recovery.damaged_chunks) == 1
+    chunk = log.recovery.damaged_chunks[0]
+    assert (chunk.offset, chunk.start_ns, chunk.end_ns) == (victim.chunk_start_offset, victim.message_start_time,
+                                                           victim.message_end_time)
+    assert "damaged chunk" in log.recovery.describe()
+    lost = (complete.state.log_time_ns >= victim.message_start_time) & (complete.state.log_time_ns <= victim.message_end_time)
+    assert 0 < lost.sum() < len(complete.state)
+    np.testing.assert_array_equal(log.state.position, complete.state.position[~lost])  # later chunks kept
+    assert log.state.log_time_ns[-1] == complete.state.log_time_ns[-1]
+    fixed = tmp_path / "fixed.mcap"
+    recover_log(damaged, fixed)
+    again = read_log(fixed)
+    assert again.recovery.complete and not again.recovery.damaged_chunks and len(again.state) == len(log.state)

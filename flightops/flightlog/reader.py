@@ -1,13 +1,14 @@
 """Reading flight logs into arrays, including logs whose writer was killed.
 
-:func:`read_log` walks the file's records front to back instead of trusting its index, so one
-path reads a healthy file and a truncated one: every complete record is used, and the first
-incomplete one ends the walk. What was lost is reported in :attr:`FlightLog.recovery`. Record
-bodies are parsed with the ``mcap`` package's record classes; the walk itself (opcode, length,
-bounds check) and the message records inside chunks are read here by hand, because the
-``mcap`` readers either need the summary at the end of the file or read a truncated record
-without noticing, and because skipping unwanted channels before building a Python object for
-each message makes reading several times faster.
+:func:`read_log` walks the file's records front to back with ``mcap``'s :class:`StreamReader`
+(one record in memory at a time) instead of trusting its index, so one path reads a healthy file
+and a truncated one: every complete record is used, and the first incomplete one ends the walk. A
+chunk that is damaged (it does not decompress, or fails its CRC) is skipped and the walk goes on,
+so the chunks after it are kept. What was lost is reported in :attr:`FlightLog.recovery`.
+
+The message records inside a chunk are read here by hand (opcode, length, channel id, log time):
+skipping unwanted channels before a Python object is built for each message makes reading
+several times faster than ``mcap``'s per-message records (``tools/bench_review.py``).
 
 Bad input is one :class:`~flightops.errors.InputError`: a file that is empty, that is not MCAP,
 or that is MCAP without any flightops channel.
@@ -17,16 +18,20 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import struct
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import lz4.frame
 import numpy as np
 import zstandard
 from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile, InvalidMagic, RecordLengthLimitExceeded
 from mcap.opcode import Opcode
-from mcap.records import Attachment, Channel, Chunk, Header, Metadata, Schema
+from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
 
 from flightops.errors import InputError
 from flightops.flightlog import channels as ch
@@ -60,6 +65,8 @@ class Recovery:
     last_log_time_ns: the newest message recovered (Unix ns), None if none.
     lost_chunk_ns: (start, end) log times of an incomplete chunk at the end, if its header survived.
     reason: why the walk stopped early ("" for a complete file).
+    damaged_chunks: chunks skipped because they did not decompress or failed their CRC (the
+    records after them are read).
     """
 
     complete: bool
@@ -69,20 +76,37 @@ class Recovery:
     last_log_time_ns: int | None
     lost_chunk_ns: tuple[int, int] | None = None
     reason: str = ""
+    damaged_chunks: tuple["DamagedChunk", ...] = ()
 
     @property
     def lost_bytes(self) -> int:
         return self.file_bytes - self.readable_bytes
 
     def describe(self) -> str:
+        damaged = "".join(f"; skipped {chunk.describe()}" for chunk in self.damaged_chunks)
         if self.complete:
-            return f"complete: {self.messages} messages"
+            return f"complete: {self.messages} messages" + damaged
         text = (f"incomplete ({self.reason}): recovered {self.messages} messages in the first "
                 f"{self.readable_bytes} of {self.file_bytes} bytes; {self.lost_bytes} bytes lost")
         if self.lost_chunk_ns is not None:
             a, b = self.lost_chunk_ns
             text += f", including a chunk of {(b - a) / 1e9:.3f} s of messages"
-        return text
+        return text + damaged
+
+
+@dataclass(frozen=True)
+class DamagedChunk:
+    """A chunk that was skipped: its file offset, the log times (Unix ns) of its first and last
+    message (from its header), and why it could not be read."""
+
+    offset: int
+    start_ns: int
+    end_ns: int
+    reason: str
+
+    def describe(self) -> str:
+        return (f"a damaged chunk at byte {self.offset} ({(self.end_ns - self.start_ns) / 1e9:.3f} s of messages: "
+                f"{self.reason})")
 
 
 @dataclass(frozen=True)
@@ -143,117 +167,196 @@ def _stream(body: bytes) -> ReadDataStream:
     return ReadDataStream(io.BytesIO(body))
 
 
-def _walk(path: Path, wanted_topics: set[str] | None) -> _Walk:
+def _open(path: Path):
     source = str(path)
     try:
-        data = path.read_bytes()
+        stream = open(path, "rb")
     except FileNotFoundError:
         raise InputError(source, "", "an existing MCAP flight log", "no such file") from None
     except IsADirectoryError:
         raise InputError(source, "", "an MCAP flight log", "a directory") from None
     except OSError as exc:
         raise InputError(source, "", "a readable MCAP flight log", exc.strerror) from None
-    if not data:
+    size = os.fstat(stream.fileno()).st_size
+    head = stream.read(len(MAGIC))
+    if not head:
+        stream.close()
         raise InputError(source, "", "an MCAP flight log", "an empty file")
-    if not data.startswith(MAGIC):
+    if head != MAGIC:
+        stream.close()
         raise InputError(source, "", "an MCAP file (starting with the MCAP magic bytes)",
-                         f"{len(data)} bytes starting {data[:8]!r}")
-    walk = _Walk()
-    size, pos = len(data), len(MAGIC)
-    complete, reason, lost_chunk = False, "", None
-    wanted_ids: dict[int, str] = {}
+                         f"{size} bytes starting {head!r}")
+    stream.seek(0)
+    return stream, size
 
-    def learn_channel(channel: Channel) -> None:
-        walk.channels[channel.id] = channel
-        if wanted_topics is None or channel.topic in wanted_topics:
-            wanted_ids[channel.id] = channel.topic
-            walk.payloads.setdefault(channel.topic, ([], []))
 
-    def take_message(body, offset: int, end: int) -> None:
-        channel_id, _, log_time, _ = _U16_U32_U64_U64.unpack_from(body, offset)
+class _ChunkParser:
+    """The records inside one decompressed chunk: messages of the wanted channels kept as raw
+    payloads (decoded later, per series), channels and schemas learnt."""
+
+    def __init__(self, walk: _Walk, wanted_topics: set[str] | None):
+        self.walk, self.wanted_topics = walk, wanted_topics
+        self.wanted_ids: dict[int, str] = {}
+
+    def learn_channel(self, channel: Channel) -> None:
+        self.walk.channels[channel.id] = channel
+        if self.wanted_topics is None or channel.topic in self.wanted_topics:
+            self.wanted_ids[channel.id] = channel.topic
+            self.walk.payloads.setdefault(channel.topic, ([], []))
+
+    def take_message(self, message: Message) -> None:
+        walk = self.walk
         walk.messages += 1
-        walk.counts[channel_id] = walk.counts.get(channel_id, 0) + 1
-        if walk.last_log_time is None or log_time > walk.last_log_time:
-            walk.last_log_time = log_time
-        topic = wanted_ids.get(channel_id)
+        walk.counts[message.channel_id] = walk.counts.get(message.channel_id, 0) + 1
+        if walk.last_log_time is None or message.log_time > walk.last_log_time:
+            walk.last_log_time = message.log_time
+        topic = self.wanted_ids.get(message.channel_id)
         if topic is not None:
             times, blobs = walk.payloads[topic]
-            times.append(log_time)
-            blobs.append(body[offset + 22:end])
+            times.append(message.log_time)
+            blobs.append(bytes(message.data))
 
-    while True:
-        if pos + 9 > size:
-            reason = "the file ends inside a record header" if pos < size else "the file ends without a footer"
-            break
-        opcode, length = _OPCODE_LENGTH.unpack_from(data, pos)
-        start, end = pos + 9, pos + 9 + length
-        if end > size:
-            reason = f"the file ends inside a {_opcode_name(opcode)} record"
-            if opcode == Opcode.CHUNK and start + 16 <= size:
-                lost_chunk = struct.unpack_from("<QQ", data, start)
-            break
-        body = data[start:end]
-        if opcode == Opcode.MESSAGE:
-            take_message(body, 0, len(body))
-        elif opcode == Opcode.CHUNK:
-            chunk = Chunk.read(_stream(body))
+    def records(self, records: bytes) -> None:
+        """Parse a chunk's records. Hand-inlined for messages (this loop runs once per message, and
+        skipping unwanted channels before any object is built makes reading several times faster);
+        channels and schemas through ``mcap``'s record classes."""
+        walk = self.walk
+        inner, n = 0, len(records)
+        unpack_header, unpack_message = _OPCODE_LENGTH.unpack_from, _U16_U32_U64_U64.unpack_from
+        payloads, count, newest, counts, wanted_ids = walk.payloads, 0, walk.last_log_time or 0, walk.counts, self.wanted_ids
+        while inner + 9 <= n:
+            inner_op, inner_len = unpack_header(records, inner)
+            a, b = inner + 9, inner + 9 + inner_len
+            if inner_op == 5:  # Opcode.MESSAGE
+                channel_id, _, log_time, _ = unpack_message(records, a)
+                count += 1
+                counts[channel_id] = counts.get(channel_id, 0) + 1
+                if log_time > newest:
+                    newest = log_time
+                topic = wanted_ids.get(channel_id)
+                if topic is not None:
+                    times, blobs = payloads[topic]
+                    times.append(log_time)
+                    blobs.append(records[a + 22:b])
+            elif inner_op == Opcode.CHANNEL:
+                self.learn_channel(Channel.read(_stream(records[a:b])))
+            elif inner_op == Opcode.SCHEMA:
+                schema_record = Schema.read(_stream(records[a:b]))
+                walk.schemas[schema_record.id] = schema_record
+            inner = b
+        walk.messages += count
+        if count:
+            walk.last_log_time = newest
+
+
+class _RecordReader(StreamReader):
+    """``mcap``'s :class:`StreamReader`, passing over the message index records.
+
+    A flight log has one message index per channel and chunk, with an entry per message, which
+    the stock reader parses into Python tuples: reading a 10-minute, 100 Hz flight took 1.25 s
+    with them and 1.03 s without (the whole-file reader this replaced: 0.91 s), for an index the
+    walk never uses (it reads every chunk anyway). If a later ``mcap`` renames the hook, the override is simply
+    unused and reading is only slower.
+    """
+
+    #: The record being read (or the last read): where it starts (its opcode byte) and ends, bytes
+    #: into the file, and its opcode.
+    record_offset, record_end, record_opcode = 0, len(MAGIC), 0
+
+    def _read_record(self, opcode: int, length: int):
+        self.record_offset = self._stream.count - 9
+        self.record_end = self._stream.count + length
+        self.record_opcode = opcode
+        if opcode == Opcode.MESSAGE_INDEX:
+            self._stream.read(length)
+            return None
+        return super()._read_record(opcode, length)
+
+
+def _walk(path: Path, wanted_topics: set[str] | None) -> _Walk:
+    """Every record of the file, front to back, through ``mcap``'s :class:`StreamReader` (one
+    record in memory at a time; the index at the end is not needed, so a truncated file reads).
+
+    A chunk that does not decompress or fails its CRC is skipped and listed in
+    :attr:`Recovery.damaged_chunks`; the walk goes on with the next record. The walk ends at the
+    footer, or at the first record that is cut short (a killed writer) or whose header is
+    unreadable (its length runs past the file's end): what was read until then is kept.
+    """
+    stream, size = _open(path)
+    walk = _Walk()
+    parser = _ChunkParser(walk, wanted_topics)
+    complete, reason, lost_chunk, readable = False, "", None, len(MAGIC)
+    damaged: list[DamagedChunk] = []
+    reader = _RecordReader(stream, emit_chunks=True, record_size_limit=size)
+    records = iter(reader.records)
+    with stream:
+        while True:
             try:
-                records = _decompress(chunk)
-            except ValueError as exc:
-                reason = f"a damaged chunk at byte {pos}: {exc}"
-                lost_chunk = (chunk.message_start_time, chunk.message_end_time)
+                record = next(records)
+            except StopIteration:
+                complete = True
+                readable = size
                 break
-            inner, n = 0, len(records)
-            unpack_header, unpack_message = _OPCODE_LENGTH.unpack_from, _U16_U32_U64_U64.unpack_from
-            payloads, count, newest, counts = walk.payloads, 0, walk.last_log_time or 0, walk.counts
-            while inner + 9 <= n:
-                inner_op, inner_len = unpack_header(records, inner)
-                a, b = inner + 9, inner + 9 + inner_len
-                if inner_op == 5:  # Opcode.MESSAGE, inlined: this loop runs once per message
-                    channel_id, _, log_time, _ = unpack_message(records, a)
-                    count += 1
-                    counts[channel_id] = counts.get(channel_id, 0) + 1
-                    if log_time > newest:
-                        newest = log_time
-                    topic = wanted_ids.get(channel_id)
-                    if topic is not None:
-                        times, blobs = payloads[topic]
-                        times.append(log_time)
-                        blobs.append(records[a + 22:b])
-                elif inner_op == Opcode.CHANNEL:
-                    learn_channel(Channel.read(_stream(records[a:b])))
-                elif inner_op == Opcode.SCHEMA:
-                    s = Schema.read(_stream(records[a:b]))
-                    walk.schemas[s.id] = s
-                inner = b
-            walk.messages += count
-            if count:
-                walk.last_log_time = newest
-        elif opcode == Opcode.CHANNEL:
-            learn_channel(Channel.read(_stream(body)))
-        elif opcode == Opcode.SCHEMA:
-            s = Schema.read(_stream(body))
-            walk.schemas[s.id] = s
-        elif opcode == Opcode.METADATA:
-            m = Metadata.read(_stream(body))
-            walk.metadata[m.name] = dict(m.metadata)
-        elif opcode == Opcode.ATTACHMENT:
-            a = Attachment.read(_stream(body))
-            walk.attachments[a.name] = bytes(a.data)
-        elif opcode == Opcode.HEADER:
-            Header.read(_stream(body))
-        elif opcode == Opcode.FOOTER:
-            complete = data[end:end + len(MAGIC)] == MAGIC
-            if not complete:
+            except InvalidMagic:
                 reason = "the closing magic bytes are missing"
-            pos = end
-            break
-        pos = end
-    walk.recovery = Recovery(complete=complete, file_bytes=size, readable_bytes=size if complete else pos,
+                readable = reader.record_end
+                break
+            except (EndOfFile, RecordLengthLimitExceeded, struct.error, UnicodeDecodeError, ValueError) as exc:
+                readable, reason, lost_chunk = _where_it_stopped(reader, stream, size, exc)
+                break
+            if isinstance(record, Chunk):
+                try:
+                    parser.records(_decompress(record))
+                except ValueError as exc:
+                    if reader.record_end > size:  # the last record, cut short: a truncated file, not a damaged chunk
+                        reason = "the file ends inside a chunk record"
+                        lost_chunk = (record.message_start_time, record.message_end_time)
+                        readable = reader.record_offset
+                        break
+                    damaged.append(DamagedChunk(offset=reader.record_offset, start_ns=record.message_start_time,
+                                                end_ns=record.message_end_time, reason=str(exc)))
+            elif isinstance(record, Message):
+                parser.take_message(record)
+            elif isinstance(record, Channel):
+                parser.learn_channel(record)
+            elif isinstance(record, Schema):
+                walk.schemas[record.id] = record
+            elif isinstance(record, Metadata):
+                walk.metadata[record.name] = dict(record.metadata)
+            elif isinstance(record, Attachment):
+                walk.attachments[record.name] = bytes(record.data)
+            readable = stream.tell()
+    walk.recovery = Recovery(complete=complete, file_bytes=size, readable_bytes=readable,
                              messages=walk.messages, last_log_time_ns=walk.last_log_time,
                              lost_chunk_ns=None if lost_chunk is None else (int(lost_chunk[0]), int(lost_chunk[1])),
-                             reason=reason)
+                             reason=reason, damaged_chunks=tuple(damaged))
     return walk
+
+
+def _where_it_stopped(reader: "_RecordReader", stream, size: int, exc: Exception):
+    """(readable bytes, reason, lost chunk times) when the walk cannot read the next record."""
+    position = stream.tell()
+    if isinstance(exc, RecordLengthLimitExceeded):
+        return position - 9, f"the file ends inside the record at byte {position - 9} ({exc})", None
+    if reader.record_end <= position and position - reader.record_end < 9:  # in the header after a whole record
+        return reader.record_end, ("the file ends without a footer" if position == reader.record_end
+                                   else "the file ends inside a record header"), None
+    start = reader.record_offset
+    detail = "" if isinstance(exc, (EndOfFile, struct.error)) else f" ({type(exc).__name__}: {exc})"
+    return start, f"the file ends inside a {_opcode_name(reader.record_opcode)} record{detail}", \
+        _chunk_times_at(stream, start, size)
+
+
+def _chunk_times_at(stream, offset: int, size: int) -> tuple[int, int] | None:
+    """(start, end) log times of a chunk record cut short at ``offset``, if its header survived."""
+    if offset + 9 + 16 > size:
+        return None
+    stream.seek(offset)
+    opcode = stream.read(1)
+    if opcode != bytes([Opcode.CHUNK]):
+        return None
+    stream.seek(offset + 9)
+    return struct.unpack("<QQ", stream.read(16))
 
 
 def _require_our_channels(walk: _Walk, path: Path) -> None:
@@ -282,10 +385,11 @@ def _decompress(chunk: Chunk) -> bytes:
             raw = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
         except zstandard.ZstdError as exc:
             raise ValueError(f"zstd: {exc}") from None
-    elif chunk.compression == "lz4":
-        import lz4.frame
-
-        raw = lz4.frame.decompress(chunk.data)
+    elif chunk.compression == "lz4":  # other tools write lz4 (the mcap CLI's default)
+        try:
+            raw = lz4.frame.decompress(chunk.data)
+        except RuntimeError as exc:
+            raise ValueError(f"lz4: {exc}") from None
     elif chunk.compression == "":
         raw = bytes(chunk.data)
     else:
