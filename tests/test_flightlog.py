@@ -207,3 +207,48 @@ def test_a_plan_that_cannot_be_drawn_is_refused_before_the_log_exists(tmp_path):
     with pytest.raises(ValueError):
         FlightLogWriter(path, mission={}, vehicle={}, controller={}, plan_json='{"format": "not a plan"}')
     assert not path.exists()
+
+
+def test_a_writer_that_falls_behind_drops_the_least_important_series_first(tmp_path, monkeypatch):
+    """The writer thread stalls (a disk that stops answering): the queue stays bounded, setpoints go
+    first, then commands, the state last; events never; the counts are in the log."""
+    import threading
+
+    from flightops.flightlog import writer as writer_module
+
+    limit = 3000
+    monkeypatch.setattr(writer_module, "QUEUE_LIMIT", limit)
+    stalled, original_add = threading.Event(), writer_module._Sink.add
+
+    def add(self, topic, log_time_ns, data):
+        stalled.wait(timeout=60)
+        original_add(self, topic, log_time_ns, data)
+
+    monkeypatch.setattr(writer_module._Sink, "add", add)
+    path = tmp_path / "behind.mcap"
+    writer = FlightLogWriter(path, mission={"name": "behind"}, vehicle={}, controller={})
+    steps, peak = 3000, 0
+    for k in range(steps):
+        ns = 1_700_000_000_000_000_000 + k * 2_000_000
+        t = k * 0.002
+        writer.state(t, ns, [t, 0, 1], [1, 0, 0], [1, 0, 0, 0], [0, 0, 0], 12.0)
+        writer.setpoint(t, ns, [t, 0, 1], [1, 0, 0], [0, 0, 0], 0.0, -1)
+        writer.command(t, ns, 7.0, 0.0, 0.0, 0.0, 0.0, [0.0] * 9, [0.0] * 9)
+        if k == 2500:
+            writer.event(t, ns, "warning", "failsafe", "a failsafe while the writer is behind")
+        peak = max(peak, writer._queue.qsize())
+    assert peak <= 1.5 * limit + 10
+    dropped = dict(writer.dropped)
+    assert dropped["setpoint"] > dropped["command"] > dropped["state"] > 0, dropped
+    stalled.set()
+    writer.close()
+    log = read_log(path)
+    assert len(log.state) + dropped["state"] == steps
+    assert len(log.setpoint) + dropped["setpoint"] == steps
+    assert len(log.command) + dropped["command"] == steps
+    assert json.loads(log.metadata["flightlog_dropped"]["json"]) == dropped
+    texts = list(log.events.text)
+    assert "a failsafe while the writer is behind" in texts
+    assert sum("dropping" in x for x in texts) == 3  # once per series dropped
+    # The first samples are all there: dropping starts only once the queue is full.
+    assert np.all(np.diff(log.state.t[:1000]) > 0) and log.state.t[999] == pytest.approx(999 * 0.002)

@@ -128,6 +128,9 @@ class _Sink:
         self._writer.add_message(self.channel_ids[topic], int(log_time_ns), data, int(log_time_ns))
         self.messages += 1
 
+    def add_metadata(self, name: str, data: dict) -> None:
+        self._writer.add_metadata(name, data)
+
     def flush(self) -> None:
         """Close the chunk in progress and hand everything to the operating system."""
         self._writer.flush()
@@ -165,6 +168,17 @@ YIELD_EVERY = 32
 
 _STATE, _SETPOINT, _COMMAND, _EVENT, _MODE, _LINK, _PLAN, _FLUSH, _CLOSE = range(9)
 
+#: How many items the queue holds before the writer starts dropping (about 20 s of a 500 Hz loop's
+#: state, setpoint and command). A writer falls that far behind only when the disk stalls or the
+#: machine starves its thread; memory must not grow without bound meanwhile.
+QUEUE_LIMIT = 30_000
+#: What is dropped first when the queue is full: the least important channel goes at the limit,
+#: the next at 1.25 times it, and so on. Setpoints first (the setpoint file is attached, so the
+#: rows sent can be rebuilt from it), then outer-loop commands and link statistics, the state last.
+#: Events, modes and the plan are never dropped (rare, and they say what happened).
+DROP_ORDER = ((_SETPOINT, 1.0), (_COMMAND, 1.25), (_LINK, 1.25), (_STATE, 1.5))
+_KIND_NAMES = {_STATE: "state", _SETPOINT: "setpoint", _COMMAND: "command", _LINK: "link"}
+
 
 class FlightLogWriter:
     """A flight log written from a live control loop, on a thread of its own.
@@ -188,7 +202,10 @@ class FlightLogWriter:
     Every logging method takes ``t`` (mission time on the vehicle's clock, s) and ``log_time_ns``
     (Unix time, ns), returns at once and never blocks: the values are copied into a tuple of
     floats and queued. Errors of the writing thread (a full disk) are kept and raised by
-    :meth:`close`; :attr:`error` shows them earlier.
+    :meth:`close`; :attr:`error` shows them earlier. The queue is bounded (:data:`QUEUE_LIMIT`):
+    a writer that falls behind drops the least important series first (:data:`DROP_ORDER`),
+    counts it in :attr:`dropped`, says so once per series in an event, and records the counts in
+    the metadata record ``flightlog_dropped`` at the end.
     """
 
     def __init__(self, path, *, mission: dict, vehicle: dict, controller: dict, plan_json: str | None = None,
@@ -208,6 +225,10 @@ class FlightLogWriter:
                            chunk_bytes=LIVE_CHUNK_BYTES)
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._put = self._queue.put
+        self._qsize = self._queue.qsize
+        self._drop_at = {kind: int(QUEUE_LIMIT * factor) for kind, factor in DROP_ORDER}
+        #: Items dropped because the queue was full, by series name.
+        self.dropped: dict[str, int] = {name: 0 for name in _KIND_NAMES.values()}
         self.error: BaseException | None = None
         self._closed = False
         self.chunks_closed = 0
@@ -221,6 +242,8 @@ class FlightLogWriter:
     def state(self, t, log_time_ns, position, velocity, quaternion_wxyz, body_rates, battery_v, thrust=None) -> None:
         """Log the vehicle state: position m (3,), velocity m/s (3,), quaternion_wxyz body->world
         (4,), body_rates rad/s FLU (3,), battery_v V, thrust N (optional, measured collective)."""
+        if self._qsize() >= self._drop_at[_STATE]:
+            return self._drop(_STATE)
         self._put((_STATE, float(t), int(log_time_ns), _floats(position), _floats(velocity),
                    _floats(quaternion_wxyz), _floats(body_rates), float(battery_v),
                    None if thrust is None else float(thrust)))
@@ -228,12 +251,16 @@ class FlightLogWriter:
     def setpoint(self, t, log_time_ns, position, velocity, acceleration, yaw, target=-1) -> None:
         """Log a setpoint sent (a setpoint-file row): position m, velocity m/s, acceleration m/s^2
         (3,) each, yaw rad, target index (-1 while travelling); ``t`` is the row's time."""
+        if self._qsize() >= self._drop_at[_SETPOINT]:
+            return self._drop(_SETPOINT)
         self._put((_SETPOINT, float(t), int(log_time_ns), _floats(position), _floats(velocity),
                    _floats(acceleration), float(yaw), int(target)))
 
     def command(self, t, log_time_ns, thrust, roll, pitch, yaw, yaw_rate, error=(), estimate=()) -> None:
         """Log an outer-loop command: thrust N, roll, pitch, yaw rad, yaw_rate rad/s, and the
         controller's error (9,) and estimate (9,)."""
+        if self._qsize() >= self._drop_at[_COMMAND]:
+            return self._drop(_COMMAND)
         self._put((_COMMAND, float(t), int(log_time_ns), float(thrust), float(roll), float(pitch), float(yaw),
                    float(yaw_rate), _floats(error), _floats(estimate)))
 
@@ -248,6 +275,8 @@ class FlightLogWriter:
 
     def link_stats(self, t, log_time_ns, rate_hz, latency_s, loss) -> None:
         """Log link statistics: rate_hz, latency_s s, loss fraction (0..1)."""
+        if self._qsize() >= self._drop_at[_LINK]:
+            return self._drop(_LINK)
         self._put((_LINK, float(t), int(log_time_ns), float(rate_hz), float(latency_s), float(loss)))
 
     def scene_from_plan(self, plan: dict, log_time_ns: int | None = None) -> None:
@@ -255,6 +284,14 @@ class FlightLogWriter:
         the constructor is drawn already; call this after replanning."""
         plan_geometry(plan)  # validate on the caller's side: a bad plan fails here, not in the thread
         self._put((_PLAN, plan, time.time_ns() if log_time_ns is None else int(log_time_ns)))
+
+    def _drop(self, kind: int) -> None:
+        name = _KIND_NAMES[kind]
+        self.dropped[name] += 1
+        if self.dropped[name] == 1:  # say so once per series, in the log itself (events are never dropped)
+            now = time.time_ns()
+            self._put((_EVENT, float("nan"), now, level_number("warning"), "log",
+                       f"the log writer fell {self._qsize()} items behind: dropping {name} messages"))
 
     def flush(self) -> None:
         """Ask the writer to close the chunk in progress now (it does not wait)."""
@@ -299,6 +336,9 @@ class FlightLogWriter:
                 if item is not None:
                     kind = item[0]
                     if kind == _CLOSE:
+                        if any(self.dropped.values()):
+                            sink.add_metadata("flightlog_dropped", {**{k: str(v) for k, v in self.dropped.items()},
+                                                                    "json": to_json(self.dropped)})
                         break
                     if kind == _FLUSH:
                         self._close_chunk()
