@@ -14,11 +14,8 @@ Nothing here builds PX4 or ships any of its code; the build is the user's (``doc
 from __future__ import annotations
 
 import math
-import os
-import signal
 import socket
 import subprocess
-import tempfile
 import threading
 import time
 from dataclasses import dataclass
@@ -121,23 +118,19 @@ class SihTruth:
 
 
 class Px4Sitl:
-    """One PX4 SITL instance flying SIH. ``params``: {NAME: value} set at boot."""
+    """One PX4 SITL instance flying SIH. ``params``: {NAME: value} set at boot. The process is flightops' own
+    :class:`~flightops.sim.px4_firmware.process.Px4Process` (the build found as ``--firmware`` finds it)."""
 
     def __init__(self, build: str, params: dict | None = None, model: str = "sihsim_quadx",
                  boot_timeout: float = 90.0):
-        self.build = Path(build)
-        binary = self.build / "bin" / "px4"
-        if not binary.is_file():
-            raise FileNotFoundError(f"FLIGHTOPS_PX4_SITL={build}: no bin/px4 in it (point it at the build folder, "
-                                    "e.g. PX4-Autopilot/build/px4_sitl_default)")
-        self.binary = binary
+        from flightops.sim.px4_firmware.process import find_build
+
+        self.build = find_build(build, "FLIGHTOPS_PX4_SITL")
         self.params = dict(params or {})
         self.model = model
         self.boot_timeout = boot_timeout
         self.instance = free_instance()
-        self.workdir = Path(tempfile.mkdtemp(prefix=f"px4-sitl-{self.instance}-"))
-        self.console = self.workdir / "console.log"
-        self.process: subprocess.Popen | None = None
+        self.process = None
         self.truth: SihTruth | None = None
 
     @property
@@ -151,41 +144,30 @@ class Px4Sitl:
         return f"mavlink:udpin:0.0.0.0:{self.offboard_port}"
 
     def start(self) -> "Px4Sitl":
-        env = dict(os.environ, PX4_SIM_MODEL=self.model)
-        env.update({f"PX4_PARAM_{name}": str(value) for name, value in self.params.items()})
-        rcs = self.build / "etc" / "init.d-posix" / "rcS"
-        with open(self.console, "w") as out:
-            self.process = subprocess.Popen(
-                [str(self.binary), "-i", str(self.instance), "-d", "-s", str(rcs), "-w", str(self.workdir),
-                 str(self.build / "etc")], cwd=self.workdir, env=env, stdout=out, stderr=subprocess.STDOUT,
-                stdin=subprocess.DEVNULL, start_new_session=True)
+        from flightops.sim.px4_firmware.process import Px4Process
+
+        self.process = Px4Process(self.build, self.instance, {"PX4_SIM_MODEL": self.model}, self.params)
         self.truth = SihTruth(19410 + self.instance)
-        deadline = time.monotonic() + self.boot_timeout
-        while time.monotonic() < deadline:
-            if self.process.poll() is not None:
-                raise RuntimeError(f"PX4 SITL exited while booting ({self.process.returncode}):\n{self.tail()}")
-            if READY in self.console.read_text(errors="replace") and self.truth.latest() is not None:
-                return self
-            time.sleep(0.2)
-        self.stop()
-        raise RuntimeError(f"PX4 SITL was not ready for take-off within {self.boot_timeout:g} s:\n{self.tail()}")
+        try:
+            self.process.wait_ready(self.boot_timeout)
+            deadline = time.monotonic() + 10.0
+            while self.truth.latest() is None:
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"no true state from SIH on port {19410 + self.instance}:\n{self.tail()}")
+                time.sleep(0.1)
+        except BaseException:
+            self.stop()
+            raise
+        return self
 
     def tail(self, lines: int = 25) -> str:
-        try:
-            return "\n".join(self.console.read_text(errors="replace").splitlines()[-lines:])
-        except OSError:
-            return ""
+        return "" if self.process is None else self.process.console_tail(lines)
 
     def stop(self) -> None:
         if self.truth is not None:
             self.truth.close()
-        if self.process is not None and self.process.poll() is None:
-            os.killpg(self.process.pid, signal.SIGTERM)
-            try:
-                self.process.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.process.pid, signal.SIGKILL)
-                self.process.wait(timeout=5)
+        if self.process is not None:
+            self.process.stop()
 
     def __enter__(self) -> "Px4Sitl":
         return self.start()
