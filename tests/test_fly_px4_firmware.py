@@ -301,3 +301,21 @@ def test_the_qgc_export_flies_in_real_px4s_auto_mission(px4_sitl_path, paper_sil
     assert report["link"]["mission_items"] == len(items) == report["link"]["mission_items_reached"]
     assert not rest.crashed and np.linalg.norm(rest.position[:2] - PAPER_SIL_START) < 1.0
     assert max(s.position[2] for s in vehicle.samples) < ceiling
+
+
+def test_a_push_through_the_geofence_lands_real_px4_where_it_is(px4_sitl_path, paper_sil, tmp_path):
+    """A 12 N push west for 1.5 s early in the mission (more than the x500's tilt-limited authority) carries
+    the vehicle past the fence (the workspace's x = -5 m plus the 0.3 m default margin): the executor's
+    geofence failsafe lands it, PX4 confirms the landing, exit 5."""
+    from flightops.sim.faults import FaultPlan, Push
+
+    faults = FaultPlan(pushes=(Push((-12.0, 0.0, 0.0), start=12.0, duration=1.5),))
+    with Px4OnOurPhysics(px4_sitl_path, seed=10, faults=faults) as vehicle:
+        process, report = _fly(paper_sil / "paper_sil.setpoints.csv", vehicle.link("mavlink"), tmp_path)
+        rest = vehicle.wait_disarmed_on_ground()
+    assert process.returncode == 5, process.stderr[-3000:]
+    assert "geofence" in [e["failsafe"] for e in report["failsafes"]], report["failsafes"]
+    assert report["outcome"] == "landed_early"
+    assert not rest.crashed and min(s.position[0] for s in vehicle.samples) < -5.3
+    assert vehicle.peak_descent_rate(since=_landing_began(report) + 1.0) < DESCENT_BOUND
+    assert _review(report["log"])["complete_log"]
