@@ -32,7 +32,7 @@ class ListRecorder:
     def __init__(self):
         self.events, self.modes, self.states, self.commands = [], [], 0, 0
 
-    def state(self, *a):
+    def state(self, *a, **k):
         self.states += 1
 
     def setpoint(self, *a):

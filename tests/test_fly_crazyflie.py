@@ -106,6 +106,8 @@ def test_flies_the_lab_mission_to_the_end_in_each_control_mode(lab, tmp_path, co
     assert review.rrd is not None and review.rrd.stat().st_size > 0
     metrics = review.metrics[0]
     assert metrics["complete_log"] and metrics["samples"] > 0
+    # the Crazyflie's log block timestamps beside the receive times: the state delay is reviewable
+    assert metrics["state_delay"]["stamped_states"] > 0.8 * samples and metrics["state_delay"]["p50_ms"] < 30
     # the review's MISSION window, against the same pairing (setpoints at the states' times): the
     # pairing at the setpoints above weights a stalled loop differently (0.052 against 0.042 m once)
     at_states, _ = mission_rms_at_states(read_log(log_path))

@@ -152,6 +152,11 @@ def test_paper_sil_flies_to_the_end_and_reviews_cleanly(paper_sil, tmp_path, kin
         assert metrics["peak_tilt_deg"] < 35.0
         assert log.vehicle["profile"] == "px4_x500" and log.vehicle["link"].startswith(kind + ":")
         assert log.controller["control"] == control
+        # The vehicle's own clock (time_boot_ms) is logged beside the receive time: a steady offset
+        # (localhost delivers within milliseconds) that the link statistics carry too.
+        assert metrics["state_delay"]["stamped_states"] > 20 and metrics["state_delay"]["p50_ms"] < 20
+        assert np.all(np.diff(log.state.vehicle_stamp[np.isfinite(log.state.vehicle_stamp)]) >= 0)
+        assert np.isfinite(log.link.clock_offset_s).any()
 
         # The x500's preflight: the position estimate over the preflight window is noisy by ~2 cm
         # (its sensor model) and passed the 5 cm steadiness bound.

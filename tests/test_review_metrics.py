@@ -110,3 +110,27 @@ def test_path_length_ignores_estimate_noise_with_sample_times():
     noisy = true + rng.normal(0, 0.02, true.shape)
     assert m.path_length(noisy) > 30.0  # raw steps: the noise's length dominates
     assert m.path_length(noisy, t) == pytest.approx(5.0, rel=0.05)
+
+
+def test_the_state_delay_is_measured_above_the_fastest_delivery_on_a_drifting_clock():
+    """A vehicle clock 3.2 s behind and 50 ppm slow, deliveries of 2 ms plus exponential jitter
+    and a few 80 ms stalls: the delay above the fastest comes back to within the window's fastest
+    jitter, the drift to within a few ppm, and the recorder's running estimate finds the offset."""
+    from flightops.fly.recording import ClockOffset
+    from flightops.review.metrics import delivery_delay
+
+    rng = np.random.default_rng(12)
+    stamp = np.arange(0.0, 120.0, 0.01)  # the vehicle's clock, 100 Hz
+    delay = 0.002 + rng.exponential(0.003, len(stamp))
+    delay[rng.choice(len(stamp), 20, replace=False)] += 0.08
+    received = 3.2 + stamp * (1 + 50e-6) + delay
+    measured, drift = delivery_delay(received, stamp)
+    truth = delay - 0.002
+    assert np.percentile(np.abs(measured - truth), 99) < 0.002
+    assert abs(np.percentile(measured, 99) - np.percentile(truth, 99)) < 0.002
+    assert measured.max() > 0.08 and drift == pytest.approx(50.0, abs=5.0)
+    offset = ClockOffset(window=10.0)
+    for r, s in zip(received, stamp):
+        offset.update(r, s)
+    assert offset.value == pytest.approx(3.2 + 120.0 * 50e-6 + 0.002, abs=0.002)
+    assert np.isnan(ClockOffset().value)

@@ -228,3 +228,24 @@ def test_the_cli_reviews_and_converts_a_ulog(flight, tmp_path):
     bad.write_bytes(b"ULog\x01\x12\x35\x01" + b"\x00" * 3)
     assert main(["log", "convert", str(bad), "-o", str(tmp_path / "bad.mcap")]) != 0
     assert not (tmp_path / "bad.mcap").exists() and not list(tmp_path.glob(".bad.mcap*"))
+
+
+@pytest.mark.parametrize("clock_error, method", [(0.0, "vehicle clock"), (100.0, "velocity")])
+def test_the_vehicle_clock_aligns_when_both_logs_have_it_and_it_agrees(flight, tmp_path, clock_error, method):
+    """Our ground log with PX4's boot time per state (as the PX4 links log time_boot_ms): the shift
+    comes from the stamps. Stamps of another boot (100 s off) disagree with the velocities, so the
+    velocity search is used instead."""
+    from dataclasses import replace
+
+    from flightops.flightlog import write_flight
+
+    stamps = flight.state.t + BOOT_TO_MISSION_S + 1.0 + clock_error  # the ULog starts 1 s after PX4's boot
+    state = replace(flight.state, vehicle_stamp=stamps)
+    ground_path = write_flight(tmp_path / "ground.mcap", mission={"name": "g"}, vehicle={}, controller={}, state=state,
+                               setpoint=flight.setpoint, start_time_ns=1_700_000_000_000_000_000)
+    ground = read_log(ground_path)
+    assert np.allclose(ground.state.vehicle_stamp, stamps)
+    ulog = read_ulog(px4_ulog_of(flight, tmp_path / "v.ulg", setpoints=False))
+    alignment = align(ulog, ground)
+    assert alignment.method == method
+    assert alignment.shift_s == pytest.approx(BOOT_TO_MISSION_S, abs=0.005 if method == "velocity" else 1e-6)

@@ -27,6 +27,7 @@ _ROWS = (
      "{}"),
     ("coverage efficiency", lambda m: m.get("coverage", {}).get("efficiency"), "{:.4f}"),
     ("failsafes fired", lambda m: m.get("failsafes", {}).get("count"), "{}"),
+    ("state delay p99 (ms)", lambda m: m.get("state_delay", {}).get("p99_ms"), "{:.1f}"),
     ("aligned: clock shift (s)", lambda m: m.get("aligned_to", {}).get("shift_s"), "{:.3f}"),
     ("log complete", lambda m: m.get("complete_log"), "{}"),
 )

@@ -8,13 +8,18 @@ first located by cross-correlation on a 50 Hz grid over the whole flight, then r
 under one grid step by minimising the mean squared velocity difference (a bounded scalar search).
 The translation is then the median of p_ground(t) - p_vehicle(t + s).
 
+When both logs carry the vehicle's own clock (our ground log records PX4's time_boot_ms with
+each state, a ULog is on that clock), the shift is read off it instead: the median over the
+states of (vehicle stamp - log time) in each log, differenced. That is exact up to how the
+ground's receive delay varies; it is used when the velocities agree at it (the same correlation
+test), so a log of another boot falls back to the velocity search.
+
 This needs a flight that moves: a hover has no velocity signature to align on, and
 :func:`align` refuses (with the correlation it found) rather than guess.
 
-Why not TIMESYNC: our ground log records host receive times, and a ULog records no TIMESYNC
-exchange with that host, so a TIMESYNC offset would have to be logged by the ground side during
-the flight; the velocity match needs nothing but the two logs and is exact to a few ms (the
-tests recover a known shift to within 5 ms on PX4's default 10 Hz position log).
+Why not TIMESYNC: a ULog records no TIMESYNC exchange with our host, and the vehicle stamps give
+the same clock relation directly. The velocity match needs nothing but the two logs and is exact
+to a few ms (the tests recover a known shift to within 5 ms on PX4's default 10 Hz position log).
 """
 
 from __future__ import annotations
@@ -47,10 +52,11 @@ class Alignment:
     correlation: float
     velocity_rms: float
     overlap_s: float
+    method: str = "velocity"  #: "vehicle clock" (the logs' vehicle stamps) or "velocity" (the search)
 
     def as_dict(self) -> dict:
         return {"shift_s": self.shift_s, "offset_m": list(self.offset_m), "correlation": self.correlation,
-                "velocity_rms_m_s": self.velocity_rms, "overlap_s": self.overlap_s}
+                "velocity_rms_m_s": self.velocity_rms, "overlap_s": self.overlap_s, "method": self.method}
 
 
 def _grid(t: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -77,13 +83,41 @@ def align(vehicle: FlightLog, ground: FlightLog) -> Alignment:
         if len(t) < 10 or t[-1] - t[0] < MIN_OVERLAP_S:
             raise InputError(log.path, "state", f"at least {MIN_OVERLAP_S:.0f} s of vehicle state to align on",
                              f"{len(t)} samples")
+    by_clock = _shift_by_vehicle_clock(vehicle, ground)
+    if by_clock is not None:
+        fit = _fit(vehicle, ground, by_clock)
+        if fit[0] >= MIN_OVERLAP_S and fit[1] >= MIN_CORRELATION:
+            return _result(vehicle, ground, by_clock, fit, "vehicle clock")
+    shift = _shift_by_velocity(tv, vv, tg, vg)
+    fit = _fit(vehicle, ground, shift)
+    overlap, correlation = fit[0], fit[1]
+    if overlap < MIN_OVERLAP_S or correlation < MIN_CORRELATION:
+        raise InputError(vehicle.path, "state", f"the same flight as {ground.path} (velocities correlated >= "
+                         f"{MIN_CORRELATION} over >= {MIN_OVERLAP_S:.0f} s)",
+                         f"correlation {correlation:.2f} over {overlap:.1f} s")
+    return _result(vehicle, ground, shift, fit, "velocity")
+
+
+def _shift_by_vehicle_clock(vehicle: FlightLog, ground: FlightLog) -> float | None:
+    """vehicle t - ground t from the vehicle stamps both logs carry, None when either lacks them."""
+    offsets = []
+    for log in (vehicle, ground):
+        stamped = np.isfinite(log.state.vehicle_stamp)
+        if stamped.sum() < 10:
+            return None
+        offsets.append(float(np.median(log.state.vehicle_stamp[stamped] - log.state.t[stamped])))
+    return offsets[1] - offsets[0]
+
+
+def _shift_by_velocity(tv, vv, tg, vg) -> float:
+    """The shift that matches the velocities: a cross-correlation on the grid, then a bounded
+    least-squares search within two grid steps of its peak."""
     grid_v, gv = _grid(tv, vv)
     grid_g, gg = _grid(tg, vg)
     a, b = gv - gv.mean(axis=0), gg - gg.mean(axis=0)
     xcorr = sum(correlate(a[:, k], b[:, k], mode="full", method="fft") for k in range(3))
     lags = correlation_lags(len(a), len(b), mode="full")
-    best = int(np.argmax(xcorr))
-    coarse = float(grid_v[0] - grid_g[0] + lags[best] * GRID_S)
+    coarse = float(grid_v[0] - grid_g[0] + lags[int(np.argmax(xcorr))] * GRID_S)
 
     def mismatch(shift: float) -> float:
         inside = (tg + shift >= tv[0]) & (tg + shift <= tv[-1])
@@ -91,22 +125,30 @@ def align(vehicle: FlightLog, ground: FlightLog) -> Alignment:
             return np.inf
         return float(np.mean(np.sum((_sampled(tv, vv, tg[inside] + shift) - vg[inside]) ** 2, axis=1)))
 
-    shift = float(minimize_scalar(mismatch, bounds=(coarse - 2 * GRID_S, coarse + 2 * GRID_S), method="bounded",
-                                  options={"xatol": 1e-4}).x)
+    return float(minimize_scalar(mismatch, bounds=(coarse - 2 * GRID_S, coarse + 2 * GRID_S), method="bounded",
+                                 options={"xatol": 1e-4}).x)
+
+
+def _fit(vehicle: FlightLog, ground: FlightLog, shift: float) -> tuple[float, float, float, np.ndarray]:
+    """(overlap s, velocity correlation, velocity RMS m/s, the ground samples inside) at ``shift``."""
+    tv, vv, tg, vg = vehicle.state.t, vehicle.state.velocity, ground.state.t, ground.state.velocity
     inside = (tg + shift >= tv[0]) & (tg + shift <= tv[-1])
-    overlap = float(tg[inside][-1] - tg[inside][0]) if inside.sum() > 1 else 0.0
-    at = tg[inside] + shift
-    v_at, g_at = _sampled(tv, vv, at), vg[inside]
+    if inside.sum() < 2:
+        return 0.0, 0.0, float("inf"), inside
+    v_at, g_at = _sampled(tv, vv, tg[inside] + shift), vg[inside]
     da, db = v_at - v_at.mean(axis=0), g_at - g_at.mean(axis=0)
     denominator = float(np.sqrt(np.sum(da ** 2) * np.sum(db ** 2)))
     correlation = float(np.sum(da * db) / denominator) if denominator > 0 else 0.0
-    if overlap < MIN_OVERLAP_S or correlation < MIN_CORRELATION:
-        raise InputError(vehicle.path, "state", f"the same flight as {ground.path} (velocities correlated >= "
-                         f"{MIN_CORRELATION} over >= {MIN_OVERLAP_S:.0f} s)",
-                         f"correlation {correlation:.2f} over {overlap:.1f} s")
-    offset = np.median(ground.state.position[inside] - _sampled(tv, vehicle.state.position, at), axis=0)
+    rms = float(np.sqrt(np.mean(np.sum((v_at - g_at) ** 2, axis=1))))
+    return float(tg[inside][-1] - tg[inside][0]), correlation, rms, inside
+
+
+def _result(vehicle: FlightLog, ground: FlightLog, shift: float, fit, method: str) -> Alignment:
+    overlap, correlation, rms, inside = fit
+    at = ground.state.t[inside] + shift
+    offset = np.median(ground.state.position[inside] - _sampled(vehicle.state.t, vehicle.state.position, at), axis=0)
     return Alignment(shift_s=shift, offset_m=tuple(float(x) for x in offset), correlation=correlation,
-                     velocity_rms=float(np.sqrt(np.mean(np.sum((v_at - g_at) ** 2, axis=1)))), overlap_s=overlap)
+                     velocity_rms=rms, overlap_s=overlap, method=method)
 
 
 def _moved(series, shift: float, offset: np.ndarray | None = None):

@@ -80,7 +80,8 @@ class MessageEncoder:
         self._mode = schema.FlightMode()
         self._log = schema.Log()
 
-    def state(self, t, log_time_ns, position, velocity, quaternion_wxyz, body_rates, battery_v, thrust=None):
+    def state(self, t, log_time_ns, position, velocity, quaternion_wxyz, body_rates, battery_v, thrust=None,
+              vehicle_stamp=None):
         """The /vehicle/state, /tf and /vehicle/pose messages, serialized (3 bytes objects)."""
         m = self._state
         m.vehicle_time = t
@@ -95,6 +96,10 @@ class MessageEncoder:
             m.ClearField("collective_thrust")
         else:
             m.collective_thrust = thrust
+        if vehicle_stamp is None or vehicle_stamp != vehicle_stamp:
+            m.ClearField("vehicle_stamp")
+        else:
+            m.vehicle_stamp = vehicle_stamp
         state = m.SerializeToString()
         tf = self._tf
         _stamp(tf.timestamp, log_time_ns)
@@ -128,9 +133,13 @@ class MessageEncoder:
         m.estimate.extend(estimate)
         return m.SerializeToString()
 
-    def link(self, t, rate_hz, latency_s, loss) -> bytes:
+    def link(self, t, rate_hz, latency_s, loss, clock_offset_s=None) -> bytes:
         m = self._link
         m.vehicle_time, m.rate_hz, m.latency_s, m.loss = t, rate_hz, latency_s, loss
+        if clock_offset_s is None or clock_offset_s != clock_offset_s:
+            m.ClearField("clock_offset_s")
+        else:
+            m.clock_offset_s = clock_offset_s
         return m.SerializeToString()
 
     def mode(self, t, mode: str) -> bytes:

@@ -411,10 +411,11 @@ def _decode_state(blobs, times) -> StateSeries:
         m = parse(blob)
         p, v, q, w = m.position, m.velocity, m.attitude, m.body_rates
         rows.append((m.vehicle_time, p.x, p.y, p.z, v.x, v.y, v.z, q.w, q.x, q.y, q.z, w.x, w.y, w.z,
-                     m.battery_voltage, m.collective_thrust if m.HasField("collective_thrust") else nan))
-    a = np.array(rows, dtype=float).reshape(-1, 16)
+                     m.battery_voltage, m.collective_thrust if m.HasField("collective_thrust") else nan,
+                     m.vehicle_stamp if m.HasField("vehicle_stamp") else nan))
+    a = np.array(rows, dtype=float).reshape(-1, 17)
     return StateSeries(t=a[:, 0], position=a[:, 1:4], velocity=a[:, 4:7], quaternion_wxyz=a[:, 7:11],
-                       body_rates=a[:, 11:14], battery_v=a[:, 14], thrust=a[:, 15],
+                       body_rates=a[:, 11:14], battery_v=a[:, 14], thrust=a[:, 15], vehicle_stamp=a[:, 16],
                        log_time_ns=np.array(times, dtype=np.int64))
 
 
@@ -462,9 +463,11 @@ def _decode_command(blobs, times) -> CommandSeries:
 
 def _decode_link(blobs, times) -> LinkSeries:
     parse = schema.LinkStatistics.FromString
-    rows = [(m.vehicle_time, m.rate_hz, m.latency_s, m.loss) for m in map(parse, blobs)]
-    a = np.array(rows, dtype=float).reshape(-1, 4)
-    return LinkSeries(t=a[:, 0], rate_hz=a[:, 1], latency_s=a[:, 2], loss=a[:, 3],
+    nan = float("nan")
+    rows = [(m.vehicle_time, m.rate_hz, m.latency_s, m.loss, m.clock_offset_s if m.HasField("clock_offset_s") else nan)
+            for m in map(parse, blobs)]
+    a = np.array(rows, dtype=float).reshape(-1, 5)
+    return LinkSeries(t=a[:, 0], rate_hz=a[:, 1], latency_s=a[:, 2], loss=a[:, 3], clock_offset_s=a[:, 4],
                       log_time_ns=np.array(times, dtype=np.int64))
 
 

@@ -9,7 +9,9 @@ them without help. What has no Foxglove schema is defined here, in the proto3 pa
 ``flightops.VehicleState``
     vehicle_time (s), position (m, world ENU), velocity (m/s, ENU), attitude (unit quaternion,
     body FLU -> world ENU), body_rates (rad/s, FLU), battery_voltage (V), collective_thrust
-    (N, optional: measured or estimated; absent when the vehicle does not report it).
+    (N, optional: measured or estimated; absent when the vehicle does not report it),
+    vehicle_stamp (s, optional: the vehicle's own timestamp of the state, on its clock: PX4's
+    time_boot_ms, the Crazyflie's log block timestamp; absent when the link has none).
 ``flightops.Setpoint``
     one row of the setpoint file: vehicle_time (the row's t, s), position (m), velocity (m/s),
     acceleration (m/s^2), yaw (rad), target (index of the target held, -1 while travelling).
@@ -19,12 +21,15 @@ them without help. What has no Foxglove schema is defined here, in the proto3 pa
     estimate (9: its estimator's state).
 ``flightops.LinkStatistics``
     vehicle_time (s), rate_hz (state messages received per second), latency_s (s), loss (fraction
-    of messages lost, 0..1).
+    of messages lost, 0..1), clock_offset_s (s, optional: host clock minus vehicle clock, the
+    smallest receive time minus vehicle_stamp over the last 10 s: the offset plus the fastest
+    delivery).
 ``flightops.FlightMode``
     vehicle_time (s), mode (the flight state machine's state name).
 
-vehicle_time is mission time on the vehicle's clock (0 at the first setpoint); the MCAP log_time
-of every message is Unix time in nanoseconds. Vectors use ``foxglove.Vector3`` and
+vehicle_time is the flight's time in seconds on the ground's clock (0 when the executor started;
+for a state, when the ground received it); the MCAP log_time of every message is the same instant
+as Unix time in nanoseconds. The vehicle's own clock is in VehicleState.vehicle_stamp. Vectors use ``foxglove.Vector3`` and
 ``foxglove.Quaternion`` so that Foxglove's plot panel can address ``position.x``.
 
 The MCAP schema of a channel is the ``FileDescriptorSet`` of its message (the file and every file
@@ -64,6 +69,7 @@ _MESSAGES: dict[str, tuple[tuple, ...]] = {
         ("body_rates", 5, _MESSAGE, _VEC, _OPTIONAL, False),
         ("battery_voltage", 6, _DOUBLE, None, _OPTIONAL, False),
         ("collective_thrust", 7, _DOUBLE, None, _OPTIONAL, True),
+        ("vehicle_stamp", 8, _DOUBLE, None, _OPTIONAL, True),
     ),
     "Setpoint": (
         ("vehicle_time", 1, _DOUBLE, None, _OPTIONAL, False),
@@ -88,6 +94,7 @@ _MESSAGES: dict[str, tuple[tuple, ...]] = {
         ("rate_hz", 2, _DOUBLE, None, _OPTIONAL, False),
         ("latency_s", 3, _DOUBLE, None, _OPTIONAL, False),
         ("loss", 4, _DOUBLE, None, _OPTIONAL, False),
+        ("clock_offset_s", 5, _DOUBLE, None, _OPTIONAL, True),
     ),
     "FlightMode": (
         ("vehicle_time", 1, _DOUBLE, None, _OPTIONAL, False),

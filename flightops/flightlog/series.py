@@ -56,7 +56,8 @@ def default_log_times(t: np.ndarray, start_time_ns: int) -> np.ndarray:
 @dataclass(frozen=True)
 class StateSeries(_Series):
     """Vehicle state. position m (N,3), velocity m/s (N,3), quaternion_wxyz body->world (N,4),
-    body_rates rad/s FLU (N,3), battery_v V (N,), thrust N (N,) (NaN where not reported)."""
+    body_rates rad/s FLU (N,3), battery_v V (N,), thrust N (N,) (NaN where not reported),
+    vehicle_stamp s (N,): the vehicle's own timestamp of each state (NaN where the link has none)."""
 
     t: np.ndarray
     position: np.ndarray
@@ -66,14 +67,16 @@ class StateSeries(_Series):
     battery_v: np.ndarray
     thrust: np.ndarray | None = None
     log_time_ns: np.ndarray | None = None
+    vehicle_stamp: np.ndarray | None = None
 
     _shapes = {"t": (float, ()), "position": (float, (3,)), "velocity": (float, (3,)),
                "quaternion_wxyz": (float, (4,)), "body_rates": (float, (3,)), "battery_v": (float, ()),
-               "thrust": (float, ()), "log_time_ns": (np.int64, ())}
+               "thrust": (float, ()), "log_time_ns": (np.int64, ()), "vehicle_stamp": (float, ())}
 
     def __post_init__(self):
-        if self.thrust is None:
-            object.__setattr__(self, "thrust", np.full(len(np.asarray(self.t)), np.nan))
+        for name in ("thrust", "vehicle_stamp"):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, np.full(len(np.asarray(self.t)), np.nan))
         self._check()
 
 
@@ -124,18 +127,22 @@ class CommandSeries(_Series):
 
 @dataclass(frozen=True)
 class LinkSeries(_Series):
-    """Link statistics: rate_hz (N,), latency_s s (N,), loss fraction 0..1 (N,)."""
+    """Link statistics: rate_hz (N,), latency_s s (N,), loss fraction 0..1 (N,), clock_offset_s s
+    (N,): host clock minus the vehicle's (NaN where unknown)."""
 
     t: np.ndarray
     rate_hz: np.ndarray
     latency_s: np.ndarray
     loss: np.ndarray
     log_time_ns: np.ndarray | None = None
+    clock_offset_s: np.ndarray | None = None
 
     _shapes = {"t": (float, ()), "rate_hz": (float, ()), "latency_s": (float, ()), "loss": (float, ()),
-               "log_time_ns": (np.int64, ())}
+               "log_time_ns": (np.int64, ()), "clock_offset_s": (float, ())}
 
     def __post_init__(self):
+        if self.clock_offset_s is None:
+            object.__setattr__(self, "clock_offset_s", np.full(len(np.asarray(self.t)), np.nan))
         self._check()
 
 

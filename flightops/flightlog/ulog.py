@@ -22,7 +22,8 @@ events                         PX4's logged messages (``kind`` "px4"), mode chan
                                (``vehicle_land_detected.landed``)
 =============================  =====================================================================
 
-Times: ``t`` is seconds since the log started (the ULog header's timestamp, PX4's boot clock);
+Times: ``t`` is seconds since the log started (the ULog header's timestamp, PX4's boot clock), and
+each state's ``vehicle_stamp`` is its boot time (s), the clock of MAVLink's time_boot_ms;
 ``log_time_ns`` is the boot clock in ns, moved to Unix time when the log has a GNSS time
 (``vehicle_gps_position`` or ``sensor_gps`` ``time_utc_usec``): the median of time_utc_usec minus
 timestamp is the offset. :mod:`flightops.flightlog.alignment` puts a ULog on the mission time and in
@@ -263,7 +264,8 @@ def read_ulog(path) -> FlightLog:
                  np.interp(t_us, np.asarray(battery["timestamp"], dtype=float), np.asarray(battery[volts_field], float)))
     state = StateSeries(t=clock.t(t_us), position=ned[:, [1, 0, 2]] * [1, 1, -1],
                         velocity=ned[:, [4, 3, 5]] * [1, 1, -1], quaternion_wxyz=_attitude_at(t_us, _topic(ulog, "vehicle_attitude")),
-                        body_rates=body_rates, battery_v=battery_v, log_time_ns=clock.ns(t_us))
+                        body_rates=body_rates, battery_v=battery_v, log_time_ns=clock.ns(t_us),
+                        vehicle_stamp=t_us / 1e6)
     mode, events = _modes_and_events(ulog, clock)
     info = {str(k): str(v) for k, v in ulog.msg_info_dict.items()}
     params = ulog.initial_parameters

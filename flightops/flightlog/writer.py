@@ -239,14 +239,17 @@ class FlightLogWriter:
 
     # -- the control loop's side: enqueue only ------------------------------------------------
 
-    def state(self, t, log_time_ns, position, velocity, quaternion_wxyz, body_rates, battery_v, thrust=None) -> None:
+    def state(self, t, log_time_ns, position, velocity, quaternion_wxyz, body_rates, battery_v, thrust=None,
+              vehicle_stamp=None) -> None:
         """Log the vehicle state: position m (3,), velocity m/s (3,), quaternion_wxyz body->world
-        (4,), body_rates rad/s FLU (3,), battery_v V, thrust N (optional, measured collective)."""
+        (4,), body_rates rad/s FLU (3,), battery_v V, thrust N (optional, measured collective),
+        vehicle_stamp s (optional: the vehicle's own timestamp of it). ``t`` and ``log_time_ns`` are
+        when the ground received it."""
         if self._qsize() >= self._drop_at[_STATE]:
             return self._drop(_STATE)
         self._put((_STATE, float(t), int(log_time_ns), _floats(position), _floats(velocity),
                    _floats(quaternion_wxyz), _floats(body_rates), float(battery_v),
-                   None if thrust is None else float(thrust)))
+                   None if thrust is None else float(thrust), None if vehicle_stamp is None else float(vehicle_stamp)))
 
     def setpoint(self, t, log_time_ns, position, velocity, acceleration, yaw, target=-1) -> None:
         """Log a setpoint sent (a setpoint-file row): position m, velocity m/s, acceleration m/s^2
@@ -273,11 +276,13 @@ class FlightLogWriter:
         """Log a flight-mode change (also written as an info event of kind ``mode``)."""
         self._put((_MODE, float(t), int(log_time_ns), str(mode)))
 
-    def link_stats(self, t, log_time_ns, rate_hz, latency_s, loss) -> None:
-        """Log link statistics: rate_hz, latency_s s, loss fraction (0..1)."""
+    def link_stats(self, t, log_time_ns, rate_hz, latency_s, loss, clock_offset_s=None) -> None:
+        """Log link statistics: rate_hz, latency_s s, loss fraction (0..1), clock_offset_s s
+        (optional: host clock minus the vehicle's)."""
         if self._qsize() >= self._drop_at[_LINK]:
             return self._drop(_LINK)
-        self._put((_LINK, float(t), int(log_time_ns), float(rate_hz), float(latency_s), float(loss)))
+        self._put((_LINK, float(t), int(log_time_ns), float(rate_hz), float(latency_s), float(loss),
+                   None if clock_offset_s is None else float(clock_offset_s)))
 
     def scene_from_plan(self, plan: dict, log_time_ns: int | None = None) -> None:
         """Draw a plan (a Plan JSON dict) on ``/plan/scene`` and ``/plan/targets``. A plan given to
@@ -419,9 +424,10 @@ def write_flight(path, *, mission: dict, vehicle: dict, controller: dict, state:
     if state is not None and len(state):
         lt = log_times(state)
         msgs = []
-        for (t, p, v, q, w, b, f), ns in zip(rows(state, ("t", "position", "velocity", "quaternion_wxyz", "body_rates",
-                                                          "battery_v", "thrust")), lt.tolist()):
-            a, c, d = encoder.state(t, ns, p, v, q, w, b, f)
+        for (t, p, v, q, w, b, f, s), ns in zip(rows(state, ("t", "position", "velocity", "quaternion_wxyz",
+                                                             "body_rates", "battery_v", "thrust", "vehicle_stamp")),
+                                                lt.tolist()):
+            a, c, d = encoder.state(t, ns, p, v, q, w, b, f, s)
             msgs.append((ch.STATE, a))
             msgs.append((ch.TF, c))
             msgs.append((ch.POSE, d))
@@ -435,7 +441,7 @@ def write_flight(path, *, mission: dict, vehicle: dict, controller: dict, state:
                                                                           "yaw_rate", "error", "estimate"))]
         columns.append((log_times(command), msgs))
     if link is not None and len(link):
-        msgs = [(ch.LINK, encoder.link(*r)) for r in rows(link, ("t", "rate_hz", "latency_s", "loss"))]
+        msgs = [(ch.LINK, encoder.link(*r)) for r in rows(link, ("t", "rate_hz", "latency_s", "loss", "clock_offset_s"))]
         columns.append((log_times(link), msgs))
     if mode is not None and len(mode):
         lt = log_times(mode)

@@ -81,7 +81,7 @@ class Recorder(Protocol):
     """Where the executor records the flight (``flightops.flightlog`` provides the MCAP one)."""
 
     def state(self, t: float, log_time_ns: int, position, velocity, quaternion_wxyz, body_rates,
-              battery_v: float) -> None: ...
+              battery_v: float, vehicle_stamp: float | None = None) -> None: ...
 
     def setpoint(self, t: float, log_time_ns: int, setpoint: Setpoint) -> None: ...
 
@@ -884,7 +884,7 @@ class FlightExecutor:
     def _record_state(self, state: LinkState) -> None:
         t = state.received - self._t_zero
         self.recorder.state(t, self._log_ns(t), state.position, state.velocity, state.quaternion, state.body_rates,
-                            state.battery_voltage)
+                            state.battery_voltage, vehicle_stamp=state.vehicle_time)
 
     def _emergency_landing(self, exc: BaseException) -> None:
         self._event("error", "executor", f"the flight loop failed ({type(exc).__name__}: {exc}); "

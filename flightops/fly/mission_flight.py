@@ -162,7 +162,7 @@ class MissionSupervisor:
         if self.recorder is not None:
             t = state.received - self._t0
             self.recorder.state(t, self._ns(t), state.position, state.velocity, state.quaternion, state.body_rates,
-                                state.battery_voltage)
+                                state.battery_voltage, vehicle_stamp=state.vehicle_time)
 
     def _supervise(self) -> bool:
         period = 1.0 / self.rate_hz

@@ -27,6 +27,9 @@ class FlightAnalysis:
     error_scale: float
     roll_pitch: tuple[np.ndarray, np.ndarray]
     metrics: dict
+    #: (t s, delay s) of the states that carry the vehicle's stamp: how late each arrived above the
+    #: fastest delivery near it (:func:`flightops.review.metrics.delivery_delay`); None without stamps.
+    state_delay: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def _arrival(log: FlightLog, geometry: PlanGeometry | None) -> tuple[float, float, float]:
@@ -136,6 +139,15 @@ def analyse(log: FlightLog, name: str | None = None) -> FlightAnalysis:
                                   "covered_volume_m3": coverage.covered_volume,
                                   "repeated_volume_m3": coverage.repeated_volume,
                                   "voxel_size_m": coverage.voxel_size, "sensor_radius_m": rs}
+    stamped = np.isfinite(state.vehicle_stamp) if len(state) else np.zeros(0, dtype=bool)
+    state_delay = None
+    if stamped.sum() >= 10:
+        state_delay, drift = m.delivery_delay(state.log_time_ns[stamped] / 1e9, state.vehicle_stamp[stamped])
+        result["state_delay"] = {"p50_ms": float(np.percentile(state_delay, 50) * 1e3),
+                                 "p99_ms": float(np.percentile(state_delay, 99) * 1e3),
+                                 "max_ms": float(state_delay.max() * 1e3), "vehicle_clock_drift_ppm": drift,
+                                 "stamped_states": int(stamped.sum())}
+        state_delay = (state.t[stamped], state_delay)
     events = log.events
     failsafe = events.kind == "failsafe"
     result["failsafes"] = {"count": m.failsafes_fired(events.kind),
@@ -145,4 +157,4 @@ def analyse(log: FlightLog, name: str | None = None) -> FlightAnalysis:
         result["aligned_to"] = {"log": log.mission.get("aligned_to", ""), **log.mission["alignment"]}
     return FlightAnalysis(name=name or log.name, log=log, geometry=geometry,
                           plan_hash=str(log.mission.get("plan_hash", "")), error=error, error_norm=error_norm,
-                          error_scale=error_scale, roll_pitch=roll_pitch, metrics=result)
+                          error_scale=error_scale, roll_pitch=roll_pitch, metrics=result, state_delay=state_delay)

@@ -23,7 +23,8 @@ def build_blueprint(has_link: bool = True) -> rrb.Blueprint:
     tabs = [position, velocity, rrb.Vertical(series("plots/error", "tracking error (m)"), name="error"), attitude]
     if has_link:
         tabs.append(rrb.Vertical(series("plots/link/rate", "link rate (Hz)"),
-                                 series("plots/link/latency", "link latency (s)"), name="link"))
+                                 series("plots/link/latency", "link latency (s)"),
+                                 series("plots/link/state_delay", "state delay above the fastest (s)"), name="link"))
     scene = rrb.Spatial3DView(origin="/", name="flight", contents=["+ world/**", "+ flights/**"])
     left = rrb.Vertical(scene, rrb.StateTimelineView(origin="modes", name="flight mode"),
                         rrb.TextLogView(origin="events", name="events"), row_shares=[6, 1, 2])

@@ -239,6 +239,27 @@ def coverage_efficiency(lower: np.ndarray, upper: np.ndarray, sensor_centres: np
                     efficiency=efficiency, voxel_size=float(step.max()))
 
 
+def delivery_delay(received: np.ndarray, stamp: np.ndarray, window: float = 10.0) -> tuple[np.ndarray, float]:
+    """How late each state arrived, above the fastest delivery near it, and the vehicle clock's drift.
+
+    ``received`` (s, the ground's clock) and ``stamp`` (s, the vehicle's) of each state: their
+    difference is the clock offset plus the delivery delay. A one-way link cannot separate the
+    two, so the delay is measured above the smallest difference within +-window/2 (the offset and
+    the fastest delivery, which follows a drifting clock); the drift (ppm, the vehicle's clock
+    slow when positive) is the slope of the per-second minima. Returns (delay s (N,), drift ppm).
+    """
+    received, stamp = np.asarray(received, dtype=float), np.asarray(stamp, dtype=float)
+    d = received - stamp
+    seconds = np.floor(received - received[0]).astype(np.int64)
+    starts = np.flatnonzero(np.r_[True, np.diff(seconds) != 0])
+    minima = np.minimum.reduceat(d, starts)
+    centres = seconds[starts]
+    half = int(np.ceil(window / 2))
+    floor = np.array([minima[(centres >= c - half) & (centres <= c + half)].min() for c in centres])
+    drift = float(np.polyfit(centres.astype(float), minima, 1)[0] * 1e6) if len(centres) >= 3 else float("nan")
+    return d - floor[np.searchsorted(centres, seconds)], drift
+
+
 def failsafes_fired(kind: np.ndarray) -> int:
     """How many events are failsafes (kind ``"failsafe"``)."""
     return int(np.sum(np.asarray(kind, dtype=object) == "failsafe"))

@@ -104,14 +104,17 @@ def plot_pngs(flights: list[FlightAnalysis]) -> dict[str, bytes]:
     out["attitude.png"] = _png(fig)
     plt.close(fig)
 
-    if any(len(f.log.link) for f in flights):
-        fig, axes = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
+    if any(len(f.log.link) or f.state_delay is not None for f in flights):
+        fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
         for k, f in enumerate(flights):
             axes[0].plot(f.log.link.t, f.log.link.rate_hz, color=_COLORS[k % 6], label=f.name)
             axes[1].plot(f.log.link.t, 1e3 * f.log.link.latency_s, color=_COLORS[k % 6])
+            if f.state_delay is not None:
+                axes[2].plot(f.state_delay[0], 1e3 * f.state_delay[1], ".", ms=2, color=_COLORS[k % 6])
         axes[0].set_ylabel("rate (Hz)")
         axes[1].set_ylabel("latency (ms)")
-        axes[1].set_xlabel("mission time (s)")
+        axes[2].set_ylabel("state delay (ms)\nabove the fastest")
+        axes[2].set_xlabel("mission time (s)")
         axes[0].legend(fontsize=8)
         out["link.png"] = _png(fig)
         plt.close(fig)

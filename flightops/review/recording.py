@@ -159,6 +159,9 @@ def log_flight(rec: rr.RecordingStream, flight: FlightAnalysis, color) -> None:
     if len(link):
         _scalars(rec, f"plots/link/rate/{name}", link.t, link.rate_hz, f"{flight.name} rate (Hz)", color)
         _scalars(rec, f"plots/link/latency/{name}", link.t, link.latency_s, f"{flight.name} latency (s)", color)
+    if flight.state_delay is not None:
+        _scalars(rec, f"plots/link/state_delay/{name}", flight.state_delay[0], flight.state_delay[1],
+                 f"{flight.name} state delay (s)", color)
     if len(log.mode):
         rec.send_columns(f"modes/{name}", indexes=_time(log.mode.t),
                          columns=rr.StateChange.columns(state=[str(m) for m in log.mode.mode]))
@@ -182,7 +185,8 @@ def write_recording(flights: list[FlightAnalysis], rrd_path=None, *, spawn: bool
         sinks.append(rr.GrpcSink())
     if rrd_path is not None:
         sinks.append(rr.FileSink(str(rrd_path)))
-    rec.set_sinks(*sinks, default_blueprint=build_blueprint(has_link=any(len(f.log.link) for f in flights)))
+    rec.set_sinks(*sinks, default_blueprint=build_blueprint(
+        has_link=any(len(f.log.link) or f.state_delay is not None for f in flights)))
     rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     seen: dict[str, str] = {}
     for flight in flights:
