@@ -8,6 +8,7 @@ flight by hand and with scipy's rotations, not by flightops' frame code.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -166,7 +167,7 @@ def test_a_ulog_beside_the_ground_log_is_aligned_in_time_and_frame(flight, groun
     assert np.allclose(alignment.offset_m, ANCHOR, atol=0.01)
     assert alignment.correlation > 0.99
     moved = aligned(ulog, ground, alignment)
-    assert moved.plan == ground.plan and len(moved.setpoint) == len(ground.setpoint)  # no PX4 setpoints: the ground's
+    assert moved.plan == ground.plan and len(moved.setpoint) == len(ground.setpoint)  # the ground's setpoints
     k = np.searchsorted(ground.state.t, moved.state.t).clip(0, len(ground.state) - 1)
     assert np.abs(moved.state.position - ground.state.position[k]).max() < 0.05
 
@@ -249,3 +250,42 @@ def test_the_vehicle_clock_aligns_when_both_logs_have_it_and_it_agrees(flight, t
     alignment = align(ulog, ground)
     assert alignment.method == method
     assert alignment.shift_s == pytest.approx(BOOT_TO_MISSION_S, abs=0.005 if method == "velocity" else 1e-6)
+
+
+def test_a_real_px4_sitl_flight_reviews_beside_our_ground_log(tmp_path):
+    """PX4 SITL's own ULog of a flight and our ground log of it (``tests/data/README.md``): read,
+    aligned on PX4's boot clock, and the vehicle's record matches what the ground received."""
+    import gzip
+    import shutil
+
+    from flightops.review import review_logs
+
+    data = Path(__file__).parent / "data"
+    ulg = tmp_path / "px4_sitl_paper_sil.ulg"
+    with gzip.open(data / "px4_sitl_paper_sil.ulg.gz", "rb") as source, open(ulg, "wb") as target:
+        shutil.copyfileobj(source, target)
+    vehicle, ground = read_ulog(ulg), read_log(data / "px4_sitl_paper_sil.mcap")
+    assert vehicle.vehicle["autopilot"] == "PX4" and vehicle.recovery.complete
+    # PX4's own view of the flight: our executor's OFFBOARD, then PX4's landing it confirmed
+    assert list(vehicle.mode.mode)[:3] == ["AUTO_LOITER", "OFFBOARD", "AUTO_LAND"]
+    texts = [x for k, x in zip(vehicle.events.kind, vehicle.events.text) if k != "px4"]
+    assert texts.index("armed") < texts.index("in the air") < texts.index("mode: AUTO_LAND") < len(texts) - 1 - \
+        texts[::-1].index("landed") < len(texts) - 1 - texts[::-1].index("disarmed")
+    assert 9.0 < len(vehicle.state) / vehicle.duration < 11.0  # PX4's default 10 Hz
+    alignment = align(vehicle, ground)
+    assert alignment.method == "vehicle clock" and alignment.correlation > 0.999
+    # the plan was anchored where PX4 booted: the plan frame is PX4's local frame moved to the start (-4, -4)
+    assert np.allclose(alignment.offset_m, [-4.0, -4.0, 0.0], atol=0.05)
+    # The velocity search, run on its own, finds the same shift.
+    from flightops.flightlog.alignment import _shift_by_velocity
+
+    by_velocity = _shift_by_velocity(vehicle.state.t, vehicle.state.velocity, ground.state.t, ground.state.velocity)
+    assert by_velocity == pytest.approx(alignment.shift_s, abs=0.02)
+    moved = aligned(vehicle, ground, alignment)
+    k = np.clip(np.searchsorted(ground.state.t, moved.state.t), 0, len(ground.state) - 1)
+    inside = (moved.state.t > ground.state.t[0] + 1) & (moved.state.t < ground.state.t[-1] - 1)
+    assert np.percentile(np.linalg.norm(moved.state.position[inside] - ground.state.position[k[inside]], axis=1), 95) < 0.05
+    ours, theirs = review_logs([data / "px4_sitl_paper_sil.mcap", ulg], tmp_path / "both.rrd").metrics
+    assert theirs["targets"]["reached_indices"] == ours["targets"]["reached_indices"] and ours["targets"]["reached"] >= 3
+    assert theirs["rms_error_m"] == pytest.approx(ours["rms_error_m"], abs=0.01)
+    assert ours["state_delay"]["p99_ms"] < 50

@@ -161,15 +161,14 @@ def _moved(series, shift: float, offset: np.ndarray | None = None):
 
 
 def aligned(vehicle: FlightLog, ground: FlightLog, alignment: Alignment | None = None) -> FlightLog:
-    """``vehicle`` on ``ground``'s mission time and in its plan frame, carrying ``ground``'s plan.
-
-    Its setpoints stay those the vehicle logged when it logged positions (PX4's position
-    controller flew), else they are the ground's (our loop flew: what the ground sent).
+    """``vehicle`` on ``ground``'s mission time and in its plan frame, carrying ``ground``'s plan and
+    setpoints: its tracking error is then what the vehicle saw against what the ground sent. (PX4
+    logs position setpoints only where its own position controller flew, e.g. take-off and landing
+    around a mission our loop flew in attitude offboard, so its own would judge part of the flight.)
     """
     alignment = alignment or align(vehicle, ground)
     shift, offset = alignment.shift_s, np.array(alignment.offset_m)
-    setpoint = _moved(vehicle.setpoint, shift, offset) if len(vehicle.setpoint) > 1 else ground.setpoint
-    return replace(vehicle, state=_moved(vehicle.state, shift, offset), setpoint=setpoint,
+    return replace(vehicle, state=_moved(vehicle.state, shift, offset), setpoint=ground.setpoint,
                    command=_moved(vehicle.command, shift), mode=_moved(vehicle.mode, shift),
                    events=_moved(vehicle.events, shift), plan=ground.plan, setpoints_csv=ground.setpoints_csv,
                    mission={**vehicle.mission, "aligned_to": ground.path, "alignment": alignment.as_dict(),
