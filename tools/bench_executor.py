@@ -25,9 +25,12 @@ firmware on our physics (:mod:`flightops.sim.crazyflie_firmware`, also in its ow
 latency is then from ``send_setpoint`` to the datagram leaving the bridge for the firmware's socket
 (what the firmware does with it next is its own). ``--load N`` runs N CPU-bound processes beside
 the flights (a busy ground station); the bare-loop baseline is measured under the same load.
+``--live`` flies each rate once more with ``flightops fly --live`` streaming to rerun's own
+receiver (``python -m rerun --save``, in its own process, on this machine), so the loop's jitter
+with and without the live view is measured in the same run.
 
 Usage: ``python tools/bench_executor.py [--rates 100,500] [--duration 10 | --full] [--firmware PATH]
-[--load N] [--json]``. Run it with ``nice`` on a shared machine; it flies in real time.
+[--load N] [--live] [--json]``. Run it with ``nice`` on a shared machine; it flies in real time.
 """
 
 from __future__ import annotations
@@ -161,14 +164,14 @@ def stop_load(load: list[subprocess.Popen]) -> None:
 
 
 def fly_once(setpoints: Path, first, rate: float, duration: float | None, log_dir: Path,
-             firmware: str | None = None) -> dict:
+             firmware: str | None = None, live: str | None = None) -> dict:
     from flightops.fly.session import FlightRequest, prepare_flight, run_flight
 
     peer = PeerProcess(first[:2], firmware)
     try:
         # the shipped bounds: what is measured is what a user flies
         request = FlightRequest(setpoints=str(setpoints), link=f"crazyflie:udp://127.0.0.1:{peer.port}",
-                                control="nlhinf", rate_hz=rate, log_dir=str(log_dir), duration=duration)
+                                control="nlhinf", rate_hz=rate, log_dir=str(log_dir), duration=duration, live=live)
         session = prepare_flight(request)
         from cflib.crazyflie.commander import Commander
 
@@ -194,7 +197,7 @@ def fly_once(setpoints: Path, first, rate: float, duration: float | None, log_di
     ping_half = report.link_stats.get("latency_s", math.nan)
     latency_p50 = float(np.percentile(delays, 50)) if delays.size else math.nan
     return {
-        "peer": "firmware" if firmware else "imitation",
+        "peer": "firmware" if firmware else "imitation", "live": live is not None,
         "rate_hz": rate, "outcome": report.outcome.name.lower(), "failsafes": [e.failsafe.name for e in report.failsafes],
         "mission_s": report.mission_time_flown, "tracking_rms_m": report.tracking_rms,
         "achieved_rate_hz": timing.achieved_rate_hz, "cycles": timing.cycles, "late_cycles": timing.late_cycles,
@@ -221,6 +224,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--firmware", default=None, metavar="PATH",
                         help="also fly against the real Crazyflie firmware (its SITL cf2 binary or folder)")
     parser.add_argument("--load", type=int, default=0, metavar="N", help="CPU-bound processes beside the flights")
+    parser.add_argument("--live", action="store_true", help="also fly each rate streaming to a rerun receiver")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--serve-peer", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -239,27 +243,58 @@ def main(argv: list[str] | None = None) -> int:
         setpoints = Path(summary["files"]["setpoints"])
         first = read_setpoints(setpoints).position[0]
         load = cpu_load(args.load)
+        receiver = RerunReceiver(Path(tmp)) if args.live else None
         try:
-            flights = [(rate, peer) for rate in rates for peer in ([None, args.firmware] if args.firmware else [None])]
-            for rate, firmware in flights:
-                flight = _measure(console, setpoints, first, rate, args, Path(tmp) / "logs", firmware)
+            flights = [(rate, peer, live) for rate in rates
+                       for peer in ([None, args.firmware] if args.firmware else [None])
+                       for live in ([None, receiver.address] if receiver else [None])]
+            for rate, firmware, live in flights:
+                flight = _measure(console, setpoints, first, rate, args, Path(tmp) / "logs", firmware, live)
                 results.append(flight)
         finally:
             stop_load(load)
+            if receiver is not None:
+                receiver.stop()
     console.result({"mission": "crazyflie_lab", "duration_s": None if args.full else args.duration,
                     "control": "nlhinf", "load_processes": args.load, "results": results})
     return 0
 
 
-def _measure(console, setpoints, first, rate, args, log_dir, firmware) -> dict:
-    console.say(f"{rate:g} Hz against the {'firmware' if firmware else 'imitation'}: bare loop baseline "
+class RerunReceiver:
+    """rerun's own gRPC receiver in a process of its own, saving what it gets into ``folder``."""
+
+    def __init__(self, folder: Path):
+        import socket
+
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        self.address = f"127.0.0.1:{port}"
+        self.process = subprocess.Popen([sys.executable, "-m", "rerun", "--port", str(port), "--save",
+                                         str(folder / "live.rrd")], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    return
+            time.sleep(0.2)
+        raise RuntimeError("rerun's receiver did not start")
+
+    def stop(self) -> None:
+        self.process.terminate()
+        self.process.wait(timeout=20)
+
+
+def _measure(console, setpoints, first, rate, args, log_dir, firmware, live=None) -> dict:
+    console.say(f"{rate:g} Hz against the {'firmware' if firmware else 'imitation'}"
+                f"{', live view on' if live else ''}: bare loop baseline "
                 f"({args.baseline_seconds:g} s), then the flight ...")
     baseline = bare_loop_jitter(rate, args.baseline_seconds)
     from flightops.fly.link import LinkError
     from flightops.fly.preflight import PreflightRefused
 
     try:
-        flight = fly_once(setpoints, first, rate, None if args.full else args.duration, log_dir, firmware)
+        flight = fly_once(setpoints, first, rate, None if args.full else args.duration, log_dir, firmware, live)
     except (LinkError, PreflightRefused) as exc:  # the vehicle never took off: say so, go on with the next
         console.say(f"  refused before take-off: {exc}")
         return {"peer": "firmware" if firmware else "imitation", "rate_hz": rate, "outcome": "refused",

@@ -76,6 +76,10 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                              "to swap the battery and press Enter (for the simulator)")
     parser.add_argument("--from-sortie", type=int, default=1, metavar="K",
                         help="a mission manifest: start at sortie K (resume a mission that stopped)")
+    parser.add_argument("--live", nargs="?", const="spawn", default=None, metavar="WHERE",
+                        help="stream the flight to a rerun viewer as it flies, with the review's layout: a viewer "
+                             "started here (no value, or 'spawn'), 'web' (the web viewer, for a browser), or the "
+                             "address of one already open (HOST:PORT or rerun+http://HOST:PORT/proxy)")
     parser.set_defaults(func=run)
 
 
@@ -137,7 +141,15 @@ def run(args: argparse.Namespace, console: Console) -> int:
     if args.setpoints.endswith(".mission.json"):
         return _run_sorties(args, console)
     session = prepare_flight(_request(args, args.setpoints))
+    _say_where_live(session, console)
     return _report(_with_signals(session.executor, console, lambda: run_flight(session)), console)
+
+
+def _say_where_live(session, console: Console) -> None:
+    live = getattr(session.recorder, "live", None)
+    if live is not None:
+        where = live.web_url or live.url or "a rerun viewer started here"
+        console.say(f"live: streaming the flight to {where}")
 
 
 def _request(args: argparse.Namespace, setpoints: str):
@@ -148,7 +160,8 @@ def _request(args: argparse.Namespace, setpoints: str):
                          log_dir=args.log, vehicle=args.vehicle, controller=args.controller, seed=args.seed,
                          uncertainty=args.uncertainty, limits=limits_from(args),
                          connect_timeout=args.connect_timeout, duration=args.duration, anchor=args.anchor,
-                         px4_params=parse_overrides(args.px4_param), accept_px4_failsafes=args.accept_px4_failsafes)
+                         px4_params=parse_overrides(args.px4_param), accept_px4_failsafes=args.accept_px4_failsafes,
+                         live=args.live)
 
 
 def _run_sorties(args: argparse.Namespace, console: Console) -> int:

@@ -45,6 +45,9 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                         help="an existing Dask scheduler (tcp://host:8786) to run on instead")
     parser.add_argument("--replay", type=int, default=None, metavar="K",
                         help="re-fly run K alone and write its MCAP flight log into DIR")
+    parser.add_argument("--live", nargs="?", const="spawn", default=None, metavar="WHERE",
+                        help="with --replay: show the replayed flight in a rerun viewer, with the review's layout: "
+                             "one started here (no value) or one already open (HOST:PORT or a rerun+http URL)")
     parser.add_argument("--controller", choices=("nlhinf", "pid"), default="nlhinf",
                         help="outer loop (default nlhinf; the controllers study flies both)")
     parser.add_argument("--risks", default=None, metavar="P1,P2,...",
@@ -108,6 +111,12 @@ def run(args: argparse.Namespace, console: Console) -> int:
     from flightops.montecarlo import studies
     from flightops.world import load_mission
 
+    if args.live is not None:
+        from flightops.commands.sim import check_live
+
+        if args.replay is None:
+            raise InputError("--live", "", "--replay K (a study's runs are not flown one by one in a viewer)", args.live)
+        check_live(args.live, True)
     options = _options(args)
     spec = load_mission(args.spec)
     context = studies.make_context(args.study, spec, options)
@@ -232,6 +241,10 @@ def _replay(args, console: Console, context, out: Path) -> int:
         console.say(f"run {args.replay} did not fly ({result.get('reason')}); no log written")
     else:
         console.say(f"run {args.replay} replayed -> {path} (review it: flightops review {path})")
+        if args.live is not None:
+            from flightops.commands.sim import show_live
+
+            show_live(path, args.live, console)
     if matches is not None:
         console.say("the replay " + ("matches" if matches else "DOES NOT match") + f" row {args.replay} of {runs_file}")
     console.result({"run": args.replay, "log": result["log"], "row": result["row"], "matches_study_row": matches})

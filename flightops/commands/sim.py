@@ -37,6 +37,10 @@ def _add_file_options(parser: argparse.ArgumentParser) -> None:
                         help="mission spec for obstacles and arrival criteria (default: missions/<mission>.yaml)")
     parser.add_argument("--log", default="logs", metavar="DIR",
                         help="write the flight's MCAP log there for flightops review (default logs/; '' for none)")
+    parser.add_argument("--live", nargs="?", const="spawn", default=None, metavar="WHERE",
+                        help="show the flight in a rerun viewer once it is simulated (faster than real time), with the review's "
+                             "layout: a viewer started here (no value) or one already open (HOST:PORT or "
+                             "rerun+http://HOST:PORT/proxy); needs --log")
     parser.add_argument("--plot", nargs="?", const="", default=None, metavar="PNG",
                         help="write a PNG of desired vs flown position and the commands (default: beside the file)")
 
@@ -101,6 +105,7 @@ def fly_file(args, console: Console) -> int:
                          vehicle)
     profile = get_profile(vehicle)
     check_loop_rates(args.physics_rate, args.rate, "--rate")
+    check_live(args.live, bool(args.log))
     mission = load_mission(args.mission) if args.mission else _find_mission(table.meta.mission, path)
     if mission is None:
         console.warn(f"no mission spec for '{table.meta.mission}' (missions/{table.meta.mission}.yaml): "
@@ -128,6 +133,8 @@ def fly_file(args, console: Console) -> int:
                                             "plan_hash": table.meta.extra.get("plan_hash", "")},
                       plan_json=plan_json, setpoints_csv=path.read_text())
         summary["log"] = str(log)
+        if args.live is not None:
+            show_live(log, args.live, console)
     if args.plot is not None:
         out = Path(args.plot) if args.plot else path.with_suffix(".sim.png")
         write_plot(result, out, f"{path.name}: {profile.name}, {args.controller}, seed {args.seed}")
@@ -135,6 +142,26 @@ def fly_file(args, console: Console) -> int:
     _say(console, summary)
     console.result(summary)
     return 0
+
+
+def check_live(live: str | None, has_log: bool) -> None:
+    """``--live`` of a simulated flight: spawn or a viewer's address, and a log to show."""
+    from flightops.review.live import grpc_url
+
+    if live is None:
+        return
+    if not has_log:
+        raise InputError("--live", "", "a flight that is logged (--log DIR)", "no log")
+    if live != "spawn":
+        grpc_url(live)  # raises with the expectation for anything else (web needs a process that stays up)
+
+
+def show_live(log: Path, live: str, console: Console) -> None:
+    """Send a simulated flight's review recording to the viewer ``--live`` names."""
+    from flightops.review import review_logs
+
+    review_logs([log], None, spawn=live == "spawn", viewer=None if live == "spawn" else live)
+    console.say(f"live: sent {log.name} to {'a rerun viewer started here' if live == 'spawn' else live}")
 
 
 def _say(console: Console, s: dict) -> None:

@@ -9,6 +9,7 @@ log is closed so that it stays readable.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -46,6 +47,7 @@ class FlightRequest:
     anchor: str | None = None  # plan or start (flightops.fly.links.anchor); None: the link's default
     px4_params: dict = field(default_factory=dict)  # --px4-param: written to a PX4 vehicle before the checks
     accept_px4_failsafes: bool = False  # fly although a lost ground station would not end in PX4 landing it
+    live: str | None = None  # --live: stream the flight to a rerun viewer (flightops.review.live)
 
 
 @dataclass
@@ -57,7 +59,7 @@ class FlightSession:
     profile: object
     link: VehicleLink
     executor: FlightExecutor
-    recorder: FlightLogRecorder | None
+    recorder: object | None  # a FlightLogRecorder, or a LiveRecorder around one (--live)
     log_path: Path | None
 
 
@@ -123,10 +125,15 @@ def prepare_flight(request: FlightRequest, link_factory: Callable[..., VehicleLi
 
     recorder = None
     log_path = None
+    plan_json = read_plan_json(Path(request.setpoints).with_name(
+        Path(request.setpoints).name.replace(".setpoints.csv", ".plan.json")))
+    live = None
+    if request.live is not None:  # before the log opens: a viewer that cannot start leaves nothing behind
+        from flightops.review.live import LiveView
+
+        live = LiveView(request.live, name=table.meta.mission, plan=json.loads(plan_json) if plan_json else None)
     if request.log_dir is not None:
         log_path = log_path_for(request.log_dir, table.meta.mission, scheme)
-        plan_json = read_plan_json(Path(request.setpoints).with_name(
-            Path(request.setpoints).name.replace(".setpoints.csv", ".plan.json")))
         recorder = FlightLogRecorder.open(
             log_path,
             mission={"name": table.meta.mission, "setpoints": str(request.setpoints),
@@ -134,6 +141,10 @@ def prepare_flight(request: FlightRequest, link_factory: Callable[..., VehicleLi
             vehicle={"profile": profile.name, "link": request.link},
             controller=_controller_record(request, rate, controller),
             plan_json=plan_json, setpoints_csv=Path(request.setpoints).read_text())
+    if live is not None:
+        from flightops.review.live import LiveRecorder
+
+        recorder = LiveRecorder(recorder, live)
     config = ExecutorConfig(rate_hz=rate, control=request.control, limits=limits,
                             connect_timeout=request.connect_timeout)
     try:

@@ -52,7 +52,7 @@ def load_flights(paths) -> list:
     return [aligned(log, ground) if is_ulog(p) else log for p, log in zip(paths, logs)]
 
 
-def review_logs(paths, rrd=None, *, spawn: bool = False, report_dir=None) -> ReviewResult:
+def review_logs(paths, rrd=None, *, spawn: bool = False, report_dir=None, viewer: str | None = None) -> ReviewResult:
     """Review one or more flight logs (overlaid in one recording and one metrics table).
 
     Parameters
@@ -64,6 +64,8 @@ def review_logs(paths, rrd=None, *, spawn: bool = False, report_dir=None) -> Rev
         still gets the recording).
     spawn
         Start a rerun viewer and stream the recording to it.
+    viewer
+        Stream the recording to a viewer already open (HOST:PORT or a rerun gRPC URL).
     report_dir
         Write ``metrics.json`` and PNG plots there.
 
@@ -78,7 +80,7 @@ def review_logs(paths, rrd=None, *, spawn: bool = False, report_dir=None) -> Rev
     paths = [Path(p) for p in paths]
     flights = [analyse(log, name) for log, name in zip(load_flights(paths), _names(paths))]
     rrd_path = None
-    if rrd is not None or spawn:
+    if rrd is not None or spawn or viewer is not None:
         from flightops.review.recording import write_recording
 
         rrd_path = Path(rrd) if rrd is not None else None
@@ -87,7 +89,7 @@ def review_logs(paths, rrd=None, *, spawn: bool = False, report_dir=None) -> Rev
             rrd_path.parent.mkdir(parents=True, exist_ok=True)
             tmp = rrd_path.with_name(f".{rrd_path.name}.{os.getpid()}.tmp")
         try:
-            write_recording(flights, tmp, spawn=spawn)
+            write_recording(flights, tmp, spawn=spawn, viewer=viewer)
             if tmp is not None:
                 os.replace(tmp, rrd_path)
         finally:

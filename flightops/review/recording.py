@@ -173,16 +173,20 @@ def log_flight(rec: rr.RecordingStream, flight: FlightAnalysis, color) -> None:
 
 
 def write_recording(flights: list[FlightAnalysis], rrd_path=None, *, spawn: bool = False,
-                    recording_id: str | None = None) -> None:
+                    recording_id: str | None = None, viewer: str | None = None) -> None:
     """Send the flights and their plans, with the review blueprint, to an ``.rrd`` file and/or a
-    viewer started for them (``spawn``). The file is complete when this returns."""
+    viewer started for them (``spawn``) and/or a viewer already open (``viewer``: HOST:PORT or a
+    rerun gRPC URL). The file is complete when this returns."""
     from flightops.review.blueprint import build_blueprint
+    from flightops.review.live import grpc_url
 
     rec = rr.RecordingStream("flightops_review", recording_id=recording_id, send_properties=False)
     sinks = []
     if spawn:
         rec.spawn(connect=False)
         sinks.append(rr.GrpcSink())
+    if viewer is not None:
+        sinks.append(rr.GrpcSink(grpc_url(viewer)))
     if rrd_path is not None:
         sinks.append(rr.FileSink(str(rrd_path)))
     rec.set_sinks(*sinks, default_blueprint=build_blueprint(
