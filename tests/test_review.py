@@ -123,3 +123,32 @@ def test_a_flight_that_misses_its_targets(tmp_path):
     assert metrics["rms_error_m"] > 0.45
     rows, _, _ = _read_rrd(tmp_path / "off.rrd")
     assert rows["/plots/position/x/off/flown"] == len(flight.state)
+
+
+def test_the_html_report_renders_in_a_real_browser(tmp_path):
+    """flightops review --html: one self-contained page; chromium runs its script (the 3D view is
+    drawn), shows the metrics and the failsafe, logs no console error, and the screenshot is not
+    blank. The same check on a page with a broken script fails, so it can."""
+    import matplotlib.image
+
+    from flightops.cli import main
+    from flightops.flightlog.synthetic import synthetic_flight
+    from tests.browser import load
+
+    log = tmp_path / "flight.mcap"
+    synthetic_flight(seed=4).write(log)
+    page = tmp_path / "report" / "flight.html"
+    assert main(["review", str(log), "-o", str(tmp_path / "flight.rrd"), "--html", str(page)]) == 0
+    text = page.read_text()
+    assert "http://" not in text.replace("http://www.w3.org", "") and "https://" not in text  # nothing fetched
+    result = load(page, tmp_path / "page.png")
+    assert 'data-scene-drawn="yes"' in result.dom, "the 3D view's script did not run to its end"
+    assert "RMS error (m)" in result.dom and "link quality low: holding position" in result.dom
+    assert "class=\"failsafe\"" in result.dom
+    assert result.console_errors == [], result.console
+    pixels = matplotlib.image.imread(result.screenshot)
+    assert pixels.shape[0] >= 2000 and pixels[..., :3].std() > 0.05  # a page, not a blank
+    broken = tmp_path / "broken.html"
+    broken.write_text(text.replace('JSON.parse(document.getElementById("scene-data").textContent)', 'JSON.parse("{")'))
+    failed = load(broken, tmp_path / "broken.png")
+    assert failed.console_errors and 'data-scene-drawn="yes"' not in failed.dom

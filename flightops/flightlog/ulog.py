@@ -33,6 +33,7 @@ the plan frame of our ground log of the same flight.
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -63,6 +64,7 @@ TOPICS = ("vehicle_local_position", "vehicle_attitude", "vehicle_angular_velocit
 #: foxglove.Log levels (schema.Log) of the Linux kernel levels ULog logging messages carry.
 _LEVELS = {0: 5, 1: 5, 2: 5, 3: 4, 4: 3, 5: 2, 6: 2, 7: 1}
 INFO, WARNING = 2, 3
+_ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
 
 
 def _load(path: Path):
@@ -210,7 +212,8 @@ def _modes_and_events(ulog, clock) -> tuple[ModeSeries, EventSeries]:
     for message in ulog.logged_messages:
         level = int(message.log_level)
         level = level - 48 if level >= 48 else level  # stored as the character '0'..'7'
-        events.append((float(message.timestamp), _LEVELS.get(level, 2), "px4", str(message.message)))
+        text = _ANSI.sub("", str(message.message)).strip()  # PX4 colours some console lines
+        events.append((float(message.timestamp), _LEVELS.get(level, 2), "px4", text))
     events.sort(key=lambda e: e[0])
     mode_us = np.array(mode_t, dtype=float)
     mode_series = (ModeSeries(t=clock.t(mode_us), mode=np.array(modes, dtype=object), log_time_ns=clock.ns(mode_us))

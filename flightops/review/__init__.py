@@ -52,7 +52,8 @@ def load_flights(paths) -> list:
     return [aligned(log, ground) if is_ulog(p) else log for p, log in zip(paths, logs)]
 
 
-def review_logs(paths, rrd=None, *, spawn: bool = False, report_dir=None, viewer: str | None = None) -> ReviewResult:
+def review_logs(paths, rrd=None, *, spawn: bool = False, report_dir=None, viewer: str | None = None,
+                html=None) -> ReviewResult:
     """Review one or more flight logs (overlaid in one recording and one metrics table).
 
     Parameters
@@ -66,6 +67,8 @@ def review_logs(paths, rrd=None, *, spawn: bool = False, report_dir=None, viewer
         Start a rerun viewer and stream the recording to it.
     viewer
         Stream the recording to a viewer already open (HOST:PORT or a rerun gRPC URL).
+    html
+        Write the review as one self-contained HTML page there (:mod:`flightops.review.html`).
     report_dir
         Write ``metrics.json`` and PNG plots there.
 
@@ -97,10 +100,17 @@ def review_logs(paths, rrd=None, *, spawn: bool = False, report_dir=None, viewer
                 tmp.unlink()
     files: list[Path] = []
     table = [f.metrics for f in flights]
-    if report_dir is not None:
-        from flightops.review.plots import write_pngs
+    pngs = None
+    if report_dir is not None or html is not None:
+        from flightops.review.plots import plot_pngs
 
+        pngs = plot_pngs(flights)
+    if report_dir is not None:
         folder = Path(report_dir)
         files.append(write_atomic(folder / "metrics.json", to_json({"flights": table}, indent=2) + "\n"))
-        files.extend(write_pngs(flights, folder))
+        files.extend(write_atomic(folder / name, data) for name, data in pngs.items())
+    if html is not None:
+        from flightops.review.html import render_html
+
+        files.append(write_atomic(Path(html), render_html(flights, table, pngs)))
     return ReviewResult(metrics=table, rrd=rrd_path, report_files=files)

@@ -139,7 +139,10 @@ def analyse(log: FlightLog, name: str | None = None) -> FlightAnalysis:
                                   "covered_volume_m3": coverage.covered_volume,
                                   "repeated_volume_m3": coverage.repeated_volume,
                                   "voxel_size_m": coverage.voxel_size, "sensor_radius_m": rs}
-    stamped = np.isfinite(state.vehicle_stamp) if len(state) else np.zeros(0, dtype=bool)
+    # A vehicle's own log (a ULog) is timed by the clock of its stamps: it has no delivery delay to show.
+    vehicle_side = log.mission.get("source") == "PX4 ULog"
+    stamped = (np.isfinite(state.vehicle_stamp) if len(state) and not vehicle_side
+               else np.zeros(len(state), dtype=bool))
     state_delay = None
     if stamped.sum() >= 10:
         state_delay, drift = m.delivery_delay(state.log_time_ns[stamped] / 1e9, state.vehicle_stamp[stamped])

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-from pathlib import Path
 
 import numpy as np
 
@@ -120,9 +119,3 @@ def plot_pngs(flights: list[FlightAnalysis]) -> dict[str, bytes]:
         plt.close(fig)
     return out
 
-
-def write_pngs(flights: list[FlightAnalysis], folder: Path) -> list[Path]:
-    """Write :func:`plot_pngs` into ``folder`` atomically; returns the paths."""
-    from flightops.atomic import write_atomic
-
-    return [write_atomic(Path(folder) / name, data) for name, data in plot_pngs(flights).items()]
