@@ -252,3 +252,41 @@ def test_a_writer_that_falls_behind_drops_the_least_important_series_first(tmp_p
     assert sum("dropping" in x for x in texts) == 3  # once per series dropped
     # The first samples are all there: dropping starts only once the queue is full.
     assert np.all(np.diff(log.state.t[:1000]) > 0) and log.state.t[999] == pytest.approx(999 * 0.002)
+
+
+def test_the_generated_schema_keeps_the_wire_format():
+    """flightlog_pb2 (generated from flightlog.proto) has the fields, numbers, types and presence the
+    hand-built descriptor of earlier logs had, so every log written before reads the same."""
+    from google.protobuf.descriptor import FieldDescriptor as F
+
+    from flightops.flightlog import schema
+
+    double, sint32, string, message = F.TYPE_DOUBLE, F.TYPE_SINT32, F.TYPE_STRING, F.TYPE_MESSAGE
+    vec, quat = "foxglove.Vector3", "foxglove.Quaternion"
+    expected = {
+        "VehicleState": [("vehicle_time", 1, double, None, False), ("position", 2, message, vec, False),
+                         ("velocity", 3, message, vec, False), ("attitude", 4, message, quat, False),
+                         ("body_rates", 5, message, vec, False), ("battery_voltage", 6, double, None, False),
+                         ("collective_thrust", 7, double, None, True), ("vehicle_stamp", 8, double, None, True)],
+        "Setpoint": [("vehicle_time", 1, double, None, False), ("position", 2, message, vec, False),
+                     ("velocity", 3, message, vec, False), ("acceleration", 4, message, vec, False),
+                     ("yaw", 5, double, None, False), ("target", 6, sint32, None, False)],
+        "OuterLoopCommand": [("vehicle_time", 1, double, None, False), ("thrust", 2, double, None, False),
+                             ("roll", 3, double, None, False), ("pitch", 4, double, None, False),
+                             ("yaw", 5, double, None, False), ("yaw_rate", 6, double, None, False),
+                             ("error", 7, double, None, False), ("estimate", 8, double, None, False)],
+        "LinkStatistics": [("vehicle_time", 1, double, None, False), ("rate_hz", 2, double, None, False),
+                           ("latency_s", 3, double, None, False), ("loss", 4, double, None, False),
+                           ("clock_offset_s", 5, double, None, True)],
+        "FlightMode": [("vehicle_time", 1, double, None, False), ("mode", 2, string, None, False)],
+    }
+    for name, fields in expected.items():
+        descriptor = getattr(schema, name).DESCRIPTOR
+        assert descriptor.full_name == f"flightops.{name}"
+        got = [(f.name, f.number, f.type, f.message_type.full_name if f.message_type else None, f.has_presence)
+               for f in descriptor.fields]
+        want = [(n, k, t, m, optional or t == message) for n, k, t, m, optional in fields]
+        assert got == want, name
+    repeated = [f.name for f in schema.OuterLoopCommand.DESCRIPTOR.fields
+                if (f.is_repeated if hasattr(f, "is_repeated") else f.label == F.LABEL_REPEATED)]
+    assert repeated == ["error", "estimate"]

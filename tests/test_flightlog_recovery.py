@@ -106,6 +106,13 @@ def test_truncation_at_every_kind_of_place(tmp_path):
     complete = read_log(full)
     rng = np.random.default_rng(11)
     cuts = sorted(set(rng.integers(len(data) // 4, len(data) - 1, 6).tolist() + [len(data) - 20]))
+    with open(full, "rb") as stream:
+        chunk_indexes = make_reader(stream).get_summary().chunk_indexes
+    # A cut between a complete chunk and the end of its message indexes: rerun's reader may drop that
+    # chunk ("no message indexes"), ours keeps it (the chunk is whole; its CRC checks): add one of each kind.
+    index_gaps = [(c.chunk_start_offset + c.chunk_length, c.chunk_start_offset + c.chunk_length + c.message_index_length,
+                   c) for c in chunk_indexes]
+    cuts += [index_gaps[len(index_gaps) // 2][0] + 5, index_gaps[len(index_gaps) // 3][1] - 5]
     for cut in cuts:
         broken = tmp_path / f"cut{cut}.mcap"
         broken.write_bytes(data[:cut])
@@ -117,7 +124,12 @@ def test_truncation_at_every_kind_of_place(tmp_path):
         assert ours == log.recovery.messages
         theirs = sum(c.num_rows for c in rr.chunk.McapReader(broken, recover=True).stream()
                      if not c.is_static and c.entity_path in log.topics)
-        assert theirs == ours, cut
+        gap = next((c for start, end, c in index_gaps if start < cut <= end), None)
+        if gap is None:
+            assert theirs == ours, cut
+        else:  # rerun may drop the chunk whose indexes are cut; ours keeps all of it
+            with_times = np.concatenate([log.state.log_time_ns, log.setpoint.log_time_ns])
+            assert with_times.max() >= gap.message_end_time and theirs <= ours, cut
         fixed = tmp_path / f"fixed{cut}.mcap"
         report = recover_log(broken, fixed)
         assert report.messages == ours and read_log(fixed).recovery.complete

@@ -2,9 +2,9 @@
 
 Standard channels use the Foxglove schemas (``foxglove.FrameTransform``, ``foxglove.PoseInFrame``,
 ``foxglove.PosesInFrame``, ``foxglove.Log``, ``foxglove.SceneUpdate``), so Foxglove and rerun show
-them without help. What has no Foxglove schema is defined here, in the proto3 package
-``flightops`` (file ``flightops/flightlog.proto``), built at import time from a
-``FileDescriptorProto`` because no ``protoc`` is needed that way:
+them without help. What has no Foxglove schema is defined in the proto3 package ``flightops``
+(``flightops/flightlog/proto/flightops/flightlog.proto``; its generated module
+``flightlog_pb2.py`` is made by ``tools/gen_flightlog_proto.py``, so using it needs no protoc):
 
 ``flightops.VehicleState``
     vehicle_time (s), position (m, world ENU), velocity (m/s, ENU), attitude (unit quaternion,
@@ -38,109 +38,17 @@ it depends on), which is what Foxglove and rerun decode protobuf channels with.
 
 from __future__ import annotations
 
-from functools import lru_cache
-
-from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-from google.protobuf.descriptor import FileDescriptor
-
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
-from foxglove_schemas_protobuf.Quaternion_pb2 import DESCRIPTOR as _QUATERNION_FILE
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
-from foxglove_schemas_protobuf.Vector3_pb2 import DESCRIPTOR as _VECTOR3_FILE
+from mcap_protobuf.schema import build_file_descriptor_set
+
+from flightops.flightlog.flightlog_pb2 import FlightMode, LinkStatistics, OuterLoopCommand, Setpoint, VehicleState
 
 PROTO_FILE = "flightops/flightlog.proto"
 PACKAGE = "flightops"
-
-_F = descriptor_pb2.FieldDescriptorProto
-_DOUBLE, _SINT32, _STRING, _MESSAGE = _F.TYPE_DOUBLE, _F.TYPE_SINT32, _F.TYPE_STRING, _F.TYPE_MESSAGE
-_REPEATED, _OPTIONAL = _F.LABEL_REPEATED, _F.LABEL_OPTIONAL
-_VEC, _QUAT = ".foxglove.Vector3", ".foxglove.Quaternion"
-
-#: Our messages: name -> fields (name, number, type, type_name or None, label, proto3 optional).
-_MESSAGES: dict[str, tuple[tuple, ...]] = {
-    "VehicleState": (
-        ("vehicle_time", 1, _DOUBLE, None, _OPTIONAL, False),
-        ("position", 2, _MESSAGE, _VEC, _OPTIONAL, False),
-        ("velocity", 3, _MESSAGE, _VEC, _OPTIONAL, False),
-        ("attitude", 4, _MESSAGE, _QUAT, _OPTIONAL, False),
-        ("body_rates", 5, _MESSAGE, _VEC, _OPTIONAL, False),
-        ("battery_voltage", 6, _DOUBLE, None, _OPTIONAL, False),
-        ("collective_thrust", 7, _DOUBLE, None, _OPTIONAL, True),
-        ("vehicle_stamp", 8, _DOUBLE, None, _OPTIONAL, True),
-    ),
-    "Setpoint": (
-        ("vehicle_time", 1, _DOUBLE, None, _OPTIONAL, False),
-        ("position", 2, _MESSAGE, _VEC, _OPTIONAL, False),
-        ("velocity", 3, _MESSAGE, _VEC, _OPTIONAL, False),
-        ("acceleration", 4, _MESSAGE, _VEC, _OPTIONAL, False),
-        ("yaw", 5, _DOUBLE, None, _OPTIONAL, False),
-        ("target", 6, _SINT32, None, _OPTIONAL, False),
-    ),
-    "OuterLoopCommand": (
-        ("vehicle_time", 1, _DOUBLE, None, _OPTIONAL, False),
-        ("thrust", 2, _DOUBLE, None, _OPTIONAL, False),
-        ("roll", 3, _DOUBLE, None, _OPTIONAL, False),
-        ("pitch", 4, _DOUBLE, None, _OPTIONAL, False),
-        ("yaw", 5, _DOUBLE, None, _OPTIONAL, False),
-        ("yaw_rate", 6, _DOUBLE, None, _OPTIONAL, False),
-        ("error", 7, _DOUBLE, None, _REPEATED, False),
-        ("estimate", 8, _DOUBLE, None, _REPEATED, False),
-    ),
-    "LinkStatistics": (
-        ("vehicle_time", 1, _DOUBLE, None, _OPTIONAL, False),
-        ("rate_hz", 2, _DOUBLE, None, _OPTIONAL, False),
-        ("latency_s", 3, _DOUBLE, None, _OPTIONAL, False),
-        ("loss", 4, _DOUBLE, None, _OPTIONAL, False),
-        ("clock_offset_s", 5, _DOUBLE, None, _OPTIONAL, True),
-    ),
-    "FlightMode": (
-        ("vehicle_time", 1, _DOUBLE, None, _OPTIONAL, False),
-        ("mode", 2, _STRING, None, _OPTIONAL, False),
-    ),
-}
-
-
-def file_descriptor_proto() -> descriptor_pb2.FileDescriptorProto:
-    """``flightops/flightlog.proto`` as a ``FileDescriptorProto`` (proto3)."""
-    proto = descriptor_pb2.FileDescriptorProto(name=PROTO_FILE, package=PACKAGE, syntax="proto3",
-                                               dependency=[_VECTOR3_FILE.name, _QUATERNION_FILE.name])
-    for name, fields in _MESSAGES.items():
-        message = proto.message_type.add(name=name)
-        for field_name, number, kind, type_name, label, optional in fields:
-            field = message.field.add(name=field_name, number=number, type=kind, label=label, json_name=field_name)
-            if type_name:
-                field.type_name = type_name
-            if optional:  # proto3 `optional`: a synthetic one-field oneof gives presence
-                field.proto3_optional = True
-                field.oneof_index = len(message.oneof_decl)
-                message.oneof_decl.add(name=f"_{field_name}")
-    return proto
-
-
-@lru_cache(maxsize=1)
-def _pool() -> descriptor_pool.DescriptorPool:
-    # A private pool: our file and the two Foxglove files it imports, nothing global.
-    pool = descriptor_pool.DescriptorPool()
-    for dependency in (_VECTOR3_FILE, _QUATERNION_FILE):
-        proto = descriptor_pb2.FileDescriptorProto()
-        dependency.CopyToProto(proto)
-        pool.Add(proto)
-    pool.Add(file_descriptor_proto())
-    return pool
-
-
-def _message_class(name: str):
-    return message_factory.GetMessageClass(_pool().FindMessageTypeByName(f"{PACKAGE}.{name}"))
-
-
-VehicleState = _message_class("VehicleState")
-Setpoint = _message_class("Setpoint")
-OuterLoopCommand = _message_class("OuterLoopCommand")
-LinkStatistics = _message_class("LinkStatistics")
-FlightMode = _message_class("FlightMode")
 
 #: Every message class a flight log uses, by its full protobuf name.
 MESSAGE_CLASSES = {cls.DESCRIPTOR.full_name: cls for cls in (
@@ -149,20 +57,6 @@ MESSAGE_CLASSES = {cls.DESCRIPTOR.full_name: cls for cls in (
 
 
 def file_descriptor_set(message_class) -> bytes:
-    """The serialized ``FileDescriptorSet`` of ``message_class``: its file after its dependencies.
-
-    This is the ``data`` of the MCAP Schema record (encoding ``protobuf``) for its channel.
-    """
-    result = descriptor_pb2.FileDescriptorSet()
-    seen: set[str] = set()
-
-    def add(file: FileDescriptor) -> None:
-        for dependency in file.dependencies:
-            if dependency.name not in seen:
-                add(dependency)
-        if file.name not in seen:
-            seen.add(file.name)
-            file.CopyToProto(result.file.add())
-
-    add(message_class.DESCRIPTOR.file)
-    return result.SerializeToString()
+    """The serialized ``FileDescriptorSet`` of ``message_class``: its file after its dependencies
+    (mcap-protobuf-support's), the ``data`` of the MCAP Schema record (encoding ``protobuf``)."""
+    return build_file_descriptor_set(message_class).SerializeToString()
