@@ -91,6 +91,7 @@ def test_qgc_plan_structure(demo_plan):
     assert len(waypoints) == len(demo_plan.tour.waypoints) - 1
     holds = [i["params"][0] for i in waypoints]
     assert sum(h == spec.dwell_time for h in holds) == len(demo_plan.targets)
+    assert all(h in (spec.dwell_time, qgc.VIA_HOLD) for h in holds)  # a corner of the route: a short stop, never 0
     assert [i["doJumpId"] for i in items] == list(range(1, len(items) + 1))
     altitudes = [i["Altitude"] for i in waypoints]
     assert np.allclose(altitudes, demo_plan.tour.waypoints[1:, 2])

@@ -282,8 +282,6 @@ def test_a_lost_ground_station_leaves_real_px4_to_land_itself(px4_sitl_path, pap
         assert process.returncode != 0
 
 
-@pytest.mark.xfail(strict=False, reason="measured 2026-12-22: PX4 flew items 0-7 of 23, then drifted north-east at "
-                   "0.33 m/s with its height swinging 2-6 m until stopped; not yet understood")
 def test_the_qgc_export_flies_in_real_px4s_auto_mission(px4_sitl_path, paper_sil, tmp_path):
     """paper_sil's QGroundControl export, uploaded and flown by PX4 itself (AUTO.MISSION): every item
     reached, landed at home below the workspace's ceiling all the way."""

@@ -2,8 +2,9 @@
 
 The mission: take off at home to the start's height, set the cruise speed to the vehicle's
 speed limit, fly the waypoints (``MAV_CMD_NAV_WAYPOINT``; a target holds for the dwell time in
-param 1; every waypoint's acceptance radius is the arrival distance d_arv: with 0, PX4 takes its
-NAV_ACC_RAD, 2 m by default, and turns that early, cutting corners the planner never checked),
+param 1, every other waypoint of the route for :data:`VIA_HOLD`; every waypoint's acceptance
+radius is the arrival distance d_arv: with 0, PX4 takes its NAV_ACC_RAD, 2 m by default, and turns
+that early, cutting corners the planner never checked),
 then land at home (with return-to-home, the tour's last leg brings it there) or where the tour ends
 (without): never PX4's return to launch, which climbs to RTL_RETURN_ALT (60 m by default) through
 the workspace's ceiling and flies straight home over whatever the roadmap went round. Altitudes are relative to home
@@ -28,6 +29,13 @@ import numpy as np
 from flightops.errors import InputError
 
 MAV_CMD_NAV_WAYPOINT = 16
+#: s, the hold at a waypoint that is no target (a corner of the route round the obstacles). With
+#: none, PX4 passes through it on its own smoothed curve, which is not the straight legs the
+#: planner checked; and measured against real PX4 (main, bb59c637, on our physics) with the 0.3 m
+#: acceptance radius, it overshot such a corner 4.7 m upwards, never accepted it and drifted on at
+#: 0.33 m/s. With a short hold it stops at each corner and flies every leg straight: the whole of
+#: paper_sil in AUTO.MISSION (23 items) to the landing at home.
+VIA_HOLD = 0.5
 MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
 MAV_CMD_NAV_LAND = 21
 MAV_CMD_NAV_TAKEOFF = 22
@@ -129,7 +137,7 @@ def qgc_plan(waypoints: np.ndarray, waypoint_targets: np.ndarray, home: tuple[fl
     for k in range(1, len(waypoints)):
         jump += 1
         is_target = int(waypoint_targets[k]) >= 0
-        hold = float(dwell) if is_target else 0.0
+        hold = float(dwell) if is_target else VIA_HOLD
         accept = float(arrival_distance)
         items.append(_item(jump, MAV_CMD_NAV_WAYPOINT, [hold, accept, 0, None, float(lat[k]), float(lon[k]),
                                                         float(waypoints[k, 2])], altitude=float(waypoints[k, 2])))
