@@ -154,6 +154,8 @@ def test_the_review_of_a_ulog_alone_tracks_against_px4s_setpoints(flight, tmp_pa
     assert m["rms_error_m"] == pytest.approx(truth, rel=0.15)
     assert m["failsafes"]["count"] == 1
     assert "thrust_N" not in m.get("iadu", {})
+    # battery_status at 5 Hz: the flight's 12.4 -> 11.2 V sag, from PX4's own topic
+    assert m["battery_v"]["start"] == pytest.approx(12.4, abs=0.02) and m["battery_v"]["min"] == pytest.approx(11.2, abs=0.05)
     assert (tmp_path / "out.rrd").stat().st_size > 0
     assert json.loads((tmp_path / "report" / "metrics.json").read_text())["flights"][0]["samples"] == m["samples"]
 

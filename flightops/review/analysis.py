@@ -125,6 +125,9 @@ def analyse(log: FlightLog, name: str | None = None) -> FlightAnalysis:
     roll_pitch = m.roll_pitch(state.quaternion_wxyz) if len(state) else (np.zeros(0), np.zeros(0))
     if len(state):
         result["peak_tilt_deg"] = float(np.degrees(m.tilt(state.quaternion_wxyz).max()))
+        volts = state.battery_v[np.isfinite(state.battery_v) & (state.battery_v > 0)]
+        if len(volts):
+            result["battery_v"] = {"start": float(volts[0]), "end": float(volts[-1]), "min": float(volts.min())}
     d_arv, dwell, rs = _arrival(log, geometry)
     if geometry is not None and len(geometry.targets) and d_arv > 0 and len(state):
         visits = m.target_visits(t, state.position, geometry.targets, d_arv, dwell)

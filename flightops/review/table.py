@@ -18,6 +18,7 @@ TABLE_ROWS = (
     ("IADU roll (rad)", lambda m: m.get("iadu", {}).get("roll_rad"), "{:.3f}"),
     ("IADU pitch (rad)", lambda m: m.get("iadu", {}).get("pitch_rad"), "{:.3f}"),
     ("peak tilt (deg)", lambda m: m.get("peak_tilt_deg"), "{:.2f}"),
+    ("battery min (V)", lambda m: m.get("battery_v", {}).get("min"), "{:.2f}"),
     ("targets reached", lambda m: (f"{m['targets']['reached']}/{m['targets']['total']}" if "targets" in m else None),
      "{}"),
     ("coverage efficiency", lambda m: m.get("coverage", {}).get("efficiency"), "{:.4f}"),
