@@ -36,6 +36,7 @@ Usage: ``python tools/bench_executor.py [--rates 100,500] [--duration 10 | --ful
 from __future__ import annotations
 
 import argparse
+import bisect
 import json
 import math
 import resource
@@ -137,18 +138,28 @@ def bare_loop_jitter(rate_hz: float, seconds: float) -> dict:
             "late_cycles": timing.late_cycles, "cycles": timing.cycles}
 
 
-def match_latencies(sent: list[tuple[float, float, int]], decoded: list[tuple[float, float, int]]) -> np.ndarray:
-    """Send -> decode delays (s) of the commands found among the decodes, in order (a forward scan)."""
-    delays, j = [], 0
-    for t_send, roll, thrust in sent:
-        k = j
-        while k < len(decoded) and k < j + 64:
-            t_decode, roll_d, thrust_d = decoded[k]
-            if thrust_d == thrust and abs(roll_d - roll) < 1e-4 and t_decode >= t_send:
-                delays.append(t_decode - t_send)
-                j = k + 1
+def match_latencies(sent: list[tuple[float, float, int]], decoded: list[tuple[float, float, int]],
+                    window: float = 0.5) -> np.ndarray:
+    """Send -> decode delays (s): each decode is paired with the latest send before it that carries the
+    same values, after the send paired last (pairs keep their order) and at most ``window`` s earlier.
+
+    Commands repeat exactly (on the ground, in a steady hover), so a dropped one must not shift the
+    pairing of the identical ones after it: pairing each decode with the *earliest* matching send
+    (a forward scan from the sends) would give every later duplicate one period too much. Sends
+    left unpaired were lost on the way. Where the values repeat and the delays exceed one period,
+    the pairing is ambiguous; this one gives the smallest delays consistent with the order.
+    """
+    delays, last = [], -1  # index of the send paired last
+    times = [s[0] for s in sent]
+    for t_decode, roll_d, thrust_d in decoded:
+        k = bisect.bisect_right(times, t_decode) - 1  # the latest send at or before the decode
+        while k > last and times[k] >= t_decode - window:
+            _, roll, thrust = sent[k]
+            if thrust == thrust_d and abs(roll - roll_d) < 1e-4:
+                delays.append(t_decode - times[k])
+                last = k
                 break
-            k += 1
+            k -= 1
     return np.array(delays)
 
 

@@ -1,0 +1,28 @@
+"""The benchmarks' own arithmetic: what they report must be right before it is compared."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+
+
+def test_command_latencies_survive_drops_among_identical_commands():
+    from bench_executor import match_latencies
+
+    rng = np.random.default_rng(21)
+    period, n = 0.01, 400
+    t = np.arange(n) * period
+    roll = np.where(np.arange(n) < 200, 0.0, np.round(rng.normal(0, 2, n), 3))  # idle first: every command alike
+    thrust = np.where(np.arange(n) < 200, 0, 30000 + np.arange(n))
+    sent = [(float(a), float(b), int(c)) for a, b, c in zip(t, roll, thrust)]
+    delay = 0.002 + rng.exponential(0.0005, n)
+    dropped = set(rng.choice(n, 25, replace=False).tolist())
+    decoded = [(t[k] + delay[k], roll[k], int(thrust[k])) for k in range(n) if k not in dropped]
+    measured = match_latencies(sent, decoded)
+    kept = np.array([delay[k] for k in range(n) if k not in dropped])
+    assert len(measured) == n - len(dropped)
+    assert np.allclose(measured, kept)  # a forward scan gave the duplicates after a drop 10 ms too much
