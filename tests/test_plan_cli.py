@@ -73,6 +73,7 @@ def test_demo_plans_flies_logs_and_reviews_the_embedded_mission(tmp_path):
     review = summary["review"]
     assert review["targets"]["reached"] == review["targets"]["total"] == summary["plan"]["targets"]
     assert (out / "review" / "metrics.json").exists()
+    assert summary["html"] == str(out / "demo.html") and "Flight review: " in (out / "demo.html").read_text()
     assert str(out) in result.stderr
 
 

@@ -50,7 +50,7 @@ def run_demo(out_dir: str | Path, console: Console, seed: int = 0, uncertainty: 
     for line in summary_lines(report):
         console.say(line)
     console.say("demo 3/3: reviewing the log")
-    review = review_logs([report.log_path], out / "demo.rrd", report_dir=out / "review")
+    review = review_logs([report.log_path], out / "demo.rrd", report_dir=out / "review", html=out / "demo.html")
     metrics = review.metrics[0]
     targets = metrics.get("targets", {})
     console.say(f"  review: {targets.get('reached', '?')} of {targets.get('total', '?')} targets reached (eq. 4), "
@@ -59,9 +59,10 @@ def run_demo(out_dir: str | Path, console: Console, seed: int = 0, uncertainty: 
                 f"peak tilt {metrics.get('peak_tilt_deg', float('nan')):.1f} deg")
     console.say(f"demo: done. The plan and its picture are in {out}/, the flight log is {report.log_path},")
     console.say(f"      the rerun recording is {out / 'demo.rrd'} (open it with: rerun {out / 'demo.rrd'}),")
-    console.say(f"      the metrics and plots are in {out / 'review'}/")
+    console.say(f"      the metrics and plots are in {out / 'review'}/, and all of it on one page: {out / 'demo.html'}")
     return {"plan": summary, "flight": report.as_dict(), "review": metrics, "out_dir": str(out),
-            "log": report.log_path, "recording": str(out / "demo.rrd"), "report_dir": str(out / "review")}
+            "log": report.log_path, "recording": str(out / "demo.rrd"), "report_dir": str(out / "review"),
+            "html": str(out / "demo.html")}
 
 
 def run(args: argparse.Namespace, console: Console) -> int:
