@@ -176,3 +176,28 @@ def test_a_damaged_chunk_is_skipped_and_the_chunks_after_it_are_kept(tmp_path):
     recover_log(damaged, fixed)
     again = read_log(fixed)
     assert again.recovery.complete and not again.recovery.damaged_chunks and len(again.state) == len(log.state)
+
+
+@pytest.mark.parametrize("where", ["compression name", "compression length"])
+def test_a_chunk_whose_own_header_is_damaged_is_skipped_too(tmp_path, where):
+    """The chunk record's length holds but its header inside does not parse (a bad byte in the
+    compression string, or its length field): that chunk is skipped, the ones after it kept."""
+    from flightops.flightlog.synthetic import synthetic_flight
+
+    full = tmp_path / "full.mcap"
+    synthetic_flight(rate_hz=100.0, duration=5.0, seed=2).write(full, chunk_seconds=1.0)
+    with open(full, "rb") as stream:
+        index = sorted(make_reader(stream).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    victim = index[1]
+    data = bytearray(full.read_bytes())
+    at = victim.chunk_start_offset + 9 + 8 + 8 + 8 + 4  # opcode+length, start, end, size, crc: the compression string
+    if where == "compression name":
+        data[at + 4] = 0xFF  # "zstd" -> not UTF-8
+    else:
+        data[at:at + 4] = (60).to_bytes(4, "little")
+    broken = tmp_path / "broken.mcap"
+    broken.write_bytes(bytes(data))
+    complete, log = read_log(full), read_log(broken)
+    assert log.recovery.complete and [c.offset for c in log.recovery.damaged_chunks] == [victim.chunk_start_offset]
+    lost = (complete.state.log_time_ns >= victim.message_start_time) & (complete.state.log_time_ns <= victim.message_end_time)
+    np.testing.assert_array_equal(log.state.log_time_ns, complete.state.log_time_ns[~lost])

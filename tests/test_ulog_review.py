@@ -291,3 +291,14 @@ def test_a_real_px4_sitl_flight_reviews_beside_our_ground_log(tmp_path):
     assert theirs["targets"]["reached_indices"] == ours["targets"]["reached_indices"] and ours["targets"]["reached"] >= 3
     assert theirs["rms_error_m"] == pytest.approx(ours["rms_error_m"], abs=0.01)
     assert ours["state_delay"]["p99_ms"] < 50
+
+
+def test_one_bad_attitude_sample_does_not_spoil_the_rest():
+    """A zero quaternion in vehicle_attitude (a sensor reset) is left out, not carried as NaN."""
+    from flightops.flightlog.ulog import _attitude_at
+
+    rows = [[1, 0, 0, 0], [0, 0, 0, 0], [1, 0, 0, 0], [0.9, 0.1, 0, 0]]
+    attitude = {"timestamp": np.array([0, 1e5, 2e5, 3e5]), **{f"q[{k}]": np.array([r[k] for r in rows], float)
+                                                                for k in range(4)}}
+    q = _attitude_at(np.array([0.0, 1e5, 2e5, 3e5]), attitude)
+    assert np.isfinite(q).all() and np.allclose(np.linalg.norm(q, axis=1), 1.0)

@@ -77,6 +77,9 @@ def align(vehicle: FlightLog, ground: FlightLog) -> Alignment:
         Either log has too little state, they overlap too little, or their velocities do not match
         (not the same flight, or a flight that never moved).
     """
+    # states with a velocity only: one NaN sample would spoil the correlation and the search
+    vehicle = replace(vehicle, state=vehicle.state.select(np.isfinite(vehicle.state.velocity).all(axis=1)))
+    ground = replace(ground, state=ground.state.select(np.isfinite(ground.state.velocity).all(axis=1)))
     tv, vv = vehicle.state.t, vehicle.state.velocity
     tg, vg = ground.state.t, ground.state.velocity
     for log, t in ((vehicle, tv), (ground, tg)):

@@ -105,6 +105,8 @@ class DamagedChunk:
     reason: str
 
     def describe(self) -> str:
+        if self.start_ns == self.end_ns == 0:  # its header did not parse: its times are unknown
+            return f"a damaged chunk at byte {self.offset} ({self.reason})"
         return (f"a damaged chunk at byte {self.offset} ({(self.end_ns - self.start_ns) / 1e9:.3f} s of messages: "
                 f"{self.reason})")
 
@@ -263,9 +265,13 @@ class _RecordReader(StreamReader):
     #: into the file, and its opcode.
     record_offset, record_end, record_opcode = 0, len(MAGIC), 0
 
+    def __init__(self, stream, *, base: int = 0, **options):
+        super().__init__(stream, **options)
+        self.base = base  #: where in the file this reader started (a reader restarted past a damaged chunk)
+
     def _read_record(self, opcode: int, length: int):
-        self.record_offset = self._stream.count - 9
-        self.record_end = self._stream.count + length
+        self.record_offset = self.base + self._stream.count - 9
+        self.record_end = self.base + self._stream.count + length
         self.record_opcode = opcode
         if opcode == Opcode.MESSAGE_INDEX:
             self._stream.read(length)
@@ -277,10 +283,11 @@ def _walk(path: Path, wanted_topics: set[str] | None) -> _Walk:
     """Every record of the file, front to back, through ``mcap``'s :class:`StreamReader` (one
     record in memory at a time; the index at the end is not needed, so a truncated file reads).
 
-    A chunk that does not decompress or fails its CRC is skipped and listed in
-    :attr:`Recovery.damaged_chunks`; the walk goes on with the next record. The walk ends at the
-    footer, or at the first record that is cut short (a killed writer) or whose header is
-    unreadable (its length runs past the file's end): what was read until then is kept.
+    A chunk that does not decompress, fails its CRC, or whose own header does not parse (while
+    its record length still fits the file) is skipped and listed in :attr:`Recovery.damaged_chunks`;
+    the walk goes on with the next record (a new reader from the record's end). The walk ends at
+    the footer, or at the first record that is cut short (a killed writer) or whose length runs past
+    the file's end: what was read until then is kept.
     """
     stream, size = _open(path)
     walk = _Walk()
@@ -302,19 +309,32 @@ def _walk(path: Path, wanted_topics: set[str] | None) -> _Walk:
                 readable = reader.record_end
                 break
             except (EndOfFile, RecordLengthLimitExceeded, struct.error, UnicodeDecodeError, ValueError) as exc:
+                if (reader.record_opcode == Opcode.CHUNK and reader.record_end <= size
+                        and stream.tell() <= reader.record_end and not isinstance(exc, RecordLengthLimitExceeded)):
+                    # the chunk's own header is damaged but its length holds: skip it, read on after it
+                    damaged.append(DamagedChunk(offset=reader.record_offset, start_ns=0, end_ns=0,
+                                                reason=f"unreadable chunk header ({type(exc).__name__})"))
+                    reader, records = _restart(stream, reader.record_end, size)
+                    continue
+                if reader.record_opcode == Opcode.FOOTER and reader.record_end <= stream.tell():
+                    reason, readable = "the closing magic bytes are missing", reader.record_end
+                    break
                 readable, reason, lost_chunk = _where_it_stopped(reader, stream, size, exc)
                 break
             if isinstance(record, Chunk):
                 try:
                     parser.records(_decompress(record))
-                except ValueError as exc:
+                except (ValueError, struct.error, EndOfFile) as exc:  # bad data; a CRC-less chunk's records cut
                     if reader.record_end > size:  # the last record, cut short: a truncated file, not a damaged chunk
                         reason = "the file ends inside a chunk record"
                         lost_chunk = (record.message_start_time, record.message_end_time)
                         readable = reader.record_offset
                         break
                     damaged.append(DamagedChunk(offset=reader.record_offset, start_ns=record.message_start_time,
-                                                end_ns=record.message_end_time, reason=str(exc)))
+                                                end_ns=record.message_end_time, reason=str(exc) or type(exc).__name__))
+                    if stream.tell() != reader.record_end:  # a damaged length inside it read past its end
+                        reader, records = _restart(stream, reader.record_end, size)
+                        continue
             elif isinstance(record, Message):
                 parser.take_message(record)
             elif isinstance(record, Channel):
@@ -331,6 +351,13 @@ def _walk(path: Path, wanted_topics: set[str] | None) -> _Walk:
                              lost_chunk_ns=None if lost_chunk is None else (int(lost_chunk[0]), int(lost_chunk[1])),
                              reason=reason, damaged_chunks=tuple(damaged))
     return walk
+
+
+def _restart(stream, offset: int, size: int):
+    """A new record reader at ``offset`` (past a damaged chunk), and its record iterator."""
+    stream.seek(offset)
+    reader = _RecordReader(stream, base=offset, skip_magic=True, emit_chunks=True, record_size_limit=size)
+    return reader, iter(reader.records)
 
 
 def _where_it_stopped(reader: "_RecordReader", stream, size: int, exc: Exception):

@@ -21,9 +21,9 @@ them without help. What has no Foxglove schema is defined in the proto3 package 
     estimate (9: its estimator's state).
 ``flightops.LinkStatistics``
     vehicle_time (s), rate_hz (state messages received per second), latency_s (s), loss (fraction
-    of messages lost, 0..1), clock_offset_s (s, optional: host clock minus vehicle clock, the
-    smallest receive time minus vehicle_stamp over the last 10 s: the offset plus the fastest
-    delivery).
+    of messages lost, 0..1), clock_offset_s (s, optional: the ground's flight clock, vehicle_time,
+    minus the vehicle's clock: the smallest receive time minus vehicle_stamp over the last 10 s,
+    which is the offset plus the fastest delivery).
 ``flightops.FlightMode``
     vehicle_time (s), mode (the flight state machine's state name).
 

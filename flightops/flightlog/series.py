@@ -128,7 +128,7 @@ class CommandSeries(_Series):
 @dataclass(frozen=True)
 class LinkSeries(_Series):
     """Link statistics: rate_hz (N,), latency_s s (N,), loss fraction 0..1 (N,), clock_offset_s s
-    (N,): host clock minus the vehicle's (NaN where unknown)."""
+    (N,): the ground's flight clock (``t``) minus the vehicle's (NaN where unknown)."""
 
     t: np.ndarray
     rate_hz: np.ndarray

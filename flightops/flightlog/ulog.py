@@ -110,9 +110,13 @@ def _attitude_at(t_us: np.ndarray, attitude: dict | None) -> np.ndarray:
     if attitude is None:
         return np.tile([1.0, 0.0, 0.0, 0.0], (len(t_us), 1))
     q = quaternions_ned_frd_to_enu_flu(_columns(attitude, ("q[0]", "q[1]", "q[2]", "q[3]")))
+    good = np.isfinite(q).all(axis=1)  # a zero or NaN sample would carry NaN through the sign continuity
+    if not good.any():
+        return np.tile([1.0, 0.0, 0.0, 0.0], (len(t_us), 1))
+    q, t_att = q[good], np.asarray(attitude["timestamp"], dtype=float)[good]
     flips = np.concatenate([[1.0], np.sign(np.sum(q[1:] * q[:-1], axis=1))])
     q = q * np.cumprod(np.where(flips == 0, 1.0, flips))[:, None]
-    q = _interp(t_us, np.asarray(attitude["timestamp"], dtype=float), q)
+    q = _interp(t_us, t_att, q)
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 

@@ -278,7 +278,7 @@ class FlightLogWriter:
 
     def link_stats(self, t, log_time_ns, rate_hz, latency_s, loss, clock_offset_s=None) -> None:
         """Log link statistics: rate_hz, latency_s s, loss fraction (0..1), clock_offset_s s
-        (optional: host clock minus the vehicle's)."""
+        (optional: the flight's clock ``t`` minus the vehicle's)."""
         if self._qsize() >= self._drop_at[_LINK]:
             return self._drop(_LINK)
         self._put((_LINK, float(t), int(log_time_ns), float(rate_hz), float(latency_s), float(loss),

@@ -26,7 +26,8 @@ def log_path_for(log_dir: str | Path, mission: str, link_scheme: str, now: float
 
 
 class ClockOffset:
-    """Host clock minus the vehicle's clock, from the states' receive times and vehicle stamps.
+    """The ground's clock minus the vehicle's, from the states' receive times and vehicle stamps
+    (the recorder gives it the flight's time ``t``, so it is the offset to the log's vehicle_time).
 
     Each state gives receive - stamp = offset + its delivery delay; the smallest value over the
     last ``window`` seconds is the offset plus the fastest delivery (a one-way link cannot tell

@@ -123,8 +123,6 @@ def prepare_flight(request: FlightRequest, link_factory: Callable[..., VehicleLi
     if request.control == "nlhinf":
         controller = _outer_loop(request.controller, profile, rate, table.meta.max_tilt_deg)
 
-    recorder = None
-    log_path = None
     plan_json = read_plan_json(Path(request.setpoints).with_name(
         Path(request.setpoints).name.replace(".setpoints.csv", ".plan.json")))
     live = None
@@ -132,15 +130,12 @@ def prepare_flight(request: FlightRequest, link_factory: Callable[..., VehicleLi
         from flightops.review.live import LiveView
 
         live = LiveView(request.live, name=table.meta.mission, plan=json.loads(plan_json) if plan_json else None)
-    if request.log_dir is not None:
-        log_path = log_path_for(request.log_dir, table.meta.mission, scheme)
-        recorder = FlightLogRecorder.open(
-            log_path,
-            mission={"name": table.meta.mission, "setpoints": str(request.setpoints),
-                     "plan_hash": table.meta.extra.get("plan_hash", "")},
-            vehicle={"profile": profile.name, "link": request.link},
-            controller=_controller_record(request, rate, controller),
-            plan_json=plan_json, setpoints_csv=Path(request.setpoints).read_text())
+    try:
+        recorder, log_path = _open_log(request, table, scheme, profile, rate, controller, plan_json)
+    except BaseException:
+        if live is not None:  # a log that cannot be opened leaves no viewer process behind
+            live.close()
+        raise
     if live is not None:
         from flightops.review.live import LiveRecorder
 
@@ -155,6 +150,21 @@ def prepare_flight(request: FlightRequest, link_factory: Callable[..., VehicleLi
             recorder.close()
         raise
     return FlightSession(request, table, profile, link, executor, recorder, log_path)
+
+
+def _open_log(request: FlightRequest, table, scheme: str, profile, rate: float, controller, plan_json):
+    """The flight's MCAP log (recorder, path), or (None, None) without ``--log``."""
+    if request.log_dir is None:
+        return None, None
+    log_path = log_path_for(request.log_dir, table.meta.mission, scheme)
+    recorder = FlightLogRecorder.open(
+        log_path,
+        mission={"name": table.meta.mission, "setpoints": str(request.setpoints),
+                 "plan_hash": table.meta.extra.get("plan_hash", "")},
+        vehicle={"profile": profile.name, "link": request.link},
+        controller=_controller_record(request, rate, controller),
+        plan_json=plan_json, setpoints_csv=Path(request.setpoints).read_text())
+    return recorder, log_path
 
 
 def run_flight(session: FlightSession) -> FlightReport:

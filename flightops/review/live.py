@@ -87,6 +87,8 @@ class LiveView:
         child.close()
         if not self._conn.poll(start_timeout):
             self._process.terminate()
+            self._process.join(5)
+            self._conn.close()
             raise InputError("--live", "", "a rerun viewer that answers", f"no answer in {start_timeout:g} s")
         try:
             status = self._conn.recv()
@@ -132,13 +134,15 @@ class LiveView:
         """Hand over what is left, let the viewer process flush and end (at most ``timeout`` s)."""
         self._stop.set()
         self._thread.join(timeout)
-        try:
-            self._conn.send(None)
-        except OSError:  # the viewer process is gone already
-            pass
-        self._process.join(timeout)
+        if not self._thread.is_alive():  # else it is stuck sending to a viewer that does not read: no second writer
+            try:
+                self._conn.send(None)
+            except OSError:  # the viewer process is gone already
+                pass
+            self._process.join(timeout)
         if self._process.is_alive():
             self._process.terminate()
+            self._process.join(timeout)
         self._conn.close()
 
     def _forward(self) -> None:
@@ -209,7 +213,7 @@ def _viewer_process(conn, target: str, name: str, plan: dict | None) -> None:
             if batch is None:
                 break
             sender.send(batch)
-    except EOFError:  # the flight's process ended without saying so
+    except (EOFError, OSError):  # the flight's process ended without saying so
         pass
     rec.flush()
     rec.disconnect()
@@ -257,7 +261,9 @@ class _Sender:
                 translation=p, quaternion=np.column_stack([q[:, 1:], q[:, :1]])))
             self._trail.extend(p[::5].tolist())  # the flown path so far, at a fifth of the state rate
             self.rec.set_time(TIMELINE, duration=float(t[-1]))
-            self.rec.log(f"flights/{name}/path", rr.LineStrips3D([self._trail], colors=[color], radii=0.01))
+            # static: the viewer keeps only the latest trail, not every copy of it (that would grow as N^2)
+            self.rec.log(f"flights/{name}/path", rr.LineStrips3D([self._trail], colors=[color], radii=0.01),
+                         static=True)
             for k, axis in enumerate("xyz"):
                 self._series(f"plots/position/{axis}/{name}/flown", t, p[:, k], f"{name} {axis}", color)
                 self._series(f"plots/velocity/{axis}/{name}/flown", t, v[:, k], f"{name} v{axis}", color)
