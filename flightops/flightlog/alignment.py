@@ -32,6 +32,7 @@ from scipy.signal import correlate, correlation_lags
 
 from flightops.errors import InputError
 from flightops.flightlog.reader import FlightLog
+from flightops.flightlog.series import interpolate_columns
 
 GRID_S = 0.02
 #: The normalised velocity correlation below which two logs are not taken for the same flight.
@@ -61,11 +62,7 @@ class Alignment:
 
 def _grid(t: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     grid = np.arange(t[0], t[-1], GRID_S)
-    return grid, np.column_stack([np.interp(grid, t, values[:, k]) for k in range(values.shape[1])])
-
-
-def _sampled(t: np.ndarray, values: np.ndarray, at: np.ndarray) -> np.ndarray:
-    return np.column_stack([np.interp(at, t, values[:, k]) for k in range(values.shape[1])])
+    return grid, interpolate_columns(grid, t, values)
 
 
 def align(vehicle: FlightLog, ground: FlightLog) -> Alignment:
@@ -126,7 +123,7 @@ def _shift_by_velocity(tv, vv, tg, vg) -> float:
         inside = (tg + shift >= tv[0]) & (tg + shift <= tv[-1])
         if inside.sum() < 10:
             return np.inf
-        return float(np.mean(np.sum((_sampled(tv, vv, tg[inside] + shift) - vg[inside]) ** 2, axis=1)))
+        return float(np.mean(np.sum((interpolate_columns(tg[inside] + shift, tv, vv) - vg[inside]) ** 2, axis=1)))
 
     return float(minimize_scalar(mismatch, bounds=(coarse - 2 * GRID_S, coarse + 2 * GRID_S), method="bounded",
                                  options={"xatol": 1e-4}).x)
@@ -138,7 +135,7 @@ def _fit(vehicle: FlightLog, ground: FlightLog, shift: float) -> tuple[float, fl
     inside = (tg + shift >= tv[0]) & (tg + shift <= tv[-1])
     if inside.sum() < 2:
         return 0.0, 0.0, float("inf"), inside
-    v_at, g_at = _sampled(tv, vv, tg[inside] + shift), vg[inside]
+    v_at, g_at = interpolate_columns(tg[inside] + shift, tv, vv), vg[inside]
     da, db = v_at - v_at.mean(axis=0), g_at - g_at.mean(axis=0)
     denominator = float(np.sqrt(np.sum(da ** 2) * np.sum(db ** 2)))
     correlation = float(np.sum(da * db) / denominator) if denominator > 0 else 0.0
@@ -149,7 +146,7 @@ def _fit(vehicle: FlightLog, ground: FlightLog, shift: float) -> tuple[float, fl
 def _result(vehicle: FlightLog, ground: FlightLog, shift: float, fit, method: str) -> Alignment:
     overlap, correlation, rms, inside = fit
     at = ground.state.t[inside] + shift
-    offset = np.median(ground.state.position[inside] - _sampled(vehicle.state.t, vehicle.state.position, at), axis=0)
+    offset = np.median(ground.state.position[inside] - interpolate_columns(at, vehicle.state.t, vehicle.state.position), axis=0)
     return Alignment(shift_s=shift, offset_m=tuple(float(x) for x in offset), correlation=correlation,
                      velocity_rms=rms, overlap_s=overlap, method=method)
 

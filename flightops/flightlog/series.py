@@ -48,6 +48,15 @@ class _Series:
             object.__setattr__(self, f.name, _as(value, dtype, tail, f.name, n))
 
 
+def interpolate_columns(at: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``values`` sampled at times ``t`` (increasing), linearly interpolated at ``at`` (held at the ends),
+    each column of an (N, k) array on its own; a 1-D array stays 1-D."""
+    values = np.asarray(values, dtype=float)
+    if values.ndim == 1:
+        return np.interp(at, t, values)
+    return np.column_stack([np.interp(at, t, values[:, k]) for k in range(values.shape[1])])
+
+
 def default_log_times(t: np.ndarray, start_time_ns: int) -> np.ndarray:
     """Log times for a flight whose mission time 0 is at Unix time ``start_time_ns``."""
     return start_time_ns + np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64)

@@ -48,6 +48,7 @@ from flightops.flightlog.series import (
     SetpointSeries,
     StateSeries,
     empty,
+    interpolate_columns,
 )
 from flightops.fly.links.px4_frames import quaternions_ned_frd_to_enu_flu, yaw_ned_to_enu
 
@@ -98,13 +99,6 @@ def _columns(data: dict, names: tuple[str, ...]) -> np.ndarray:
     return np.column_stack([np.asarray(data[n], dtype=float) for n in names])
 
 
-def _interp(t: np.ndarray, t_source: np.ndarray, values: np.ndarray) -> np.ndarray:
-    values = np.asarray(values, dtype=float)
-    if values.ndim == 1:
-        return np.interp(t, t_source, values)
-    return np.column_stack([np.interp(t, t_source, values[:, k]) for k in range(values.shape[1])])
-
-
 def _attitude_at(t_us: np.ndarray, attitude: dict | None) -> np.ndarray:
     """Body FLU -> world ENU quaternions at ``t_us``: PX4's q, sign-continuous, interpolated and normalised."""
     if attitude is None:
@@ -116,7 +110,7 @@ def _attitude_at(t_us: np.ndarray, attitude: dict | None) -> np.ndarray:
     q, t_att = q[good], np.asarray(attitude["timestamp"], dtype=float)[good]
     flips = np.concatenate([[1.0], np.sign(np.sum(q[1:] * q[:-1], axis=1))])
     q = q * np.cumprod(np.where(flips == 0, 1.0, flips))[:, None]
-    q = _interp(t_us, t_att, q)
+    q = interpolate_columns(t_us, t_att, q)
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
@@ -263,7 +257,7 @@ def read_ulog(path) -> FlightLog:
     ned = _columns(position, ("x", "y", "z", "vx", "vy", "vz"))
     rates = _topic(ulog, "vehicle_angular_velocity")
     body_rates = (np.zeros((len(t_us), 3)) if rates is None else
-                  _interp(t_us, np.asarray(rates["timestamp"], dtype=float),
+                  interpolate_columns(t_us, np.asarray(rates["timestamp"], dtype=float),
                           _columns(rates, ("xyz[0]", "xyz[1]", "xyz[2]")) * [1, -1, -1]))
     battery = _topic(ulog, "battery_status")
     volts_field = None if battery is None else next((f for f in ("voltage_v", "voltage_filtered_v") if f in battery), None)

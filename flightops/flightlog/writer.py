@@ -153,7 +153,8 @@ def _plan_messages(plan: dict, log_time_ns: int) -> list[tuple[str, int, bytes]]
             (ch.TARGETS, log_time_ns, target_poses(geometry, log_time_ns).SerializeToString())]
 
 
-def _floats(values) -> list:
+def floats(values) -> list:
+    """Plain Python floats of a vector (cheap to queue and pickle; numpy scalars are not)."""
     return values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
 
 
@@ -247,8 +248,8 @@ class FlightLogWriter:
         when the ground received it."""
         if self._qsize() >= self._drop_at[_STATE]:
             return self._drop(_STATE)
-        self._put((_STATE, float(t), int(log_time_ns), _floats(position), _floats(velocity),
-                   _floats(quaternion_wxyz), _floats(body_rates), float(battery_v),
+        self._put((_STATE, float(t), int(log_time_ns), floats(position), floats(velocity),
+                   floats(quaternion_wxyz), floats(body_rates), float(battery_v),
                    None if thrust is None else float(thrust), None if vehicle_stamp is None else float(vehicle_stamp)))
 
     def setpoint(self, t, log_time_ns, position, velocity, acceleration, yaw, target=-1) -> None:
@@ -256,8 +257,8 @@ class FlightLogWriter:
         (3,) each, yaw rad, target index (-1 while travelling); ``t`` is the row's time."""
         if self._qsize() >= self._drop_at[_SETPOINT]:
             return self._drop(_SETPOINT)
-        self._put((_SETPOINT, float(t), int(log_time_ns), _floats(position), _floats(velocity),
-                   _floats(acceleration), float(yaw), int(target)))
+        self._put((_SETPOINT, float(t), int(log_time_ns), floats(position), floats(velocity),
+                   floats(acceleration), float(yaw), int(target)))
 
     def command(self, t, log_time_ns, thrust, roll, pitch, yaw, yaw_rate, error=(), estimate=()) -> None:
         """Log an outer-loop command: thrust N, roll, pitch, yaw rad, yaw_rate rad/s, and the
@@ -265,7 +266,7 @@ class FlightLogWriter:
         if self._qsize() >= self._drop_at[_COMMAND]:
             return self._drop(_COMMAND)
         self._put((_COMMAND, float(t), int(log_time_ns), float(thrust), float(roll), float(pitch), float(yaw),
-                   float(yaw_rate), _floats(error), _floats(estimate)))
+                   float(yaw_rate), floats(error), floats(estimate)))
 
     def event(self, t, log_time_ns, level, kind: str, text: str) -> None:
         """Log an event: level (``"info"``, ``"warning"``, ``"error"``... or a foxglove.Log level

@@ -19,6 +19,7 @@ from datetime import datetime, timezone
 import numpy as np
 
 from flightops import __version__
+from flightops.flightlog.scene import box_edges
 from flightops.review.analysis import FlightAnalysis
 
 _FLIGHT_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b")
@@ -101,16 +102,6 @@ def _rounded(points: np.ndarray, limit: int = MAX_PATH_POINTS) -> list:
     return np.round(points[::step], 3).tolist()
 
 
-def _box_edges(lo, hi) -> list:
-    corners = [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
-    edges = []
-    for a in range(8):
-        for b in range(a + 1, 8):
-            if sum(corners[a][k] != corners[b][k] for k in range(3)) == 1:
-                edges.append([corners[a], corners[b]])
-    return edges
-
-
 def scene_data(flights: list[FlightAnalysis]) -> dict:
     """The 3D view's contents: bounds, workspace edges, obstacle rings, planned path, targets, flown paths."""
     geometry = next((f.geometry for f in flights if f.geometry is not None), None)
@@ -120,7 +111,7 @@ def scene_data(flights: list[FlightAnalysis]) -> dict:
     every = [np.asarray(p["path"]).reshape(-1, 3) for p in paths]
     if geometry is not None:
         lo, hi = geometry.workspace_lower.tolist(), geometry.workspace_upper.tolist()
-        scene["box"] = _box_edges(lo, hi)
+        scene["box"] = np.round(box_edges(lo, hi).reshape(-1, 2, 3), 3).tolist()
         for obstacle in geometry.obstacles:
             ring = obstacle.outline()
             for z in (0.0, obstacle.top):

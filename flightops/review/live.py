@@ -24,15 +24,12 @@ from collections import deque
 import numpy as np
 
 from flightops.errors import InputError
+from flightops.flightlog.writer import floats as _floats
 
 #: Samples kept while the sending thread is behind (about 40 s of a 100 Hz loop's state, setpoint
 #: and command); older ones are dropped.
 MAX_PENDING = 12_000
 _STATE, _SETPOINT, _COMMAND, _MODE, _EVENT, _LINK = range(6)
-
-
-def _floats(values) -> list:
-    return values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
 
 
 def grpc_url(target: str) -> str:
