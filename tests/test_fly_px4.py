@@ -158,13 +158,14 @@ def test_paper_sil_flies_to_the_end_and_reviews_cleanly(paper_sil, tmp_path, kin
         assert np.all(np.diff(log.state.vehicle_stamp[np.isfinite(log.state.vehicle_stamp)]) >= 0)
         assert np.isfinite(log.link.clock_offset_s).any()
 
-        # The x500's preflight: the position estimate over the preflight window is noisy by ~2 cm
-        # (its sensor model) and passed the 5 cm steadiness bound.
+        # The x500's preflight: the position estimate over the preflight window moves (EKF2's error,
+        # smooth: about 2 mm over the window, flightops/sim/px4/estimator.py) and passed the 5 cm
+        # steadiness bound.
         t0, t1 = phase_interval(log, "PREFLIGHT")
         window = log.state.position[(log.state.t >= t0) & (log.state.t < t1)]
         assert len(window) > 20
         spread = window.std(axis=0).max()
-        assert 0.005 < spread < 0.05
+        assert 0.0005 < spread < 0.05
     finally:
         watch.stop()
         peer.stop()

@@ -170,13 +170,12 @@ def test_real_px4_on_our_physics_flies_paper_sil_to_the_end(px4_sitl_path, paper
     assert targets["reached"] == targets["total"] > 0, targets
 
 
-@pytest.mark.xfail(strict=False, reason="measured 2026-12-22: the imitation's true RMS 0.028 m against real PX4's "
-                   "0.049 m (43 % apart) on the same physics and plan, nlhinf over pymavlink; real PX4's EKF2 position "
-                   "is 0.02 m RMS from the truth, the imitation's estimate is the truth plus 2 cm white noise")
 def test_the_imitation_tracks_within_30_percent_of_real_px4(px4_sitl_path, paper_sil, tmp_path):
     """The same plan, the same ground loop, the same physics core and vehicle, on our imitation of PX4 and on
     real PX4: the TRUE tracking errors (what each vehicle did) agree within 30 %, so a result against the
-    imitation means something."""
+    imitation means something. Measured 2026-12-22 before the imitation had PX4's current attitude loop
+    (tests/test_px4_attitude_response.py) and EKF2's error (flightops/sim/px4/estimator.py): 0.028 m
+    against 0.049 m, 43 % apart; after: 0.044 m against real PX4's 0.047-0.054 m (two seeds)."""
     from flightops.sim.px4.server import Px4PeerConfig, SimulatedPx4
     from flightops.sim.quadrotor import build_quadrotor
     from flightops.vehicle.profiles import get_profile

@@ -276,26 +276,44 @@ def _crazyflie_gains(inertia: np.ndarray, rotors: RotorSet, pwm_a: float, pwm_b:
     )
 
 
-def _px4_gains(inertia: np.ndarray, reference_inertia: np.ndarray, reference_torque_per_unit: float,
-               torque_per_unit: float | None = None) -> InnerLoopGains:
+def px4_torque_per_unit(rotors: RotorSet) -> np.ndarray:
+    """N·m of body torque per unit of PX4's normalised torque setpoint, per axis (roll, pitch, yaw).
+
+    PX4's control allocator (``ControlAllocationPseudoInverse``) inverts the rotors' effectiveness
+    ``B`` (actuator 0..1 -> torque; a unit actuator is the rotor's full thrust where THR_MDL_FAC
+    matches the rotors) and, on a multirotor (``normalize_rpy``), divides the mixer's roll and pitch
+    columns by one scale, ``max_k sqrt(|m_k|^2 / (n_k / 2))`` over both (``n_k`` the rotors the
+    column moves), and its yaw column by its largest entry. A unit torque setpoint then gives
+    ``1 / scale`` N·m: 4.2 N·m roll for the x500, 0.55 N·m yaw. (CA_ROTORn_CT cancels.)
+    """
+    effectiveness = rotors.allocation()[1:] * rotors.thrust_max  # (3, 4): torque per unit actuator
+    mix = np.linalg.pinv(effectiveness)  # (4, 3)
+    moving = (np.abs(mix) > 1e-3 * np.abs(mix).max()).sum(axis=0)
+    roll_pitch = max(math.sqrt(float(mix[:, k] @ mix[:, k]) / (moving[k] / 2.0)) for k in (0, 1))
+    return np.array([1.0 / roll_pitch, 1.0 / roll_pitch, 1.0 / float(mix[:, 2].max())])
+
+
+def _px4_gains(inertia: np.ndarray, reference_inertia: np.ndarray, reference_torque_per_unit,
+               torque_per_unit=None, attitude_p=(4.0, 4.0, 2.8)) -> InnerLoopGains:
     """PX4's default multicopter attitude and rate gains in SI, scaled to ``inertia``.
 
     PX4 defaults (mc_att_control, mc_rate_control parameter reference): MC_ROLL_P = MC_PITCH_P =
-    6.5, MC_YAW_P = 2.8; MC_ROLLRATE_P/I/D = MC_PITCHRATE_P/I/D = 0.15/0.2/0.003, MC_YAWRATE_P/I
-    = 0.2/0.1, rate integrator limits 0.3 (normalised torque), MC_ROLLRATE_MAX = MC_PITCHRATE_MAX
-    = 220 deg/s, MC_YAWRATE_MAX = 200 deg/s. The rate gains produce a normalised torque;
-    ``reference_torque_per_unit`` (N·m per unit, from the x500's allocation) converts it. For
-    another vehicle the SI gains are scaled by the inertia ratio, which keeps the loop's
-    bandwidth: the onboard firmware of a differently sized PX4 vehicle would be tuned so. The
-    integrator limit is a share of the vehicle's own torque authority (``torque_per_unit``, N·m
-    per unit normalised torque of that vehicle), not of the scaled gains.
+    4.0 (6.5 before PX4-Autopilot c7ef12545c, 2025-06-04), MC_YAW_P = 2.8;
+    MC_ROLLRATE_P/I/D = MC_PITCHRATE_P/I/D = 0.15/0.2/0.003, MC_YAWRATE_P/I = 0.2/0.1, rate
+    integrator limits 0.3 (normalised torque), MC_ROLLRATE_MAX = MC_PITCHRATE_MAX = 220 deg/s,
+    MC_YAWRATE_MAX = 200 deg/s. The rate gains produce a normalised torque;
+    ``reference_torque_per_unit`` (N·m per unit per axis, :func:`px4_torque_per_unit` of the
+    reference vehicle) converts it. For another vehicle the SI gains are scaled by the inertia
+    ratio, which keeps the loop's bandwidth: the onboard firmware of a differently sized PX4
+    vehicle would be tuned so. The integrator limit is a share of the vehicle's own torque
+    authority (``torque_per_unit``), not of the scaled gains.
     """
     ratio = np.diag(inertia) / np.diag(reference_inertia)
-    unit = reference_torque_per_unit * ratio
-    own_unit = reference_torque_per_unit if torque_per_unit is None else torque_per_unit
+    unit = np.asarray(reference_torque_per_unit, dtype=float) * ratio
+    own_unit = np.asarray(reference_torque_per_unit if torque_per_unit is None else torque_per_unit, dtype=float)
     return InnerLoopGains(
         kind="px4",
-        attitude_p=_diag3(6.5, 6.5, 2.8),
+        attitude_p=_diag3(*attitude_p),
         attitude_i=_diag3(0.0, 0.0, 0.0),
         attitude_i_limit=_diag3(0.0, 0.0, 0.0),
         rate_p=_frozen(np.array([0.15, 0.15, 0.2]) * unit),
@@ -387,10 +405,13 @@ _X500_MASS = 2.0 + 4 * 0.016076923076923075
 _X500_INERTIA = _frozen(np.diag([0.02166666666666667, 0.02166666666666667, 0.04000000000000001]))
 _X500_ROTORS = RotorSet(arm_length=math.hypot(0.174, 0.174), thrust_coefficient=8.54858e-06, torque_ratio=0.016,
                         speed_min=150.0, speed_max=1000.0, time_constant_up=0.0125, time_constant_down=0.025)
-# PX4's control allocation gives a rotor at (px, py) the torque effectiveness CT (r x e_z) with
-# CA_ROTORn_CT = 6.5 per unit actuator; a unit actuator is the rotor's full thrust here, so a
-# unit normalised torque is thrust_max / CT newton-metres.
-_X500_TORQUE_PER_UNIT = _X500_ROTORS.thrust_max / 6.5
+# N·m per unit normalised torque of PX4's allocator for the x500 (roll, pitch, yaw)
+_X500_TORQUE_PER_UNIT = px4_torque_per_unit(_X500_ROTORS)
+# What the paper's vehicle was validated with (its Monte Carlo figures): the per-unit torque taken
+# as thrust_max / CA_ROTORn_CT, without PX4's normalisation (a rate loop about 3x softer in roll and
+# pitch than PX4's allocator gives), and PX4 v1.15's MC_ROLL_P = MC_PITCH_P = 6.5. Kept so until
+# the paper vehicle's inner loop is re-validated.
+_PAPER_REFERENCE_TORQUE_PER_UNIT = np.full(3, _X500_ROTORS.thrust_max / 6.5)
 
 PX4_X500 = VehicleProfile(
     name="px4_x500",
@@ -440,7 +461,8 @@ PAPER = VehicleProfile(
     drag_translational=_diag3(0.01, 0.01, 0.01),  # Table I: K_xi = 0.01
     drag_rotational=_diag3(0.01, 0.01, 0.01),  # Table I: K_eta = 0.01
     rotors=_PAPER_ROTORS,
-    inner=_px4_gains(_PAPER_INERTIA, _X500_INERTIA, _X500_TORQUE_PER_UNIT, _PAPER_ROTORS.thrust_max / 6.5),
+    inner=_px4_gains(_PAPER_INERTIA, _X500_INERTIA, _PAPER_REFERENCE_TORQUE_PER_UNIT,
+                 np.full(3, _PAPER_ROTORS.thrust_max / 6.5), attitude_p=(6.5, 6.5, 2.8)),
     thrust_map=ThrustMap(kind="px4_normalised", hover_command=1.0 / 2.5, hover_newtons=_PAPER_MASS * GRAVITY),
     battery=BatteryModel(cells=3, capacity_ah=2.2, internal_resistance=0.05, idle_current=0.3,
                          current_per_newton=1.2),  # ASSUMED 3S 2200 mAh

@@ -32,6 +32,8 @@ PX4_PARAMETERS = (
     ParamSpec("MPC_THR_HOVER", PARAM_REAL32, 0.5, "hover thrust, normalised (set from the profile)"),
     ParamSpec("THR_MDL_FAC", PARAM_REAL32, 0.0, "thrust model factor: PX4 takes a motor's relative thrust as "
                                                 "f x^2 + (1 - f) x of its signal x"),
+    ParamSpec("MC_REF_W_N", PARAM_REAL32, 50.0, "attitude reference-model bandwidth, rad/s (the attitude setpoint "
+                                                "is tracked through it)"),
     ParamSpec("MPC_LAND_SPEED", PARAM_REAL32, 0.7, "descent speed in Land mode, m/s"),
     ParamSpec("MPC_TKO_SPEED", PARAM_REAL32, 1.5, "climb speed in Takeoff, m/s"),
     ParamSpec("MPC_XY_CRUISE", PARAM_REAL32, 5.0, "horizontal speed in missions, m/s"),

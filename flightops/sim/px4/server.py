@@ -49,6 +49,8 @@ from flightops.sim.px4.telemetry import Telemetry  # noqa: E402
 from flightops.sim.px4.transport import UdpTransport, WireCounters  # noqa: E402
 from flightops.setpoints import Setpoint  # noqa: E402
 from flightops.sim.px4.motors import hover_setpoint, mixer_output, relative_thrust  # noqa: E402
+from flightops.sim.px4.attitude_reference import AttitudeReference  # noqa: E402
+from flightops.sim.px4.estimator import Ekf2Error  # noqa: E402
 from flightops.sim.px4.vehicle_model import estimate_of, normalised_thrust_of  # noqa: E402
 
 if TYPE_CHECKING:
@@ -156,10 +158,15 @@ class SimulatedPx4:
         self._runtime_cuts: list[Window] = []
         self.unknown_messages: collections.Counter = collections.Counter()
         self.received_messages: collections.Counter = collections.Counter()
-        self._estimate = estimate_of(model)
+        # EKF2's error, its own generator (the peer's seed); noiseless where the profile's sensors are
+        sensor = getattr(profile, "sensor", None)
+        self._estimate_error = Ekf2Error(np.random.default_rng(np.random.SeedSequence([int(self.config.seed), 0xE2F2])),
+                                         noise=sensor is None or sensor.position_sigma > 0.0)
+        self._estimate = estimate_of(model, self._estimate_error)
         self._truth = model.state
         self._push = np.zeros(3)
         self._sag = 0.0
+        self._attitude_reference = AttitudeReference(self.params["MC_REF_W_N"])
 
         self.offboard = OffboardInput(self.config.offboard_proof_time, self.config.record_setpoints)
         self.offboard_task = OffboardTask(self.offboard, self.thrust_newtons)
@@ -361,11 +368,15 @@ class SimulatedPx4:
 
     def _tick(self, now: float, dt: float) -> None:
         command = self.commander.update(now, dt)
+        if not isinstance(command, AttitudeCommand):
+            self._attitude_reference.reset()
         if isinstance(command, PositionCommand):
             self.model.command_position(Setpoint(now, command.position, command.velocity, command.acceleration,
                                                  command.yaw, -1))
         elif isinstance(command, AttitudeCommand):
-            self.model.command_attitude(command.roll, command.pitch, command.thrust, yaw=command.yaw)
+            self._attitude_reference.bandwidth = max(self.params["MC_REF_W_N"], 0.1)
+            roll, pitch, yaw = self._attitude_reference.update(command.roll, command.pitch, command.yaw, dt)
+            self.model.command_attitude(roll, pitch, command.thrust, yaw=yaw)
         elif isinstance(command, MotorsOff):
             self.model.command_motors_off()
         push = self.faults.push_at(self.fault_clock.since_arming(now))
@@ -381,7 +392,8 @@ class SimulatedPx4:
         if dt > 0 and not resting:  # a disarmed vehicle at rest on the ground: nothing to integrate
             self.model.advance(dt)
         self._truth = self.model.state
-        self._estimate = estimate_of(self.model)
+        self._estimate_error.advance(dt)
+        self._estimate = estimate_of(self.model, self._estimate_error)
         self.heartbeats.tick(now)
         self.telemetry.tick(now)
         self.mission.tick(now)

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from flightops.errors import FlightopsError
+from flightops.sim.px4.estimator import Ekf2Error
 
 if TYPE_CHECKING:
     from flightops.sim.quadrotor import SimulatedQuadrotor
@@ -26,9 +27,9 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class Estimate:
-    """What the simulated PX4 publishes as its estimate: measured position and velocity (ENU),
-    with the true attitude and body rates (the core models no attitude-estimation error; PX4's
-    EKF attitude is good to a fraction of a degree)."""
+    """What the simulated PX4 publishes as its estimate: the true position and velocity (ENU) plus
+    EKF2's error (:mod:`flightops.sim.px4.estimator`), with the true attitude and body rates (no
+    attitude-estimation error: PX4's EKF attitude was 0.1 deg from the truth on real PX4 SITL)."""
 
     position: np.ndarray
     velocity: np.ndarray
@@ -36,10 +37,10 @@ class Estimate:
     body_rates: np.ndarray
 
 
-def estimate_of(model: SimulatedQuadrotor) -> Estimate:
-    position, velocity = model.measure()
+def estimate_of(model: SimulatedQuadrotor, error: Ekf2Error) -> Estimate:
     state = model.state
-    return Estimate(np.asarray(position, dtype=float), np.asarray(velocity, dtype=float),
+    return Estimate(np.asarray(state.position, dtype=float) + error.position,
+                    np.asarray(state.velocity, dtype=float) + error.velocity,
                     np.asarray(state.quaternion, dtype=float), np.asarray(state.body_rates, dtype=float))
 
 
