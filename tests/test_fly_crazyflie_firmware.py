@@ -140,10 +140,13 @@ def _true_rms(result, vehicle) -> float:
     return rms
 
 
-@pytest.mark.xfail(strict=False, reason="measured 2026-12-21: the imitation's true RMS 0.012-0.013 m against the "
-                   "firmware's 0.009 m (35-48 % apart) on the same physics; 2026-12-22: firmware 0.0082-0.0121 m, "
-                   "imitation 0.0125-0.0132 m (4-61 % apart): the firmware's own spread is the larger part; the "
-                   "imitation's error is mostly horizontal and fits +0.014 s x velocity, as if it ran ahead: not found")
+@pytest.mark.xfail(strict=False, reason="measured 2026-12-21/22: the imitation's true RMS 0.0125-0.0136 m against the "
+                   "firmware's 0.0082-0.0121 m. Not the attitude loop (the firmware's and the imitation's attitude "
+                   "responses to the same commands agree within 0.5 deg of phase up to 2 rad/s), nor the thrust "
+                   "(both fly 0.88-0.90 N per commanded N about hover, 60 ms late), nor the firmware's velocity "
+                   "estimate trailing the truth by 12 ms (given to the imitation: 0.0136 -> 0.0129 m): the "
+                   "imitation's horizontal error fits +19 ms x velocity - 21 ms^2 x acceleration, the firmware's "
+                   "+1..7 ms and -13 ms^2; cause not found")
 def test_the_imitation_tracks_within_30_percent_of_the_firmware(cf_firmware_path, lab, tmp_path):
     """The same plan, the same ground loop, the same physics, on our imitation and on the real firmware:
     the TRUE tracking errors (the physics against the reference: what each vehicle did, whatever its
