@@ -13,13 +13,16 @@ and the exports read it, nothing else. A file looks like::
     # max_speed: 2
     # max_acceleration: 2
     # max_tilt_deg: 25
+    # home_geo: 47.397742 8.545594 488
     t,x,y,z,vx,vy,vz,ax,ay,az,yaw,target
     0.000000,-4.000000,-4.000000,1.000000,0.000000,...,-1
 
 SI units throughout (m, m/s, m/s^2, rad), world ENU. ``target`` is the index of the target point
 being held for data acquisition at that sample, or -1 while travelling. ``max_tilt_deg`` (optional,
 (0, 80]) is the mission's tilt limit: the executor's ground outer loop never commands more (files
-without it get the profile default, 25°). More metadata lines and more trailing columns may follow;
+without it get the profile default, 25°). ``home_geo`` (optional: latitude, longitude deg, altitude m
+AMSL) is where the frame's origin lies on Earth, so a vehicle that knows where its own local frame
+starts (a PX4's GPS_GLOBAL_ORIGIN) can fly the plan where it was planned. More metadata lines and more trailing columns may follow;
 a reader keeps the metadata it does not know in ``extra``.
 
 :func:`read_setpoints` validates a file (format version, constant step, finite values, inside the
@@ -62,6 +65,7 @@ class SetpointMeta:
     max_speed: float | None = None  # m/s
     max_acceleration: float | None = None  # m/s^2
     max_tilt_deg: float | None = None  # the mission's tilt limit (deg), the ceiling of the ground outer loop
+    home_geo: tuple[float, float, float] | None = None  # the frame's origin: latitude, longitude deg, altitude m AMSL
     extra: dict[str, str] = field(default_factory=dict)
 
 
@@ -167,6 +171,9 @@ def format_setpoints(table: SetpointTable) -> str:
         out.write(f"# max_acceleration: {meta.max_acceleration:g}\n")
     if meta.max_tilt_deg is not None:
         out.write(f"# max_tilt_deg: {meta.max_tilt_deg:g}\n")
+    if meta.home_geo is not None:
+        latitude, longitude, altitude = meta.home_geo
+        out.write(f"# home_geo: {latitude:.9f} {longitude:.9f} {altitude:.3f}\n")
     for key, value in meta.extra.items():
         out.write(f"# {key}: {value}\n")
     out.write(",".join(COLUMNS + (TARGET_COLUMN,)) + "\n")
@@ -302,7 +309,7 @@ def _parse_meta(values: dict[str, tuple[str, int]], source: str) -> SetpointMeta
     mission, _ = need("mission")
     vehicle, _ = need("vehicle")
     known = {"format", "frame", "rate_hz", "mission", "vehicle", "workspace_center", "workspace_half_extents",
-             "max_speed", "max_acceleration", "max_tilt_deg"}
+             "max_speed", "max_acceleration", "max_tilt_deg", "home_geo"}
     extra = {k: v for k, (v, _) in values.items() if k not in known}
     max_tilt_deg = number("max_tilt_deg")
     if max_tilt_deg is not None and max_tilt_deg > 80.0:
@@ -312,7 +319,15 @@ def _parse_meta(values: dict[str, tuple[str, int]], source: str) -> SetpointMeta
                         workspace_center=triple("workspace_center", False),
                         workspace_half_extents=triple("workspace_half_extents", True),
                         max_speed=number("max_speed"), max_acceleration=number("max_acceleration"),
-                        max_tilt_deg=max_tilt_deg, extra=extra)
+                        max_tilt_deg=max_tilt_deg, home_geo=_home_geo(triple("home_geo", False), values, source),
+                        extra=extra)
+
+
+def _home_geo(value, values, source):
+    if value is not None and not (-90.0 <= value[0] <= 90.0 and -180.0 <= value[1] <= 180.0):
+        raise InputError(source, f"line {values['home_geo'][1]}", "'home_geo' as latitude (-90..90), longitude "
+                         "(-180..180) in degrees and altitude in m", values["home_geo"][0])
+    return value
 
 
 def _parse_rows(data_lines: list[str], width: int, header_line: int, source: str) -> np.ndarray:

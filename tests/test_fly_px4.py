@@ -546,3 +546,56 @@ def test_preflight_refuses_a_vehicle_away_from_the_first_setpoint(paper_sil, tmp
         assert not any(text.startswith("Armed") for text in peer_events(peer))
     finally:
         peer.stop()
+
+
+# --- the plan where it was planned on Earth: --anchor geo --------------------------------------------
+
+PAPER_SIL_HOME = (47.397742, 8.545594, 488.0)  # missions/paper_sil.yaml's home_geo
+
+
+@pytest.mark.parametrize("kind", ["mavlink", "px4"])
+def test_the_geo_anchor_flies_the_plan_where_it_was_planned(paper_sil, tmp_path, kind):
+    """The simulated PX4's world is the mission's (origin at home_geo) and, as a real PX4's, its local frame
+    starts where it boots: at the plan's start, 4 m west and 4 m south of home_geo. Its GPS_GLOBAL_ORIGIN
+    says so, and ``--anchor geo`` places the plan by it: the offset is the boot spot's, the start check
+    passes and the hop flies."""
+    from flightops.sim.px4.geo import GeoOrigin
+
+    peer = start_vehicle(start=PAPER_SIL_START, origin=GeoOrigin(*PAPER_SIL_HOME))
+    try:
+        process = run_cli("fly", str(paper_sil), "--link", link_spec(kind, peer), "--anchor", "geo", "--duration", "2",
+                          "--log", str(tmp_path), "--json", timeout=90)
+        assert process.returncode == 0, process.stderr
+        report = report_of(process)
+        # the vehicle frame minus the plan's: the boot spot (-4, -4) is the local origin. The two sides
+        # project differently (WGS84 tangent plane against PX4's sphere): millimetres at 6 m
+        assert report["link"]["extra"]["anchor_offset_m"] == pytest.approx([4.0, 4.0, 0.0], abs=0.03)
+        assert "anchor: the plan at its home_geo through the vehicle's GPS_GLOBAL_ORIGIN" in process.stderr
+        assert_on_the_ground(peer)
+    finally:
+        peer.stop()
+
+
+def test_the_geo_anchor_refuses_a_vehicle_that_is_not_at_the_planned_start(paper_sil, tmp_path):
+    from flightops.sim.px4.geo import GeoOrigin
+
+    peer = start_vehicle(start=(0.0, 0.0, 0.0), origin=GeoOrigin(*PAPER_SIL_HOME))  # at home_geo itself
+    try:
+        process = run_cli("fly", str(paper_sil), "--link", link_spec("mavlink", peer), "--anchor", "geo",
+                          "--log", str(tmp_path), timeout=60)
+        assert process.returncode == 4, process.stderr
+        assert re.search(r"preflight: the vehicle sits 5\.[5-7]\d m from below the first setpoint", process.stderr)
+        assert not any(text.startswith("Armed") for text in peer_events(peer))
+    finally:
+        peer.stop()
+
+
+def test_the_geo_anchor_needs_a_plan_with_home_geo(paper_sil, tmp_path):
+    lines = [line for line in paper_sil.read_text().splitlines() if not line.startswith("# home_geo:")]
+    bare = tmp_path / "no_home.setpoints.csv"
+    bare.write_text("\n".join(lines) + "\n")
+    process = run_cli("fly", str(bare), "--link", "mavlink:udpin:127.0.0.1:9", "--anchor", "geo", "--log",
+                      str(tmp_path / "logs"), timeout=30)
+    assert process.returncode == 2, process.stderr
+    assert "home_geo" in process.stderr and "Traceback" not in process.stderr
+    assert not (tmp_path / "logs").exists() or not any((tmp_path / "logs").iterdir())

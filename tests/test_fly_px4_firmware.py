@@ -316,3 +316,24 @@ def test_a_push_through_the_geofence_lands_real_px4_where_it_is(px4_sitl_path, p
     assert not rest.crashed and min(s.position[0] for s in vehicle.samples) < -5.3
     assert vehicle.peak_descent_rate(since=_landing_began(report) + 1.0) < DESCENT_BOUND
     assert _review(report["log"])["complete_log"]
+
+
+@pytest.mark.parametrize("kind", ["mavlink", "px4"])
+def test_real_px4_flies_the_plan_at_its_home_geo_with_the_geo_anchor(px4_sitl_path, paper_sil, tmp_path, kind):
+    """Our physics' world is the mission's (its origin at paper_sil's home_geo); PX4's estimator starts
+    where the vehicle boots, at the plan's start, and says so in GPS_GLOBAL_ORIGIN. ``--anchor geo``
+    places the plan by it: the offset is the boot spot's to within PX4's first fixes, and the hop flies
+    where it was planned (the truth, not the estimate, is checked)."""
+    from flightops.sim.px4.geo import GeoOrigin
+
+    home = GeoOrigin(47.397742, 8.545594, 488.0)  # missions/paper_sil.yaml's home_geo
+    with Px4OnOurPhysics(px4_sitl_path, seed=9, origin=home) as vehicle:
+        process, report = _fly(paper_sil / "paper_sil.setpoints.csv", vehicle.link(kind), tmp_path, "--control",
+                               "nlhinf", "--anchor", "geo", "--duration", "8")
+        assert process.returncode == 0, f"{process.stderr[-3000:]}\n--- PX4:\n{vehicle.vehicle.console_tail()}"
+        rest = vehicle.wait_disarmed_on_ground()
+    assert report["link"]["extra"]["anchor"] == "geo"
+    offset = report["link"]["extra"]["anchor_offset_m"]
+    assert offset[:2] == pytest.approx([4.0, 4.0], abs=0.1) and abs(offset[2]) < 0.3, offset
+    assert _truth_rms(report, vehicle) <= RMS_BOUND + 0.05
+    assert not rest.crashed

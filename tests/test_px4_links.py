@@ -32,7 +32,8 @@ def test_offboard_attitude_hover_then_position_then_land(kind):
         assert isinstance(link, VehicleLink)
         link.connect(10.0)
         state, truth = link.latest_state(), peer.truth()
-        assert np.linalg.norm(state.position - truth.position) < 0.12  # ENU both sides (2 cm sensor noise)
+        origin = peer.local_origin  # the local frame starts where the vehicle booted, as a real PX4's does
+        assert np.linalg.norm(state.position - (truth.position - origin)) < 0.12  # ENU both sides
         # dated on the vehicle's clock (pymavlink: LOCAL_POSITION_NED's; MAVSDK: the attitude's), not the host's
         assert abs(state.vehicle_clock(time.monotonic()) - peer.boot_ms() * 1e-3) < 0.1
         assert link.thrust_map.hover_normalised == pytest.approx(peer.params["MPC_THR_HOVER"], abs=1e-6)
@@ -47,7 +48,7 @@ def test_offboard_attitude_hover_then_position_then_land(kind):
         assert np.linalg.norm(truth.position[:2] - [1.0, -2.0]) < 0.15
 
         goal = np.array([2.2, -2.8, 1.2])
-        fly_to(link, truth.position, goal, yaw=0.6, move=1.8, hold=1.2)
+        fly_to(link, truth.position - origin, goal - origin, yaw=0.6, move=1.8, hold=1.2)  # in the local frame
         truth = peer.truth()
         assert np.linalg.norm(truth.position - goal) < 0.15
         assert angle_error(yaw_of(truth.quaternion), 0.6) < 0.05
@@ -75,9 +76,11 @@ def test_mission_upload_and_auto_mission_flight(kind):
     link = open_link(kind, peer)
     try:
         link.connect(10.0)
-        # the telemetry path pinned by hand: the vehicle rests at x = 1 m east, y = -2 m north
+        # the telemetry path pinned by hand: the vehicle rests at x = 1 m east, y = -2 m north of the world's
+        # origin, where its local frame starts (as a real PX4's does where its estimator started)
         state = link.latest_state()
-        assert state.position == pytest.approx([1.0, -2.0, 0.0], abs=0.08)
+        assert peer.local_origin == pytest.approx([1.0, -2.0, 0.0])
+        assert state.position == pytest.approx([0.0, 0.0, 0.0], abs=0.08)
         roll, pitch, yaw = quaternion_to_euler(state.quaternion)
         assert abs(roll) < 0.02 and abs(pitch) < 0.02 and angle_error(yaw, 0.0) < 0.02  # level, nose east
         assert wait_for(lambda: link.latest_state().mode == "HOLD" and link.latest_state().landed is True, 3.0)
@@ -205,7 +208,7 @@ def test_mavsdk_hides_a_stalled_loop_but_a_link_cut_triggers_the_offboard_failsa
         link.connect(10.0)
         link.arm(10.0)
         goal = np.array([1.0, -2.0, 1.0])
-        stream_position(link, goal, 1.6)
+        stream_position(link, goal - peer.local_origin, 1.6)  # the local frame: straight up from the boot spot
         time.sleep(1.2)  # the "outer loop" stalls: MAVSDK keeps re-sending the last setpoint
         assert peer.mode_name == "OFFBOARD"
         assert peer.offboard.age(time.monotonic()) < 0.2

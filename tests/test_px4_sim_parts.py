@@ -134,7 +134,8 @@ def test_cli_serves_a_vehicle_pymavlink_can_talk_to():
     link = open_mavlink_link(f"udpin:127.0.0.1:{port}", 2.0)
     try:
         link.connect(10.0)
-        assert link.latest_state().position[:2] == pytest.approx([2.0, 3.0], abs=0.05)
+        # booted at (2, 3) of its world: its local frame starts there, as a real PX4's does where its estimator started
+        assert link.latest_state().position[:2] == pytest.approx([0.0, 0.0], abs=0.05)
         assert link.read_param("COM_OBL_RC_ACT", 3.0) == 5
     finally:
         link.close()

@@ -46,11 +46,12 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="fly only the first S seconds of the file, then land")
     parser.add_argument("--connect-timeout", type=float, default=10.0, metavar="S")
-    parser.add_argument("--anchor", choices=("plan", "start"), default=None,
+    parser.add_argument("--anchor", choices=("plan", "start", "geo"), default=None,
                         help="where the plan sits in the vehicle's frame: 'start' (the vehicle's resting spot is the "
                              "first setpoint's ground projection; the default for PX4, whose local frame starts "
-                             "where its estimator did) or 'plan' (the vehicle's frame is the plan's: motion capture, "
-                             "the simulators; the default for the others)")
+                             "where its estimator did), 'geo' (the plan where it was planned on Earth: the setpoint "
+                             "file's home_geo against the vehicle's GPS_GLOBAL_ORIGIN; PX4 with GNSS) or 'plan' (the "
+                             "vehicle's frame is the plan's: motion capture, the simulators; the default for the others)")
     defaults = FlightLimits()
     parser.add_argument("--geofence-margin", type=float, default=defaults.geofence_margin, metavar="M",
                         help=f"geofence = workspace + this margin (default {defaults.geofence_margin} m)")

@@ -170,7 +170,7 @@ class FlightReport:
 
 #: What of a link's ``stats().extra`` the report carries: the rates the vehicle granted, where the plan was
 #: anchored, the hover thrust the thrust map used
-REPORTED_LINK_EXTRAS = ("rates_requested", "anchor_offset_m", "hover_thrust", "hover_thrust_from_vehicle",
+REPORTED_LINK_EXTRAS = ("rates_requested", "anchor_offset_m", "anchor", "hover_thrust", "hover_thrust_from_vehicle",
                         "thr_mdl_fac")
 
 
@@ -276,7 +276,8 @@ class FlightExecutor:
                 self._event("info", "vehicle_failsafes", failsafes)
             anchor = getattr(self.link, "anchor_offset", None)
             if anchor is not None:
-                self._event("info", "anchor", "the plan anchored at the vehicle's start: its frame is the vehicle's "
+                how = getattr(self.link, "anchor_description", "the plan anchored")
+                self._event("info", "anchor", f"{how}: its frame is the vehicle's "
                             f"local frame minus ({anchor[0]:.2f}, {anchor[1]:.2f}, {anchor[2]:.2f}) m")
             states = self._collect_states(self.config.preflight_window)
             check_vehicle(states, self.table, self.limits, self.clock.now(), self.link.stats().state_rate_hz)

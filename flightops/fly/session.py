@@ -117,8 +117,14 @@ def prepare_flight(request: FlightRequest, link_factory: Callable[..., VehicleLi
         if not hasattr(link, "accept_failsafes"):
             raise InputError("--accept-px4-failsafes", "", "a PX4 link (px4:URL or mavlink:URL)", request.link)
         link.accept_failsafes = True
-    if anchor == "start":
-        link = AnchoredLink(link, table.position[0])
+    if anchor == "geo" and table.meta.home_geo is None:
+        raise InputError(request.setpoints, "home_geo", "a home_geo line (plan from a mission spec with home_geo) for "
+                         "--anchor geo", "none")
+    if anchor == "geo" and not hasattr(link, "estimator_origin"):
+        raise InputError("--anchor", "", "plan or start on this link (geo needs a vehicle that reports its "
+                         "estimator origin: px4:URL or mavlink:URL)", anchor)
+    if anchor in ("start", "geo"):
+        link = AnchoredLink(link, table.position[0], home_geo=table.meta.home_geo if anchor == "geo" else None)
     controller = None
     if request.control == "nlhinf":
         controller = _outer_loop(request.controller, profile, rate, table.meta.max_tilt_deg)
@@ -238,6 +244,12 @@ def summary_lines(report: FlightReport) -> list[str]:
         latency = link.get("latency_s")
         lines.append(f"  link: state {link.get('state_rate_hz', 0):.0f} Hz, commands {link.get('command_rate_hz', 0):.0f} Hz"
                      + (f", latency {latency * 1000:.1f} ms" if latency is not None and math.isfinite(latency) else ""))
+        offset = (link.get("extra") or {}).get("anchor_offset_m")
+        if offset:
+            how = {"geo": "at its home_geo through the vehicle's GPS_GLOBAL_ORIGIN",
+                   "start": "at the vehicle's start"}.get((link.get("extra") or {}).get("anchor"), "")
+            lines.append(f"  anchor: the plan {how}: vehicle frame = plan frame + "
+                         f"({offset[0]:.2f}, {offset[1]:.2f}, {offset[2]:.2f}) m")
     if report.failsafes:
         lines.append("  failsafes:")
         lines += [f"    {e.t:7.2f} s  {e.failsafe.name}: {e.failsafe.value}" + (f" ({e.detail})" if e.detail else "")

@@ -256,7 +256,10 @@ def _table(spec: MissionSpec, samples: tuple, extra: dict) -> SetpointTable:
                         workspace_center=tuple(float(v) for v in spec.workspace.center),
                         workspace_half_extents=tuple(float(v) for v in spec.workspace.half_extents),
                         max_speed=spec.vehicle.max_speed, max_acceleration=spec.vehicle.max_acceleration,
-                        max_tilt_deg=round(math.degrees(spec.vehicle.max_tilt), 6), extra=extra)
+                        max_tilt_deg=round(math.degrees(spec.vehicle.max_tilt), 6),
+                        home_geo=None if spec.home_geo is None else (spec.home_geo.latitude, spec.home_geo.longitude,
+                                                                     spec.home_geo.altitude),
+                        extra=extra)
     for array in samples:
         array.flags.writeable = False
     return SetpointTable(*samples, meta=meta)

@@ -15,6 +15,12 @@ refuses a vehicle that does not sit below the first setpoint.
 The offset is measured once, as the mean of the states over ``window`` s after the inner link's
 ``prepare`` (the vehicle on the ground, its estimator settled), and never changes during the flight:
 a drift of the vehicle's estimate is a drift of the vehicle, which our loop and its failsafes see.
+
+``--anchor geo`` places the plan where it was planned on Earth instead: the setpoint file's
+``home_geo`` is the plan frame's origin, the vehicle reports where its own local frame starts
+(GPS_GLOBAL_ORIGIN), and :func:`~flightops.fly.links.geo_anchor.geo_anchor_offset` gives the
+translation between the two. The preflight then refuses a vehicle that is not below the plan's start,
+as with ``--anchor plan``.
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ import numpy as np
 from flightops.errors import InputError
 from flightops.fly.link import FullStateSetpoint, LinkError, LinkState, TrajectoryPiece, VehicleLink
 
-ANCHORS = ("plan", "start")
+ANCHORS = ("plan", "start", "geo")
 #: the links whose local frame is the vehicle's own (the rest are in the mission's frame)
 ANCHORED_BY_DEFAULT = frozenset({"px4", "mavlink"})
 
@@ -56,15 +62,21 @@ class AnchoredLink:
         vehicle is taken to rest.
     window
         Seconds of states averaged to measure where it rests.
+    home_geo
+        For ``--anchor geo``: the plan frame's origin on Earth (latitude, longitude deg, altitude m
+        AMSL); the offset then comes from the vehicle's estimator origin, not from where it rests.
     """
 
-    def __init__(self, inner: VehicleLink, start, window: float = 0.5):
+    def __init__(self, inner: VehicleLink, start, window: float = 0.5, home_geo=None):
         self.inner = inner
         self.name = inner.name
         self.capabilities = inner.capabilities
         self._ground = np.array([float(start[0]), float(start[1]), 0.0])
         self._window = float(window)
+        self._home_geo = None if home_geo is None else tuple(float(v) for v in home_geo)
         self.anchor_offset: np.ndarray | None = None  # vehicle frame - plan frame (m), once measured
+        self.anchor_description = ("the plan anchored at the vehicle's start" if home_geo is None else
+                                   "the plan anchored at its home_geo through the vehicle's GPS_GLOBAL_ORIGIN")
 
     def __getattr__(self, name):  # what the executor does not know a link by (stats extras, missions)
         return getattr(self.inner, name)
@@ -84,6 +96,16 @@ class AnchoredLink:
             raise LinkError(f"{self.name}: no state to anchor the plan at the vehicle's start")
         self.anchor_offset = np.mean(samples, axis=0) - self._ground
 
+    def _offset_from_origin(self, timeout: float) -> None:
+        from flightops.fly.links.geo_anchor import geo_anchor_offset
+
+        reader = getattr(self.inner, "estimator_origin", None)
+        origin = reader(timeout) if reader is not None else None
+        if origin is None:
+            raise LinkError(f"{self.name}: the vehicle reports no estimator origin (GPS_GLOBAL_ORIGIN: no GNSS fix "
+                            "yet?), so the plan cannot be placed at its home_geo; indoors, fly with --anchor start")
+        self.anchor_offset = geo_anchor_offset(self._home_geo, origin, self._ground)
+
     def _to_plan(self, state: LinkState | None) -> LinkState | None:
         if state is None or self.anchor_offset is None:
             return state
@@ -99,7 +121,11 @@ class AnchoredLink:
     def prepare(self, timeout: float, own_tracking: bool = False) -> None:
         started = time.monotonic()
         self.inner.prepare(timeout, own_tracking=own_tracking)
-        self._measure_offset(max(1.0, timeout - (time.monotonic() - started)))
+        left = max(1.0, timeout - (time.monotonic() - started))
+        if self._home_geo is not None:
+            self._offset_from_origin(left)
+        else:
+            self._measure_offset(left)
 
     def latest_state(self) -> LinkState | None:
         return self._to_plan(self.inner.latest_state())
@@ -143,7 +169,8 @@ class AnchoredLink:
     def stats(self):
         stats = self.inner.stats()
         if self.anchor_offset is not None:
-            stats.extra = {**stats.extra, "anchor_offset_m": [round(float(v), 3) for v in self.anchor_offset]}
+            stats.extra = {**stats.extra, "anchor_offset_m": [round(float(v), 3) for v in self.anchor_offset],
+                           "anchor": "geo" if self._home_geo is not None else "start"}
         return stats
 
     def health(self) -> str | None:

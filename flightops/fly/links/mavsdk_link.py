@@ -158,6 +158,7 @@ class MavsdkLink:
         self._thread: threading.Thread | None = None
         self._mavsdk = None
         self._system = None
+        self._telemetry = None
         self._tasks: list[asyncio.Task] = []
         self._pending: tuple | None = None
         self._sender_busy = False
@@ -550,6 +551,19 @@ class MavsdkLink:
         self._mission_pending = False
 
     # ------------------------------------------------------------------ stats, health, close
+
+    def estimator_origin(self, timeout: float) -> tuple[float, float, float] | None:
+        """Where the vehicle's local frame starts on Earth (MAVSDK's GPS global origin, from PX4's
+        GPS_GLOBAL_ORIGIN: latitude, longitude deg, altitude m AMSL); None if it has none (no GNSS)."""
+        if self._telemetry is None:
+            return None
+        try:
+            origin = self._run(self._telemetry.get_gps_global_origin(), min(timeout, 5.0), "read the GPS global origin")
+        except LinkError as exc:
+            log.info("%s: %s", self.name, exc)
+            return None
+        values = (float(origin.latitude_deg), float(origin.longitude_deg), float(origin.altitude_m))
+        return values if all(math.isfinite(v) for v in values) else None
 
     def stats(self) -> LinkStats:
         return LinkStats(

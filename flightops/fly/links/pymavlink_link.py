@@ -109,6 +109,7 @@ class PymavlinkLink:
         self._send_lock = threading.Lock()
         self._cv = threading.Condition()
         self._acks: dict[int, int] = {}
+        self._estimator_origin: tuple[float, float, float] | None = None  # GPS_GLOBAL_ORIGIN, once heard
         self._params: dict[str, float] = {}
         self._param_types: dict[str, int] = {}  # name -> MAV_PARAM_TYPE, as the vehicle reported it
         self._mission_requests: queue.Queue = queue.Queue()
@@ -313,6 +314,10 @@ class PymavlinkLink:
             self.mission_current = msg.seq
         elif kind == "MISSION_ITEM_REACHED":
             self.mission_reached.append(msg.seq)
+        elif kind == "GPS_GLOBAL_ORIGIN":
+            with self._cv:
+                self._estimator_origin = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+                self._cv.notify_all()
         elif kind == "TIMESYNC":
             if msg.tc1 != 0:
                 self._rtt = (time.monotonic_ns() - msg.ts1) * 1e-9
@@ -323,6 +328,19 @@ class PymavlinkLink:
             log.info("%s: vehicle says: %s", self.name, text)
 
     # ------------------------------------------------------------------ commands and parameters
+
+    def estimator_origin(self, timeout: float) -> tuple[float, float, float] | None:
+        """Where the vehicle's local frame starts on Earth (GPS_GLOBAL_ORIGIN: latitude, longitude deg,
+        altitude m AMSL), asked for with MAV_CMD_REQUEST_MESSAGE; None if the vehicle has none (no GNSS)."""
+        if self._estimator_origin is None and self.target is not None:
+            try:
+                self.command(M.MAV_CMD_REQUEST_MESSAGE, [M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN], min(timeout, 3.0),
+                             "request GPS_GLOBAL_ORIGIN")
+            except LinkError as exc:
+                log.info("%s: %s", self.name, exc)
+                return None
+        self._wait(lambda: self._estimator_origin is not None, min(timeout, 3.0))
+        return self._estimator_origin
 
     def command(self, number: int, params: Sequence[float], timeout: float, what: str) -> int:
         """COMMAND_LONG with retries until ACCEPTED; LinkError on refusal or silence."""

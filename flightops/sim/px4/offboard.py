@@ -104,8 +104,9 @@ def decode_attitude_target(msg) -> AttitudeTarget | None:
     return AttitudeTarget(roll, pitch, yaw, min(1.0, max(0.0, float(thrust))), yaw_rate)
 
 
-def decode_position_target(msg) -> PositionTarget | None:
-    """SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED -> :class:`PositionTarget`."""
+def decode_position_target(msg, local_origin=(0.0, 0.0, 0.0)) -> PositionTarget | None:
+    """SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED -> :class:`PositionTarget` (world ENU: the
+    local position plus ``local_origin``, where the local frame starts in the world)."""
     if msg.coordinate_frame != MAV_FRAME_LOCAL_NED:
         return None
     mask = msg.type_mask
@@ -117,6 +118,8 @@ def decode_position_target(msg) -> PositionTarget | None:
         return world_to_enu(v) if np.all(np.isfinite(v)) else None
 
     position = vector(POS_IGNORE, (msg.x, msg.y, msg.z))
+    if position is not None:
+        position = position + np.asarray(local_origin, dtype=float)
     velocity = vector(VEL_IGNORE, (msg.vx, msg.vy, msg.vz))
     acceleration = None if mask & FORCE_SET else vector(ACC_IGNORE, (msg.afx, msg.afy, msg.afz))
     yaw = None if mask & YAW_IGNORE or not math.isfinite(msg.yaw) else heading_to_enu(float(msg.yaw))
@@ -148,7 +151,7 @@ class OffboardInput:
             target = decode_attitude_target(msg)
             tag = msg.thrust
         else:
-            target = decode_position_target(msg)
+            target = decode_position_target(msg, peer.local_origin)
             tag = msg.x
         if target is None:
             self.rejected += 1

@@ -178,6 +178,8 @@ class SimulatedPx4:
         self.commander = Commander(self, preflight_ok=not self.faults.refuse_arming)
         ground = np.array(self._estimate.position, dtype=float)
         self.commander.home = np.array([ground[0], ground[1], 0.0])
+        # a real PX4's local frame starts where its estimator initialised: where it boots, on the ground
+        self.local_origin = np.array([ground[0], ground[1], 0.0])
         self._handlers = {}
         for handler in (self.heartbeats, self.commands, self.parameters, self.offboard, self.mission):
             for kind in handler.handles:

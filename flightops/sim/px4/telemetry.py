@@ -23,6 +23,7 @@ ID_HEARTBEAT, ID_SYS_STATUS, ID_SYSTEM_TIME, ID_ATTITUDE, ID_ATTITUDE_QUATERNION
 ID_LOCAL_POSITION_NED, ID_GLOBAL_POSITION_INT, ID_MISSION_CURRENT = 32, 33, 42
 ID_BATTERY_STATUS, ID_AUTOPILOT_VERSION, ID_ODOMETRY = 147, 148, 331
 ID_HOME_POSITION, ID_EXTENDED_SYS_STATE = 242, 245
+ID_GPS_GLOBAL_ORIGIN = 49
 #: The streams that carry the estimate: a stall of the state stream (the fault plan's ``stalls``) stops these
 ESTIMATE_STREAMS = frozenset({ID_ATTITUDE, ID_ATTITUDE_QUATERNION, ID_LOCAL_POSITION_NED, ID_ODOMETRY,
                               ID_GLOBAL_POSITION_INT})
@@ -66,7 +67,7 @@ class Telemetry:
             (ID_SYSTEM_TIME, "SYSTEM_TIME", 1.0, self.system_time),
         ):
             self.streams[message_id] = Stream(message_id, name, hz, build, 1.0 / hz)
-        self.on_request = {ID_AUTOPILOT_VERSION: self.autopilot_version}
+        self.on_request = {ID_AUTOPILOT_VERSION: self.autopilot_version, ID_GPS_GLOBAL_ORIGIN: self.gps_global_origin}
 
     # ------------------------------------------------------------------ scheduling
 
@@ -140,13 +141,13 @@ class Telemetry:
 
     def local_position_ned(self):
         est = self.peer.estimate()
-        x, y, z = world_to_ned(est.position)
+        x, y, z = world_to_ned(est.position - self.peer.local_origin)
         vx, vy, vz = world_to_ned(est.velocity)
         return self.peer.mav.local_position_ned_encode(self.peer.boot_ms(), x, y, z, vx, vy, vz)
 
     def odometry(self):
         est, q = self._ned()
-        x, y, z = world_to_ned(est.position)
+        x, y, z = world_to_ned(est.position - self.peer.local_origin)
         body_velocity = body_to_frd(world_in_body(est.quaternion, est.velocity))
         p, q_rate, r = body_to_frd(est.body_rates)
         covariance = [math.nan] + [0.0] * 20
@@ -187,10 +188,16 @@ class Telemetry:
         if home is None:
             return None
         lat, lon, alt = self.peer.geo.to_global(home)
-        x, y, z = world_to_ned(home)
+        x, y, z = world_to_ned(home - self.peer.local_origin)
         return self.peer.mav.home_position_encode(int(round(lat * 1e7)), int(round(lon * 1e7)),
                                                   int(round(alt * 1000)), x, y, z, [1.0, 0.0, 0.0, 0.0],
                                                   0.0, 0.0, 0.0, self.peer.boot_us())
+
+    def gps_global_origin(self):
+        """Where the estimator's local frame starts on Earth (PX4 sends it on request)."""
+        lat, lon, alt = self.peer.geo.to_global(self.peer.local_origin)
+        return self.peer.mav.gps_global_origin_encode(int(round(lat * 1e7)), int(round(lon * 1e7)),
+                                                      int(round(alt * 1000)), self.peer.boot_us())
 
     def system_time(self):
         return self.peer.mav.system_time_encode(int(time.time() * 1e6), self.peer.boot_ms())
