@@ -570,7 +570,10 @@ def test_the_geo_anchor_flies_the_plan_where_it_was_planned(paper_sil, tmp_path,
         # the vehicle frame minus the plan's: the boot spot (-4, -4) is the local origin. The two sides
         # project differently (WGS84 tangent plane against PX4's sphere): millimetres at 6 m
         assert report["link"]["extra"]["anchor_offset_m"] == pytest.approx([4.0, 4.0, 0.0], abs=0.03)
+        # said before it arms, and again in the summary
+        assert "preflight: the plan anchored at its home_geo through the vehicle's GPS_GLOBAL_ORIGIN" in process.stderr
         assert "anchor: the plan at its home_geo through the vehicle's GPS_GLOBAL_ORIGIN" in process.stderr
+        assert process.stderr.index("preflight: the plan anchored") < process.stderr.index("flight: mission flown")
         assert_on_the_ground(peer)
     finally:
         peer.stop()

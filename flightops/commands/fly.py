@@ -142,6 +142,7 @@ def run(args: argparse.Namespace, console: Console) -> int:
     if args.setpoints.endswith(".mission.json"):
         return _run_sorties(args, console)
     session = prepare_flight(_request(args, args.setpoints))
+    session.executor.announce = console.say
     _say_where_live(session, console)
     return _report(_with_signals(session.executor, console, lambda: run_flight(session)), console)
 
@@ -182,6 +183,7 @@ def _run_sorties(args: argparse.Namespace, console: Console) -> int:
 
     def fly_one(sortie):
         session = prepare_flight(_request(args, str(sortie.setpoints)))
+        session.executor.announce = console.say
         report = _with_signals(session.executor, console, lambda: run_flight(session))
         for line in summary_lines(report):
             console.say("  " + line)

@@ -170,6 +170,8 @@ class FlightReport:
 
 #: What of a link's ``stats().extra`` the report carries: the rates the vehicle granted, where the plan was
 #: anchored, the hover thrust the thrust map used
+#: the preflight's findings a person should read before the vehicle arms (said through ``announce``)
+ANNOUNCED_EVENTS = frozenset({"anchor", "vehicle_failsafes"})
 REPORTED_LINK_EXTRAS = ("rates_requested", "anchor_offset_m", "anchor", "hover_thrust", "hover_thrust_from_vehicle",
                         "thr_mdl_fac")
 
@@ -219,6 +221,7 @@ class FlightExecutor:
         self.clock = clock or getattr(link, "clock", None) or MonotonicClock()
         self.pieces = list(trajectory_pieces or [])
         self.on_phase = on_phase
+        self.announce: Callable[[str], None] | None = None  # says the preflight findings (ANNOUNCED_EVENTS) to a person
         self._epoch_ns = epoch_ns if epoch_ns is not None else time.time_ns()
         self._t_zero = self.clock.now()
         self._interrupts = 0
@@ -333,6 +336,8 @@ class FlightExecutor:
     def _event(self, level: str, kind: str, text: str) -> None:
         t = self._now()
         self.recorder.event(t, self._log_ns(t), level, kind, text)
+        if kind in ANNOUNCED_EVENTS and self.announce is not None:
+            self.announce(f"preflight: {text}")
 
     def _enter(self, phase: Phase, why: str) -> None:
         if phase == self.phase:
