@@ -281,9 +281,10 @@ def test_a_lost_ground_station_leaves_real_px4_to_land_itself(px4_sitl_path, pap
         assert process.returncode != 0
 
 
-def test_the_qgc_export_flies_in_real_px4s_auto_mission(px4_sitl_path, paper_sil, tmp_path):
-    """paper_sil's QGroundControl export, uploaded and flown by PX4 itself (AUTO.MISSION): every item
-    reached, landed at home below the workspace's ceiling all the way."""
+@pytest.mark.parametrize("kind", ["mavlink", "px4"])
+def test_the_qgc_export_flies_in_real_px4s_auto_mission(px4_sitl_path, paper_sil, tmp_path, kind):
+    """paper_sil's QGroundControl export, uploaded (over pymavlink or MAVSDK) and flown by PX4 itself
+    (AUTO.MISSION): every item reached, landed at home below the workspace's ceiling all the way."""
     import yaml
 
     plan = paper_sil / "paper_sil.plan"
@@ -291,7 +292,7 @@ def test_the_qgc_export_flies_in_real_px4s_auto_mission(px4_sitl_path, paper_sil
     spec = yaml.safe_load((paper_sil / "paper_sil_x500.yaml").read_text())
     ceiling = spec["workspace"]["center"][2] + spec["workspace"]["half_extents"][2]
     with Px4OnOurPhysics(px4_sitl_path, seed=9) as vehicle:
-        process, report = _fly(plan, vehicle.link("mavlink"), tmp_path, timeout=600.0)
+        process, report = _fly(plan, vehicle.link(kind), tmp_path, timeout=600.0)
         assert process.returncode == 0, f"{process.stderr[-3000:]}\n--- PX4:\n{vehicle.vehicle.console_tail()}"
         rest = vehicle.wait_disarmed_on_ground()
     assert report["outcome"] == "completed" and report["failsafes"] == []
