@@ -162,11 +162,11 @@ class Commander:
     def disarm(self, now: float, why: str) -> None:
         if not self.armed:
             return
+        self._event(f"Disarmed ({why})")  # first: whoever sees the vehicle disarmed finds the reason recorded
         self.armed = False
         self.task = None
         self.failsafe = None
         self.peer.model.command_motors_off()
-        self._event(f"Disarmed ({why})")
         # PX4 stays in the mode it was in (Land after a landing); a ground station picks another to re-arm
 
     # ------------------------------------------------------------------ modes
