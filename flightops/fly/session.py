@@ -105,9 +105,15 @@ def prepare_flight(request: FlightRequest, link_factory: Callable[..., VehicleLi
         if request.duration is not None:  # exact: the last piece is only cut short
             pieces = truncate_pieces(pieces, table.duration)
 
-    from flightops.fly.links.anchor import AnchoredLink, check_anchor, default_anchor
+    from flightops.fly.links.anchor import ANCHORED_BY_DEFAULT, AnchoredLink, check_anchor, default_anchor
 
     anchor = check_anchor(request.anchor or default_anchor(scheme))
+    if anchor == "geo" and table.meta.home_geo is None:  # before any link exists: nothing to undo
+        raise InputError(request.setpoints, "home_geo", "a home_geo line (plan from a mission spec with home_geo) for "
+                         "--anchor geo", "none")
+    if anchor == "geo" and scheme not in ANCHORED_BY_DEFAULT:
+        raise InputError("--anchor", "", "plan or start on this link (geo needs a vehicle that reports its "
+                         "estimator origin: px4:URL or mavlink:URL)", anchor)
     link = (link_factory or _default_link)(scheme, rest, request, profile, table)
     if request.px4_params:
         if not hasattr(link, "parameter_overrides"):
@@ -117,12 +123,6 @@ def prepare_flight(request: FlightRequest, link_factory: Callable[..., VehicleLi
         if not hasattr(link, "accept_failsafes"):
             raise InputError("--accept-px4-failsafes", "", "a PX4 link (px4:URL or mavlink:URL)", request.link)
         link.accept_failsafes = True
-    if anchor == "geo" and table.meta.home_geo is None:
-        raise InputError(request.setpoints, "home_geo", "a home_geo line (plan from a mission spec with home_geo) for "
-                         "--anchor geo", "none")
-    if anchor == "geo" and not hasattr(link, "estimator_origin"):
-        raise InputError("--anchor", "", "plan or start on this link (geo needs a vehicle that reports its "
-                         "estimator origin: px4:URL or mavlink:URL)", anchor)
     if anchor in ("start", "geo"):
         link = AnchoredLink(link, table.position[0], home_geo=table.meta.home_geo if anchor == "geo" else None)
     controller = None
@@ -246,8 +246,9 @@ def summary_lines(report: FlightReport) -> list[str]:
                      + (f", latency {latency * 1000:.1f} ms" if latency is not None and math.isfinite(latency) else ""))
         offset = (link.get("extra") or {}).get("anchor_offset_m")
         if offset:
-            how = {"geo": "at its home_geo through the vehicle's GPS_GLOBAL_ORIGIN",
-                   "start": "at the vehicle's start"}.get((link.get("extra") or {}).get("anchor"), "")
+            from flightops.fly.links.anchor import ANCHOR_PLACES
+
+            how = ANCHOR_PLACES.get((link.get("extra") or {}).get("anchor"), "")
             lines.append(f"  anchor: the plan {how}: vehicle frame = plan frame + "
                          f"({offset[0]:.2f}, {offset[1]:.2f}, {offset[2]:.2f}) m")
     if report.failsafes:

@@ -37,6 +37,8 @@ from flightops.fly.link import FullStateSetpoint, LinkError, LinkState, Trajecto
 ANCHORS = ("plan", "start", "geo")
 #: the links whose local frame is the vehicle's own (the rest are in the mission's frame)
 ANCHORED_BY_DEFAULT = frozenset({"px4", "mavlink"})
+#: where each anchor puts the plan, in words (the preflight's event and the flight's summary)
+ANCHOR_PLACES = {"start": "at the vehicle's start", "geo": "at its home_geo through the vehicle's GPS_GLOBAL_ORIGIN"}
 
 
 def default_anchor(scheme: str) -> str:
@@ -75,8 +77,8 @@ class AnchoredLink:
         self._window = float(window)
         self._home_geo = None if home_geo is None else tuple(float(v) for v in home_geo)
         self.anchor_offset: np.ndarray | None = None  # vehicle frame - plan frame (m), once measured
-        self.anchor_description = ("the plan anchored at the vehicle's start" if home_geo is None else
-                                   "the plan anchored at its home_geo through the vehicle's GPS_GLOBAL_ORIGIN")
+        self.anchor = "start" if home_geo is None else "geo"
+        self.anchor_description = f"the plan anchored {ANCHOR_PLACES[self.anchor]}"
 
     def __getattr__(self, name):  # what the executor does not know a link by (stats extras, missions)
         return getattr(self.inner, name)
@@ -122,7 +124,7 @@ class AnchoredLink:
         started = time.monotonic()
         self.inner.prepare(timeout, own_tracking=own_tracking)
         left = max(1.0, timeout - (time.monotonic() - started))
-        if self._home_geo is not None:
+        if self.anchor == "geo":
             self._offset_from_origin(left)
         else:
             self._measure_offset(left)
@@ -170,7 +172,7 @@ class AnchoredLink:
         stats = self.inner.stats()
         if self.anchor_offset is not None:
             stats.extra = {**stats.extra, "anchor_offset_m": [round(float(v), 3) for v in self.anchor_offset],
-                           "anchor": "geo" if self._home_geo is not None else "start"}
+                           "anchor": self.anchor}
         return stats
 
     def health(self) -> str | None:

@@ -17,6 +17,10 @@ the offset at the plan's start on the ground. The two projections differ in scal
 (the sphere against the ellipsoid), so across a workspace of radius r the translation is exact at
 the start and off by at most 0.005 r elsewhere (5 cm at 10 m); the offset itself is exact for any
 distance between ``home_geo`` and the vehicle's origin.
+
+PX4's projection is written here and again in the simulated PX4 (``flightops.sim.px4.geo``) on
+purpose: the imitation may not share the links' frame code. ``tests/test_geo_anchor.py`` holds the
+two against each other.
 """
 
 from __future__ import annotations

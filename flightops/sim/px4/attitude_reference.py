@@ -31,7 +31,7 @@ class AttitudeReference:
     """The reference (roll, pitch, yaw) that PX4's attitude P law tracks, for one vehicle."""
 
     def __init__(self, bandwidth: float = DEFAULT_BANDWIDTH):
-        self.bandwidth = max(float(bandwidth), 0.1)
+        self.bandwidth = float(bandwidth)  # rad/s (MC_REF_W_N); PX4 takes at least 0.1
         self._angles: np.ndarray | None = None
         self._rates = np.zeros(3)
 
@@ -49,11 +49,12 @@ class AttitudeReference:
             return tuple(float(v) for v in self._angles)
         error = target - self._angles
         error[2] = wrap_angle(error[2])
-        w_dt = self.bandwidth * dt
+        bandwidth = max(self.bandwidth, 0.1)
+        w_dt = bandwidth * dt
         decay = math.exp(-w_dt)
         a = (1.0 + w_dt) * decay
         b = dt * decay
-        gamma = self.bandwidth ** 2 * dt * decay
+        gamma = bandwidth ** 2 * dt * decay
         delta = (1.0 - w_dt) * decay
         step = (1.0 - a) * error + b * self._rates
         self._rates = gamma * error + delta * self._rates

@@ -83,9 +83,13 @@ class Ekf2Error:
         self._gains = (horizontal, horizontal, vertical)
         self.position = np.zeros(3)
         self.velocity = np.zeros(3)
-        self._slow = np.array([rng.normal(0.0, s) for s in SLOW_ACCELERATION_ERROR]) if noise else np.zeros(3)
+        self._slow_sigma = np.array(SLOW_ACCELERATION_ERROR)
+        self._fix_sigma = np.array(FIX_POSITION_NOISE)
+        self._slow = rng.normal(0.0, 1.0, 3) * self._slow_sigma if noise else np.zeros(3)
         self._since_fix = 0.0
         self._since_imu = 0.0
+        self._decay = math.exp(-1.0 / IMU_RATE_HZ / SLOW_CORRELATION_TIME)  # of the slow term per IMU step
+        self._spread = math.sqrt(1.0 - self._decay ** 2)
 
     def advance(self, dt: float) -> None:
         """Let ``dt`` s pass: IMU predictions at the IMU rate, a fix every 0.1 s."""
@@ -102,15 +106,15 @@ class Ekf2Error:
                 self._fuse_fix()
 
     def _predict(self, dt: float) -> None:
-        decay = math.exp(-dt / SLOW_CORRELATION_TIME)
-        spread = math.sqrt(1.0 - decay * decay)
-        self._slow = decay * self._slow + spread * self._rng.normal(0.0, 1.0, 3) * np.asarray(SLOW_ACCELERATION_ERROR)
+        decay = self._decay
+        spread = self._spread
+        self._slow = decay * self._slow + spread * self._rng.normal(0.0, 1.0, 3) * self._slow_sigma
         acceleration = self._slow + self._rng.normal(0.0, ACCELEROMETER_NOISE, 3)
         self.position = self.position + self.velocity * dt + 0.5 * acceleration * dt * dt
         self.velocity = self.velocity + acceleration * dt
 
     def _fuse_fix(self) -> None:
-        fix_position = self._rng.normal(0.0, 1.0, 3) * np.asarray(FIX_POSITION_NOISE)
+        fix_position = self._rng.normal(0.0, 1.0, 3) * self._fix_sigma
         fix_velocity = self._rng.normal(0.0, FIX_VELOCITY_NOISE, 3)
         for axis, gain in enumerate(self._gains):
             innovation = np.array([self.position[axis] - fix_position[axis], self.velocity[axis] - fix_velocity[axis]])

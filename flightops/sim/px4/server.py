@@ -376,7 +376,7 @@ class SimulatedPx4:
             self.model.command_position(Setpoint(now, command.position, command.velocity, command.acceleration,
                                                  command.yaw, -1))
         elif isinstance(command, AttitudeCommand):
-            self._attitude_reference.bandwidth = max(self.params["MC_REF_W_N"], 0.1)
+            self._attitude_reference.bandwidth = self.params["MC_REF_W_N"]  # a parameter set in flight takes effect
             roll, pitch, yaw = self._attitude_reference.update(command.roll, command.pitch, command.yaw, dt)
             self.model.command_attitude(roll, pitch, command.thrust, yaw=yaw)
         elif isinstance(command, MotorsOff):
