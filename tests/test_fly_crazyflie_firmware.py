@@ -140,17 +140,15 @@ def _true_rms(result, vehicle) -> float:
     return rms
 
 
-@pytest.mark.xfail(strict=False, reason="measured 2026-12-21/22: the imitation's true RMS 0.0125-0.0136 m against the "
-                   "firmware's 0.0082-0.0121 m. Not the attitude loop (the firmware's and the imitation's attitude "
-                   "responses to the same commands agree within 0.5 deg of phase up to 2 rad/s), nor the thrust "
-                   "(both fly 0.88-0.90 N per commanded N about hover, 60 ms late), nor the firmware's velocity "
-                   "estimate trailing the truth by 12 ms (given to the imitation: 0.0136 -> 0.0129 m): the "
-                   "imitation's horizontal error fits +19 ms x velocity - 21 ms^2 x acceleration, the firmware's "
-                   "+1..7 ms and -13 ms^2; cause not found")
 def test_the_imitation_tracks_within_30_percent_of_the_firmware(cf_firmware_path, lab, tmp_path):
     """The same plan, the same ground loop, the same physics, on our imitation and on the real firmware:
     the TRUE tracking errors (the physics against the reference: what each vehicle did, whatever its
-    estimate said) agree within 30 %, so a result against the imitation means something."""
+    estimate said) agree within 30 %, so a result against the imitation means something.
+
+    They did not while the imitation logged the truth plus white noise (0.0136 m against 0.0086-0.0089 m):
+    the firmware's Kalman filter models no drag in flight, so its velocity reads 3 % high and the ground
+    loop, tracking it, trails the plan less. With the firmware's filter modelled
+    (``sim/crazyflie/estimator.py``) the imitation flew 0.0088 m."""
     with FirmwareVehicle(cf_firmware_path, lab.first, seed=6) as vehicle:
         firmware = _fly(lab, vehicle, tmp_path / "firmware", "nlhinf")
         theirs = _true_rms(firmware, vehicle)

@@ -165,7 +165,7 @@ def test_positive_pitch_accelerates_along_plus_x(peer):
         snap = peer.snapshot()
         logged_pitch = peer.log.variable("stateEstimate.pitch").read()
     assert snap.velocity[0] > 0.5  # about g tan(10 deg) * 0.5 s = 0.86 m/s
-    assert abs(snap.velocity[1]) < 1e-6
+    assert abs(snap.velocity[1]) < 0.01 * snap.velocity[0]  # the estimate's: its accelerometer is noisy
     # the logged attitude keeps the firmware's legacy inverted pitch: -10 deg while nose-down
     assert logged_pitch == pytest.approx(-10.0, abs=0.05)
 

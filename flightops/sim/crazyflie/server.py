@@ -32,6 +32,7 @@ import numpy as np
 
 from flightops.sim.crazyflie.commander import LegacyCommander
 from flightops.sim.crazyflie.crtp import CrtpPacket, Port
+from flightops.sim.crazyflie.estimator import CrazyflieKalman
 from flightops.sim.crazyflie.faults import FaultInjector, LinkCounters
 from flightops.sim.crazyflie.generic_commander import GenericCommander, UnsupportedSetpoint
 from flightops.sim.crazyflie.high_level_commander import EstimatedState, HighLevelCommander, PlannerState
@@ -153,7 +154,10 @@ class SimulatedCrazyflie:
         self.generic_commander = GenericCommander(self.arbiter, observer)
         self.telemetry = Telemetry()
         self._last_setpoint: Setpoint = self.arbiter.setpoint
-        self._previous_velocity: np.ndarray | None = None
+        self._previous_velocity = np.array(self._physics.state.velocity, dtype=float)
+        # the firmware's Kalman filter on the IMU and a positioning system: what stateEstimate logs
+        self.estimator = CrazyflieKalman(np.random.default_rng((int(seed), 0x4B414C4D)))
+        self.estimator.reset(self._physics.measure()[0])
         self.log = LogPort(log_variables(lambda: self.telemetry))
         self.param = ParamPort(parameters(ParameterHooks(
             emergency_stop=self._parameter_stop, reset_estimator=self._reset_estimator,
@@ -268,7 +272,7 @@ class SimulatedCrazyflie:
         self.supervisor.parameter_stop = on
 
     def _reset_estimator(self) -> None:
-        self.telemetry.estimator_reset_at = self.telemetry.time
+        self.estimator.reset(self._physics.measure()[0])
 
     def _record_error(self, message: str) -> None:
         logger.warning("simulated Crazyflie: %s", message)
@@ -305,15 +309,11 @@ class SimulatedCrazyflie:
     # --- the physics -------------------------------------------------------------------------------
     def _refresh_telemetry(self) -> None:
         truth = self._physics.state
-        position, velocity = self._physics.measure()
         t = self.telemetry
         t.time = self._steps * self._dt
-        true_velocity = np.array(truth.velocity, dtype=float)
-        if self._previous_velocity is not None:
-            t.acceleration = (true_velocity - self._previous_velocity) / self._dt
-        self._previous_velocity = true_velocity
-        t.position = np.array(position, dtype=float)
-        t.velocity = np.array(velocity, dtype=float)
+        t.position = self.estimator.position.copy()
+        t.velocity = self.estimator.velocity.copy()
+        t.position_variances = self.estimator.position_variances()
         t.quaternion = np.array(truth.quaternion, dtype=float)  # the attitude estimate is the truth here
         t.body_rates = np.array(truth.body_rates, dtype=float)
         t.battery_voltage = float(truth.battery_voltage)
@@ -326,6 +326,16 @@ class SimulatedCrazyflie:
         t.is_flying = self.supervisor.is_flying
         t.is_tumbled = self.supervisor.tumbled
         self._truth = truth
+
+    def _estimate_step(self) -> None:
+        """The IMU's reading of the step just taken and the positioning system's reading, to the filter."""
+        truth = self._physics.state
+        velocity = np.array(truth.velocity, dtype=float)
+        acceleration = (velocity - self._previous_velocity) / self._dt
+        self._previous_velocity = velocity
+        self.telemetry.acceleration = acceleration
+        position, _ = self._physics.measure()
+        self.estimator.step(self._dt, acceleration, truth.quaternion, position, self.supervisor.is_flying)
 
     def _step(self) -> None:
         """One stabilizer step and one physics step (called with the lock held)."""
@@ -345,6 +355,7 @@ class SimulatedCrazyflie:
         self.bridge.apply(setpoint, estimate.position, self.telemetry.quaternion, self._dt, now)
         self._physics.advance(self._dt)
         self._steps += 1
+        self._estimate_step()
         self._refresh_telemetry()
 
     def _physics_loop(self) -> None:

@@ -12,8 +12,9 @@ frames are the firmware's, as cflib users expect them:
 - ``gyro.x/y/z`` (deg/s, body FLU), ``acc.x/y/z`` (specific force in G, body FLU; 1 at rest).
 - ``pm.vbat`` (V), ``pm.state`` (0 on battery, 3 low power below 3.2 V), ``pm.batteryLevel`` (%).
 - ``supervisor.info`` (the supervisor bitfield), ``sys.canfly/isFlying/isTumbled``.
-- ``kalman.varPX/varPY/varPZ`` (m^2): after ``kalman.resetEstimation`` they start at 1 and decay with
-  a 0.2 s time constant, as cflib's "wait for the estimator" examples expect.
+- ``kalman.varPX/varPY/varPZ`` (m^2): the position variances of the estimator
+  (:class:`~flightops.sim.crazyflie.estimator.CrazyflieKalman`): 100^2 (x, y) and 1 (z) after
+  ``kalman.resetEstimation``, about 1e-4 once the positioning system's readings come in.
 - ``motor.m1..m4``: the thrust command per motor (the same for all four here).
 
 Parameters include ``commander.enHighLevel`` (deprecated in the firmware, no effect),
@@ -73,7 +74,7 @@ class Telemetry:
     can_fly: bool = False
     is_flying: bool = False
     is_tumbled: bool = False
-    estimator_reset_at: float = -math.inf
+    position_variances: np.ndarray = field(default_factory=lambda: np.full(3, 1e-4))  # m^2, the estimator's
 
     @property
     def euler(self) -> tuple[float, float, float]:
@@ -93,10 +94,6 @@ class Telemetry:
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
         ])
         return rotation.T @ (self.acceleration + np.array([0.0, 0.0, GRAVITY])) / GRAVITY
-
-    def position_variance(self) -> float:
-        return max(1e-6, math.exp(-(self.time - self.estimator_reset_at) / 0.2)) if math.isfinite(
-            self.estimator_reset_at) else 1e-6
 
 
 def _int16(value: float) -> float:
@@ -145,8 +142,8 @@ def log_variables(telemetry: Callable[[], Telemetry]) -> list[LogVariable]:
     add("sys", "canfly", "uint8_t", lambda: t().can_fly)
     add("sys", "isFlying", "uint8_t", lambda: t().is_flying)
     add("sys", "isTumbled", "uint8_t", lambda: t().is_tumbled)
-    for name in ("varPX", "varPY", "varPZ"):
-        add("kalman", name, "float", lambda: t().position_variance())
+    for axis, name in enumerate(("varPX", "varPY", "varPZ")):
+        add("kalman", name, "float", lambda axis=axis: float(t().position_variances[axis]))
     for name in ("m1", "m2", "m3", "m4"):
         add("motor", name, "uint32_t", lambda: t().thrust_command)
     return out
