@@ -46,27 +46,56 @@ def test_hover_thrust_and_command_maps(name):
     assert profile.thrust_max > 1.5 * profile.weight
 
 
-def test_rk4_matches_scipy_solve_ivp_with_coupled_inertia():
-    """Our RK4 at 500 Hz against scipy's RK45 at tight tolerance on the same derivative: an
-    asymmetric rotor command (torque about all axes through Ixy), drag and disturbances."""
-    profile = PROFILES["paper"]
+def _independent_derivative(profile, mass, inertia, drag_t, drag_r, force, torque, speed_cmd):
+    """The quadrotor written again from its physics, not from ``dynamics.py``: the attitude as a rotation
+    matrix (R_dot = R [w]x), the rotor torques as cross products of hub position and thrust plus the
+    reaction torques (direction x (torque_ratio x thrust + rotor inertia x spin-up), the profile's
+    documented convention), Euler's equation solved with the full inertia. For scipy to integrate."""
+    r = profile.rotors
+    azimuths = np.deg2rad([45.0, -45.0, -135.0, 135.0])
+    hubs = r.arm_length * np.column_stack([np.cos(azimuths), np.sin(azimuths), np.zeros(4)])
+    spin = np.array([1.0, -1.0, 1.0, -1.0])
+
+    def f(_t, y):
+        v, rot, w, speeds = y[3:6], y[6:15].reshape(3, 3), y[15:18], y[18:22]
+        speeds_dot = (speed_cmd - speeds) / np.where(speed_cmd > speeds, r.time_constant_up, r.time_constant_down)
+        thrusts = r.thrust_coefficient * speeds ** 2
+        accel = (rot[:, 2] * thrusts.sum() - drag_t * v + force) / mass - np.array([0.0, 0.0, 9.81])
+        moment = sum(np.cross(hubs[i], [0.0, 0.0, thrusts[i]]) for i in range(4))
+        moment = moment + np.array([0.0, 0.0, float(spin @ (r.torque_ratio * thrusts + r.rotor_inertia * speeds_dot))])
+        w_dot = np.linalg.solve(inertia, moment + torque - drag_r * w - np.cross(w, inertia @ w))
+        skew = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+        return np.concatenate([v, accel, (rot @ skew).ravel(), w_dot, speeds_dot])
+
+    return f
+
+
+@pytest.mark.parametrize("name", PROFILE_NAMES)
+def test_rk4_matches_an_independently_written_model(name):
+    """Our RK4 at 500 Hz against a model written separately (:func:`_independent_derivative`) and
+    integrated by scipy's DOP853 at tight tolerance: an asymmetric rotor command (torque about all three
+    axes; the Crazyflie's inertia has products), rotors speeding up on two arms and down on the others,
+    linear drag, rotational drag and disturbances, over 1.5 s."""
+    profile = PROFILES[name]
     p = dyn.BatchParameters.from_profile(profile)
     x0 = dyn.hover_state(profile, [0.0, 0.0, 5.0])
     hover = x0[0, dyn.ROTORS]
-    cmd = (hover * np.array([1.02, 0.99, 1.01, 0.985]))[None, :]
-    force, torque = np.array([[0.3, -0.2, 0.1]]), np.array([[0.002, -0.001, 0.003]])
-
-    def f(t, y):
-        return dyn.derivative(y[None, :], cmd, p, force, torque)[0]
-
-    ref = solve_ivp(f, (0.0, 1.5), x0[0], method="RK45", rtol=1e-10, atol=1e-12).y[:, -1]
+    cmd = hover * np.array([1.02, 0.99, 1.01, 0.985])
+    force = np.array([0.3, -0.2, 0.1]) * profile.mass  # N: 0.3 m/s^2 and less
+    torque = np.array([0.2, -0.1, 0.3]) * profile.inertia[0, 0]  # N·m: 0.1-0.3 rad/s^2
+    f = _independent_derivative(profile, profile.mass, profile.inertia, profile.drag_translational,
+                                profile.drag_rotational, force, torque, cmd)
+    y0 = np.concatenate([x0[0, :6], np.eye(3).ravel(), np.zeros(3), hover])
+    ref = solve_ivp(f, (0.0, 1.5), y0, method="DOP853", rtol=1e-11, atol=1e-12).y[:, -1]
     x = x0.copy()
     for _ in range(750):
-        x = dyn.rk4_step(x, cmd, p, force, torque, 0.002)
-    q_ref = ref[6:10] / np.linalg.norm(ref[6:10])
-    assert np.abs(x[0, :6] - ref[:6]).max() < 1e-6
-    assert np.abs(x[0, 6:10] - q_ref).max() < 1e-7
-    assert np.abs(x[0, 10:13] - ref[10:13]).max() < 1e-6
+        x = dyn.rk4_step(x, cmd[None, :], p, force[None, :], torque[None, :], 0.002)
+    ours = dyn.rotation_matrices(x[:, dyn.QUAT])[0]
+    assert np.abs(x[0, :6] - ref[:6]).max() < 1e-6 * max(1.0, np.abs(ref[:6]).max())
+    assert np.abs(ours - ref[6:15].reshape(3, 3)).max() < 1e-6
+    assert np.abs(x[0, dyn.RATES] - ref[15:18]).max() < 1e-5 * max(1.0, np.abs(ref[15:18]).max())
+    assert np.abs(x[0, dyn.ROTORS] - ref[18:22]).max() < 1e-6 * hover.max()
+    assert np.abs(ref[15:18]).min() > 1e-3  # it turned about every axis
 
 
 def test_torque_free_rotation_conserves_energy_and_angular_momentum():

@@ -32,7 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from flightops.angles import wrap_angle
-from flightops.vehicle.dynamics import euler_from_quaternion, row_times_matrix
+from flightops.vehicle.dynamics import euler_from_quaternion, quaternion_from_euler, row_times_matrix
 from flightops.vehicle.profiles import VehicleProfile
 
 
@@ -93,7 +93,7 @@ class InnerLoop:
             self.att_integral[:, 2] = np.where(yaw_absolute, self.att_integral[:, 2], 0.0)
             rates = self.att_p * err + self.att_i * self.att_integral
         else:
-            qd = _quat_from_euler(roll, pitch, np.where(yaw_absolute, yaw, euler_from_quaternion(q)[:, 2]))
+            qd = quaternion_from_euler(roll, pitch, np.where(yaw_absolute, yaw, euler_from_quaternion(q)[:, 2]))
             rates = self.att_p_tilt * tilt_priority_error(q, qd, self.yaw_weight)
         rates[:, 2] += np.where(yaw_absolute, 0.0, yaw_rate)
         return np.clip(rates, -self.rate_max, self.rate_max)
@@ -194,12 +194,3 @@ def tilt_priority_error(q: np.ndarray, qd: np.ndarray, yaw_weight: float) -> np.
     qe = _quat_multiply(_conjugate(q), target)
     sign = np.where(qe[:, 0] < 0.0, -2.0, 2.0)
     return sign[:, None] * qe[:, 1:]
-
-
-def _quat_from_euler(roll, pitch, yaw) -> np.ndarray:
-    cr, sr = np.cos(roll * 0.5), np.sin(roll * 0.5)
-    cp, sp = np.cos(pitch * 0.5), np.sin(pitch * 0.5)
-    cy, sy = np.cos(yaw * 0.5), np.sin(yaw * 0.5)
-    return np.column_stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-                            cr * cp * sy - sr * sp * cy])
-
