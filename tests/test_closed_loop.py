@@ -149,6 +149,14 @@ def test_nlhinf_does_not_oscillate_and_beats_pid_nominally():
     assert m.distance[0] < 1.05 * plan
     assert m.ise[0].sum() < res["pid"].metrics.ise[0].sum()
     assert np.degrees(max(m.peak_roll_command[0], m.peak_pitch_command[0])) <= 15.0 + 1e-6
+    # Fig. 13 on the vehicle: the attitude flown, not only the clipped commands, is recorded (its peaks
+    # from the recorded quaternions, independently of the accumulator)
+    q = res["nlhinf"].quaternion[0]
+    flown_roll = np.arctan2(2 * (q[:, 0] * q[:, 1] + q[:, 2] * q[:, 3]), 1 - 2 * (q[:, 1] ** 2 + q[:, 2] ** 2))
+    flown_pitch = np.arcsin(np.clip(2 * (q[:, 0] * q[:, 2] - q[:, 3] * q[:, 1]), -1, 1))
+    assert m.peak_roll[0] == pytest.approx(np.abs(flown_roll).max(), rel=1e-9)
+    assert m.peak_pitch[0] == pytest.approx(np.abs(flown_pitch).max(), rel=1e-9)
+    assert 0.0 < m.peak_pitch[0] < np.radians(20.0)
     error = res["nlhinf"].position[0, :, 0] - res["nlhinf"].setpoint_position[:, 0]
     spectrum = np.abs(np.fft.rfft(error - error.mean()))
     freq = np.fft.rfftfreq(error.size, 1.0 / res["nlhinf"].control_rate_hz)

@@ -133,11 +133,12 @@ def robustness_figures(rows: list[dict], summary: dict) -> dict[str, bytes]:
     fig.suptitle("Control effort IADU (Fig. 7)" + note)
     out["fig7_iadu.png"] = _png(fig)
 
-    fig, axes = _figure(1, 2, (9.0, 3.8))
-    for ax, key, colour in zip(axes[0], ("peak_roll_deg", "peak_pitch_deg"), (BLUE, GREEN)):
-        _pdf(ax, _numbers(flown, key), f"peak desired {key.split('_')[1]}", colour, "deg")
-        ax.axvline(PAPER_TILT_DEG, color=RED, ls="--", lw=1)
-    fig.suptitle("Peak desired roll and pitch per flight (the ±15° of Fig. 13)" + note)
+    fig, axes = _figure(2, 2, (9.0, 7.0))
+    for row, (prefix, what) in enumerate((("peak", "desired"), ("peak_true", "flown"))):
+        for ax, axis, colour in zip(axes[row], ("roll", "pitch"), (BLUE, GREEN)):
+            _pdf(ax, _numbers(flown, f"{prefix}_{axis}_deg"), f"peak {what} {axis}", colour, "deg")
+            ax.axvline(PAPER_TILT_DEG, color=RED, ls="--", lw=1)
+    fig.suptitle("Peak roll and pitch per flight, desired and flown (the ±15° of Fig. 13)" + note)
     out["fig13_peak_attitude.png"] = _png(fig)
     return out
 

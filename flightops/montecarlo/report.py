@@ -120,6 +120,9 @@ def robustness_report(summary: dict, meta: dict) -> list[str]:
          "the control effort remains bounded"),
         ("Fig. 13: peak desired roll / pitch (deg)", f"{_spread(w['peak_roll_deg'])} / {_spread(w['peak_pitch_deg'])}"
          f"; flights within ±15°: {_rate(s['within_15_deg'])}", "between -15° and 15° (SITL flight)"),
+        ("Fig. 13 on the vehicle: peak roll / pitch flown (deg)",
+         f"{_spread(w['peak_true_roll_deg'])} / {_spread(w['peak_true_pitch_deg'])}"
+         f"; flights within ±15°: {_rate(s['within_15_deg_flown'])}", "between -15° and 15° (SITL flight)"),
         ("peak true tilt (deg)", _spread(w["peak_tilt_deg"]), "-"),
         ("with the crashed flights: ISE x / y (m²·s), IADU (N)",
          f"{_ci(f['ise_x'])} / {_ci(f['ise_y'])}, {_ci(f['iadu_force'])}; max ISE x {_num(f['ise_x'].get('max'))}",

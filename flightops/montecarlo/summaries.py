@@ -72,6 +72,7 @@ def _cv(ci: dict) -> float | None:
 FLIGHT_FIGURES = ("plan_distance_m", "plan_duration_s", "distance_m", "flight_time_s", "ise_x", "ise_y", "ise_z",
                   "iadu_force_x", "iadu_force_y", "iadu_force_z", "iadu_force", "iadu_roll", "iadu_pitch",
                   "iadu_thrust", "rms_error_m", "max_error_m", "peak_tilt_deg", "peak_roll_deg", "peak_pitch_deg",
+                  "peak_true_roll_deg", "peak_true_pitch_deg",
                   "targets_reached", "coverage_efficiency", "ga_generations", "ga_cost_m", "targets")
 
 
@@ -97,6 +98,11 @@ def set_summary(rows: list[dict]) -> dict:
                                                    "ga_cost_m", "targets")}
     tilt_ok = [r for r in intact if max(r["peak_roll_deg"], r["peak_pitch_deg"]) <= PAPER_TILT_DEG]
     out["within_15_deg"] = proportion_ci(len(tilt_ok), len(intact))
+    # The commands are clipped at 15 deg by the controller's own envelope, so their share counts how
+    # often the envelope release fired; the attitude flown is what Fig. 13 bounds on a vehicle.
+    flown_ok = [r for r in intact if "peak_true_roll_deg" in r
+                and max(r["peak_true_roll_deg"], r["peak_true_pitch_deg"]) <= PAPER_TILT_DEG]
+    out["within_15_deg_flown"] = proportion_ci(len(flown_ok), len(intact))
     errors = sorted({str(r["plan_error"]) for r in rows if r.get("planned") is False})
     if errors:
         out["plan_errors"] = errors[:5]

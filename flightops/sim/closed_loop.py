@@ -341,7 +341,9 @@ def fly_batch(tables: Sequence[SetpointTable], profile: VehicleProfile, rngs: Se
         hit = checker.check(x[:, :3]) if checker.active else None
         if hit is not None and stop_on_collision and hit.any():
             batch.crash(hit, CrashReason.COLLISION)
-        acc.add(t, x[:, :3], pos_d, dyn.tilt_angle(x[:, dyn.QUAT]), cmd.force, cmd.roll, cmd.pitch, cmd.thrust, hit)
+        flown_attitude = dyn.euler_from_quaternion(x[:, dyn.QUAT])
+        acc.add(t, x[:, :3], pos_d, dyn.tilt_angle(x[:, dyn.QUAT]), cmd.force, cmd.roll, cmd.pitch, cmd.thrust, hit,
+                flown_attitude[:, 0], flown_attitude[:, 1])
         if flown is not None:
             flown[:, k] = x[:, :3]
         if rec is not None:

@@ -69,6 +69,8 @@ class SimMetrics:
     peak_tilt: np.ndarray  # (N,) rad (true)
     peak_roll_command: np.ndarray  # (N,) rad
     peak_pitch_command: np.ndarray  # (N,) rad
+    peak_roll: np.ndarray  # (N,) rad, the true roll flown (Euler ZYX, as the commands are)
+    peak_pitch: np.ndarray  # (N,) rad, the true pitch flown
     collided: np.ndarray  # (N,) bool
     first_collision: np.ndarray  # (N,) s, nan if none
     collision_steps: np.ndarray  # (N,) int
@@ -100,6 +102,8 @@ class SimMetrics:
             "peak_tilt_deg": float(np.degrees(self.peak_tilt[i])),
             "peak_roll_command_deg": float(np.degrees(self.peak_roll_command[i])),
             "peak_pitch_command_deg": float(np.degrees(self.peak_pitch_command[i])),
+            "peak_roll_deg": float(np.degrees(self.peak_roll[i])),
+            "peak_pitch_deg": float(np.degrees(self.peak_pitch[i])),
             "collisions_checked": self.collisions_checked,
             "collided": bool(self.collided[i]),
             "first_collision": None if np.isnan(self.first_collision[i]) else float(self.first_collision[i]),
@@ -124,6 +128,8 @@ class MetricsAccumulator:
         self.peak_tilt = np.zeros(n)
         self.peak_roll = np.zeros(n)
         self.peak_pitch = np.zeros(n)
+        self.peak_true_roll = np.zeros(n)
+        self.peak_true_pitch = np.zeros(n)
         self.collided = np.zeros(n, dtype=bool)
         self.first_collision = np.full(n, np.nan)
         self.collision_steps = np.zeros(n, dtype=int)
@@ -141,7 +147,11 @@ class MetricsAccumulator:
         self.steps = 0
 
     def add(self, t: float, position: np.ndarray, setpoint: np.ndarray, tilt: np.ndarray, force: np.ndarray,
-            roll: np.ndarray, pitch: np.ndarray, thrust: np.ndarray, collided: np.ndarray | None) -> None:
+            roll: np.ndarray, pitch: np.ndarray, thrust: np.ndarray, collided: np.ndarray | None,
+            true_roll: np.ndarray | None = None, true_pitch: np.ndarray | None = None) -> None:
+        """One control step: true positions and tilt, the setpoints, the commanded force, roll, pitch and
+        thrust, who collided; ``true_roll`` / ``true_pitch`` (rad) the attitude flown (Fig. 13 on the
+        vehicle, beside the commands the controller's envelope clips)."""
         err = position - setpoint
         self.sq += err * err * self.dt
         norm = np.sqrt((err * err).sum(axis=1))
@@ -149,6 +159,9 @@ class MetricsAccumulator:
         np.maximum(self.peak_tilt, tilt, out=self.peak_tilt)
         np.maximum(self.peak_roll, np.abs(roll), out=self.peak_roll)
         np.maximum(self.peak_pitch, np.abs(pitch), out=self.peak_pitch)
+        if true_roll is not None:
+            np.maximum(self.peak_true_roll, np.abs(true_roll), out=self.peak_true_roll)
+            np.maximum(self.peak_true_pitch, np.abs(true_pitch), out=self.peak_true_pitch)
         rpt = np.column_stack([roll, pitch, thrust])
         if self.previous_force is not None:
             self.iadu_force += np.abs(force - self.previous_force)
@@ -174,6 +187,7 @@ class MetricsAccumulator:
                           iadu_pitch=self.iadu_rpt[:, 1], iadu_thrust=self.iadu_rpt[:, 2],
                           rms_error=np.sqrt(self.sq.sum(axis=1) / max(duration, 1e-12)), max_error=self.max_error,
                           peak_tilt=self.peak_tilt, peak_roll_command=self.peak_roll, peak_pitch_command=self.peak_pitch,
+                          peak_roll=self.peak_true_roll, peak_pitch=self.peak_true_pitch,
                           collided=self.collided, first_collision=self.first_collision,
                           collision_steps=self.collision_steps, collisions_checked=self.collisions_checked,
                           target_ids=self.target_ids, targets_reached=self.reached, flight_time=duration,
