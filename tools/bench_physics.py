@@ -1,17 +1,25 @@
-"""Vehicle-steps per second of the physics core (RK4 step + inner loop), ours against RotorPy.
+"""Vehicle-steps per second of the physics core and of the whole closed loop, ours against RotorPy.
 
-    python tools/bench_physics.py [--batch 500] [--seconds 2] [--no-rotorpy] [--json]
+    python tools/bench_physics.py [--batch 500] [--seconds 2] [--repeats 3] [--no-rotorpy] [--json]
 
-Measures, in one run: our VehicleBatch step (gusts, inner attitude loop, RK4 at 500 Hz, ground,
-crash checks, battery) for 1 vehicle and for a batch with the compiled (numba) step, the batch
-again with the numpy reference step; RotorPy's BatchedMultirotor (torch, one
-thread, rk4, idxs as a torch index, cmd_motor_speeds) on the same batch; and prints the ratios.
-The goal: a batch of 500 flying 120 s at 500 Hz (30 M vehicle-steps) in < 60 s = 500 000 steps/s.
+Measures, in one run and under one protocol (every peer gets the same warm-up, the same number of
+steps per timing and the same repeats; the best repeat counts, the machine being shared):
+
+- **physics**: our VehicleBatch step (gusts, inner attitude loop, RK4 at 500 Hz, ground, crash checks,
+  battery) for 1 vehicle and for the batch with the compiled (numba) step, and the batch with the
+  numpy reference step; RotorPy's BatchedMultirotor (torch, one thread, rk4, cmd_motor_speeds) on
+  the same batch;
+- **closed loop**: what a Monte Carlo flight costs, :func:`flightops.sim.closed_loop.fly_batch` with
+  the NLH∞ outer loop and its estimator at 100 Hz over the physics at 500 Hz, Table I uncertainty,
+  the batch flying a hand-made tour; and the outer loop's share of that time.
+
+The figures that travel between machines are the ratios (closed loop / physics, ours / RotorPy).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -28,23 +36,82 @@ from flightops.vehicle import dynamics as dyn  # noqa: E402
 from flightops.vehicle.profiles import PROFILES  # noqa: E402
 
 
-def ours(n: int, steps: int, profile, engine: str = "compiled", repeats: int = 3) -> float:
-    """Best of ``repeats`` timings (the machine is shared: the best is the least disturbed)."""
-    batch = VehicleBatch(profile, vehicle_rngs(1, n), dyn.hover_state(profile, [0, 0, 20.0], n), 500.0,
-                         UncertaintyModel.table1(), engine=engine)
-    batch.set_attitude(0.0, 0.0, 0.0, 0.0, True, profile.weight)  # hovering high up: nobody lands mid-run
-    for _ in range(20):
-        batch.step()
+WARMUP_STEPS = 20
+
+
+def best_rate(n: int, steps: int, repeats: int, setup, step) -> float:
+    """Vehicle-steps per second: ``setup()`` builds the state, ``WARMUP_STEPS`` calls of ``step(state)``
+    warm it up (compilation, caches), then the best of ``repeats`` timings of ``steps`` calls."""
+    state = setup()
+    for _ in range(WARMUP_STEPS):
+        state = step(state)
     best = float("inf")
     for _ in range(repeats):
         t = time.perf_counter()
         for _ in range(steps):
-            batch.step()
+            state = step(state)
         best = min(best, time.perf_counter() - t)
     return n * steps / best
 
 
-def rotorpy(n: int, steps: int, profile) -> float | None:
+def ours(n: int, steps: int, profile, engine: str = "compiled", repeats: int = 3) -> float:
+    """Our physics step alone, the vehicles hovering high up (nobody lands mid-run)."""
+    def setup():
+        batch = VehicleBatch(profile, vehicle_rngs(1, n), dyn.hover_state(profile, [0, 0, 20.0], n), 500.0,
+                             UncertaintyModel.table1(), engine=engine)
+        batch.set_attitude(0.0, 0.0, 0.0, 0.0, True, profile.weight)
+        return batch
+
+    def step(batch):
+        batch.step()
+        return batch
+
+    return best_rate(n, steps, repeats, setup, step)
+
+
+def closed_loop(n: int, seconds: float, profile, repeats: int = 3) -> tuple[float, float]:
+    """The NLH∞ closed loop (fly_batch, Table I) on a hand-made tour: (vehicle-steps/s at the physics
+    rate, the share of the time in the outer loop and its estimator)."""
+    from flightops.control import nlhinf
+    from flightops.sim.closed_loop import fly_batch
+    from flightops.sim.trajectories import waypoint_tour
+
+    scale = 0.4 if profile.name == "crazyflie21" else 1.0
+    waypoints = np.array([[0, 0, 1.5], [1.5, 0, 1.5], [1.5, 1.5, 2.0], [0, 0, 1.5]]) * [scale, scale, 1.0]
+    table = waypoint_tour(waypoints, max_speed=scale ** 0.5, max_acceleration=scale ** 0.5, hold=1.5,
+                          vehicle=profile.name, mission="bench")
+    seconds = min(seconds, table.duration)
+    keep = int(seconds * table.meta.rate_hz) + 1
+    table = dataclasses.replace(table, **{k: getattr(table, k)[:keep] for k in ("t", "position", "velocity",
+                                                                                "acceleration", "yaw", "target")})
+    spent = [0.0]
+    update = nlhinf.NLHinfBatch.update
+
+    def timed(self, *args, **kwargs):
+        t = time.perf_counter()
+        try:
+            return update(self, *args, **kwargs)
+        finally:
+            spent[0] += time.perf_counter() - t
+
+    fly_batch([table], profile, vehicle_rngs(1, 1), "nlhinf", UncertaintyModel.table1(), lead_in=0.0)  # warm-up
+    best, share = float("inf"), 0.0
+    nlhinf.NLHinfBatch.update = timed
+    try:
+        for _ in range(repeats):
+            spent[0] = 0.0
+            t = time.perf_counter()
+            fly_batch([table] * n, profile, vehicle_rngs(1, n), "nlhinf", UncertaintyModel.table1(), lead_in=0.0)
+            wall = time.perf_counter() - t
+            if wall < best:
+                best, share = wall, spent[0] / wall
+    finally:
+        nlhinf.NLHinfBatch.update = update
+    return n * (table.duration * 500.0) / best, share
+
+
+def rotorpy(n: int, steps: int, profile, repeats: int = 3) -> float | None:
+    """RotorPy's BatchedMultirotor under the same protocol (None without the bench extra)."""
     try:
         import torch
         from rotorpy.vehicles.multirotor import BatchedMultirotor, BatchedMultirotorParams
@@ -73,52 +140,53 @@ def rotorpy(n: int, steps: int, profile) -> float | None:
                                 integrator="rk4")
     cmd = {"cmd_motor_speeds": torch.full((n, 4), hover * 1.001, dtype=torch.double)}
     idxs = torch.arange(n)
-    for _ in range(5):
-        state = vehicle.step(state, cmd, 0.002, idxs=idxs)
-    t = time.perf_counter()
-    for _ in range(steps):
-        state = vehicle.step(state, cmd, 0.002, idxs=idxs)
-    return n * steps / (time.perf_counter() - t)
+    return best_rate(n, steps, repeats, lambda: state, lambda s: vehicle.step(s, cmd, 0.002, idxs=idxs))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch", type=int, default=500)
-    parser.add_argument("--seconds", type=float, default=2.0, help="simulated seconds per measurement")
+    parser.add_argument("--seconds", type=float, default=2.0, help="simulated seconds per timing")
+    parser.add_argument("--repeats", type=int, default=3, help="timings per figure (the best counts)")
     parser.add_argument("--vehicle", default="paper")
     parser.add_argument("--no-rotorpy", action="store_true")
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     args = parser.parse_args()
     profile = PROFILES[args.vehicle]
-    steps = int(args.seconds * 500)
-    one = ours(1, steps, profile)
-    many = ours(args.batch, steps, profile)
-    reference = ours(args.batch, max(steps // 4, 50), profile, engine="numpy", repeats=1)
-    figures = {"batch": args.batch, "vehicle": args.vehicle, "ours_single": one, "ours_batch": many,
-               "ours_batch_numpy": reference}
+    steps, n, repeats = int(args.seconds * 500), args.batch, args.repeats
+    figures = {"batch": n, "vehicle": args.vehicle, "steps_per_timing": steps, "repeats": repeats,
+               "ours_single": ours(1, steps, profile, repeats=repeats),
+               "ours_batch": ours(n, steps, profile, repeats=repeats),
+               "ours_batch_numpy": ours(n, steps, profile, engine="numpy", repeats=repeats)}
+    loop, share = closed_loop(n, args.seconds * 5, profile, repeats=repeats)
+    figures.update(closed_loop_batch=loop, closed_loop_outer_share=share)
+    rp_one = None if args.no_rotorpy else rotorpy(1, steps, profile, repeats)
+    rp_many = None if args.no_rotorpy else rotorpy(n, steps, profile, repeats)
+    figures.update(rotorpy_single=rp_one, rotorpy_batch=rp_many,
+                   ratio_batch=None if not rp_many else figures["ours_batch"] / rp_many,
+                   ratio_closed_loop_to_rotorpy=None if not rp_many else loop / rp_many)
     if args.json:
-        rp_one = None if args.no_rotorpy else rotorpy(1, max(steps // 4, 50), profile)
-        rp_many = None if args.no_rotorpy else rotorpy(args.batch, max(steps // 4, 50), profile)
-        figures.update(rotorpy_single=rp_one, rotorpy_batch=rp_many,
-                       ratio_batch=None if not rp_many else many / rp_many)
         print(json.dumps(figures))
         return
-    print(f"ours, 1 vehicle:          {one:12,.0f} vehicle-steps/s  ({one / 500:.1f}x real time at 500 Hz)")
-    print(f"ours, batch of {args.batch}:      {many:12,.0f} vehicle-steps/s  "
-          f"(120 s mission at 500 Hz: {args.batch * 60000 / many:.1f} s)")
-    print(f"ours, numpy reference engine, batch of {args.batch}: {reference:12,.0f} vehicle-steps/s  "
-          f"(compiled / numpy = {many / reference:.1f})")
-    if not args.no_rotorpy:
-        rp_one = rotorpy(1, max(steps // 4, 50), profile)
-        rp_many = rotorpy(args.batch, max(steps // 4, 50), profile)
-        if rp_one is None:
+    many = figures["ours_batch"]
+    print(f"protocol: {WARMUP_STEPS} warm-up steps, best of {repeats} timings of {steps} steps, for every peer")
+    print(f"ours, physics, 1 vehicle:        {figures['ours_single']:12,.0f} vehicle-steps/s")
+    print(f"ours, physics, batch of {n}:      {many:12,.0f} vehicle-steps/s")
+    print(f"ours, physics, numpy reference:  {figures['ours_batch_numpy']:12,.0f} vehicle-steps/s  "
+          f"(compiled / numpy = {many / figures['ours_batch_numpy']:.1f})")
+    print(f"ours, NLH∞ closed loop, batch of {n}: {loop:12,.0f} vehicle-steps/s  (physics / closed loop = "
+          f"{many / loop:.1f}; outer loop and estimator {100 * share:.0f} % of its time; a 120 s mission at "
+          f"500 Hz: {n * 60000 / loop:.1f} s)")
+    if rp_one is None:
+        if not args.no_rotorpy:
             print("RotorPy not installed (bench extra): no comparison")
-        else:
-            print(f"RotorPy BatchedMultirotor rk4, 1:   {rp_one:12,.0f} vehicle-steps/s  (ours / RotorPy = {one / rp_one:.1f})")
-            print(f"RotorPy BatchedMultirotor rk4, {args.batch}: {rp_many:12,.0f} vehicle-steps/s  "
-                  f"(ours / RotorPy = {many / rp_many:.1f})")
-            print("(RotorPy's step is the rigid body + rotor lag only; ours adds the inner attitude loop, gusts, "
-                  "ground contact, crash checks and battery)")
+        return
+    print(f"RotorPy BatchedMultirotor rk4, 1:   {rp_one:12,.0f} vehicle-steps/s  "
+          f"(ours / RotorPy = {figures['ours_single'] / rp_one:.1f})")
+    print(f"RotorPy BatchedMultirotor rk4, {n}: {rp_many:12,.0f} vehicle-steps/s  (physics: ours / RotorPy = "
+          f"{many / rp_many:.1f}; our closed loop / RotorPy's physics = {loop / rp_many:.1f})")
+    print("(RotorPy's step is the rigid body + rotor lag only; ours adds the inner attitude loop, gusts, "
+          "ground contact, crash checks and battery)")
 
 
 if __name__ == "__main__":
