@@ -310,3 +310,41 @@ def test_latency_fault_shows_in_the_link_statistics(link, peer):
     # one way: half the median round trip, which now crosses two 30 ms delays
     assert wait_until(lambda: link.stats().latency_s >= 0.03, 15.0)
     assert link.stats().latency_s < 0.5
+
+
+def test_a_landing_is_handed_over_only_after_its_copies_had_time_to_arrive():
+    """The firmware's idle planner asks for motors off once the stream's priority is relaxed: the notice
+    that our stream stopped follows the landing's copies after HANDOVER_DELAY, is sent again by a later
+    ask, and is called off when our stream takes the vehicle back first."""
+    from flightops.fly.links import cflib_handover
+
+    calls = []
+
+    class Recording:
+        def __getattr__(self, name):
+            return lambda *args, **kwargs: calls.append((time.monotonic(), name))
+
+    class FakeCrazyflie:
+        commander = Recording()
+        high_level_commander = Recording()
+
+    link = CflibLink("udp://127.0.0.1:19850")
+    link._cf = FakeCrazyflie()
+    asked = time.monotonic()
+    link.land(2.0)
+    link.land(2.0)  # asked again at once (a degraded link): more copies, still no notice
+    assert [name for _, name in calls] == ["land"] * 2 * cflib_handover.LAND_COPIES
+    assert wait_until(lambda: any(name == "send_notify_setpoint_stop" for _, name in calls), 2.0)
+    first_notice = next(t for t, name in calls if name == "send_notify_setpoint_stop")
+    assert first_notice - asked >= cflib_handover.HANDOVER_DELAY
+    assert calls[-1][1] == "send_notify_setpoint_stop" and calls[-3][1] == "land"
+    count = len(calls)
+    link.land(2.0)  # after the hand-over: the notice again, after the landings
+    assert [name for _, name in calls[count:]] == (["land"] * cflib_handover.LAND_COPIES
+                                                   + ["send_notify_setpoint_stop"] * cflib_handover.STREAM_STOP_COPIES)
+    calls.clear()
+    link._landing.cancel()
+    link.land(2.0)
+    link._landing.cancel()  # our stream took the vehicle back before the delay was over
+    time.sleep(cflib_handover.HANDOVER_DELAY + 0.1)
+    assert {name for _, name in calls} == {"land"}

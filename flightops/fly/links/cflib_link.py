@@ -48,6 +48,7 @@ from flightops.fly.link import (CAP_ATTITUDE, CAP_FULL_STATE, CAP_TRAJECTORY, At
                                 LinkError, LinkState, LinkStats, TrajectoryPiece)
 from flightops.fly.links import cflib_connection
 from flightops.fly.links.cflib_connection import validate_uri  # noqa: F401  (the link's URI check, re-exported)
+from flightops.fly.links.cflib_handover import LandingHandover
 from flightops.fly.links.cflib_state import (BIT_ARMED, BIT_AUTO_ARMED, BIT_FLYING, BIT_LOCKED, STATE_PERIOD_MS,
                                              StateStream, decode_supervisor_bits)
 from flightops.fly.links.cflib_stats import LinkStatistics
@@ -60,7 +61,6 @@ logger = logging.getLogger(__name__)
 
 #: times the zero-thrust setpoint that opens the thrust lock is sent (a radio may lose one), and a landing
 THRUST_LOCK_REPEATS = 3
-LAND_COPIES = 3
 #: the Kalman estimator has settled when its position variances stayed within this (m^2) ...
 ESTIMATOR_SETTLED_SPREAD = 0.001
 #: ... over this many samples at 10 Hz (Bitcraze's wait_for_position_estimator)
@@ -106,6 +106,7 @@ class CflibLink:
         self._statistics = LinkStatistics(STATE_PERIOD_MS)
         self._stream = StateStream(self._statistics, self._guarded, self._report)
         self._trajectory = TrajectoryMemory(self.name, self._guarded, self._report, self.vehicle_clock)
+        self._landing = LandingHandover()
         self._thrust_clamps = 0
         self._ground_z: float | None = None
         self._last_heard: float | None = None  # monotonic time of the last ping echo
@@ -197,6 +198,7 @@ class CflibLink:
 
     def _teardown(self, wait: float = 0.0) -> None:
         self._trajectory.cancel()
+        self._landing.cancel()
         cf, self._cf = self._cf, None
         self._link_alive = False
         if cf is not None:
@@ -409,6 +411,7 @@ class CflibLink:
 
     def send_attitude(self, setpoint: AttitudeSetpoint) -> None:
         self._trajectory.cancel()
+        self._landing.cancel()
         values = (setpoint.roll, setpoint.pitch, setpoint.yaw_rate, setpoint.thrust)
         if not all(math.isfinite(v) for v in values):
             raise LinkError(f"{self.name}: refusing a non-finite attitude setpoint {values}")
@@ -427,6 +430,7 @@ class CflibLink:
 
     def send_full_state(self, setpoint: FullStateSetpoint) -> None:
         self._trajectory.cancel()
+        self._landing.cancel()
         vectors = [np.asarray(v, dtype=float).reshape(3) for v in
                    (setpoint.position, setpoint.velocity, setpoint.acceleration)]
         for label, vector in zip(("position", "velocity", "acceleration"), vectors):
@@ -443,11 +447,13 @@ class CflibLink:
 
     @staticmethod
     def _hand_over_to_high_level(cf) -> None:
-        # A streamed setpoint outranks the high-level commander until told the stream has stopped.
+        # A streamed setpoint outranks the high-level commander until told the stream has stopped (on the
+        # ground, or with a plan the planner flies already: a landing is handed over by LandingHandover).
         cf.commander.send_notify_setpoint_stop(0)
 
     def takeoff(self, height: float, duration: float) -> None:
         self._trajectory.cancel()
+        self._landing.cancel()
         if not (math.isfinite(height) and height > 0 and duration > 0):
             raise LinkError(f"{self.name}: take-off needs a height > 0 m and a duration > 0 s")
         cf = self._crazyflie()
@@ -457,15 +463,12 @@ class CflibLink:
         cf.high_level_commander.takeoff(self._ground_z + height, duration, yaw=None)
 
     def land(self, duration: float) -> None:
-        """The vehicle's own landing (high-level commander): safe to ask again, each ask replans it from
-        where the planner is. Sent LAND_COPIES times: over a degrading radio one of them gets through."""
+        """The vehicle's own landing (high-level commander), handed over with care
+        (:class:`~flightops.fly.links.cflib_handover.LandingHandover`); safe to ask again."""
         self._trajectory.cancel()
         if not duration > 0:
             raise LinkError(f"{self.name}: landing needs a duration > 0 s")
-        cf = self._crazyflie()
-        for _ in range(LAND_COPIES):
-            self._hand_over_to_high_level(cf)
-            cf.high_level_commander.land(self._ground_z if self._ground_z is not None else 0.0, duration, yaw=None)
+        self._landing.land(self._crazyflie(), self._ground_z if self._ground_z is not None else 0.0, duration)
 
     def trajectory_capacity(self) -> int:
         """How many poly4d pieces the vehicle's trajectory memory holds (31 on a Crazyflie 2.1)."""
@@ -478,6 +481,7 @@ class CflibLink:
 
     def start_trajectory(self) -> None:
         """Start the uploaded trajectory (world coordinates); a split one goes on in a sequencer thread."""
+        self._landing.cancel()
         cf = self._crazyflie()
         self._hand_over_to_high_level(cf)
         self._trajectory.start(cf)
@@ -515,6 +519,7 @@ class CflibLink:
         supervisor stops reporting "flying", and only then is the disarm asked for. A brushed
         Crazyflie re-arms itself at once (auto-arming): stopped motors are all we can ask of it.
         """
+        self._landing.cancel()
         cf = self._crazyflie()
         deadline = time.monotonic() + timeout
         cf.commander.send_setpoint(0.0, 0.0, 0.0, 0)
@@ -540,6 +545,7 @@ class CflibLink:
 
     def emergency_stop(self) -> None:
         self._trajectory.cancel()
+        self._landing.cancel()
         cf = self._cf
         if cf is None:
             return
