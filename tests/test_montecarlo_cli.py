@@ -135,3 +135,22 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     assert main(["montecarlo", "robustness", str(tmp_path / "nope.yaml"), "-o", str(tmp_path / "never")]) == 2
     assert "nope.yaml" in capsys.readouterr().err
     assert not (tmp_path / "never").exists()
+
+
+def test_the_latency_study_flies_each_latency_on_the_same_vehicles_with_one_design(tmp_path):
+    """Latency the design did not expect degrades the flight: the same Table I vehicles (paired samples),
+    the same NLH∞ design, 0 and 80 ms of position-source latency."""
+    spec = mm.write(tmp_path)
+    out = tmp_path / "latency"
+    assert main(["montecarlo", "latency", str(spec), "--runs", "2", "-o", str(out), "--workers", "1",
+                 "--latencies", "0,0.08"]) == 0
+    stored = json.loads((out / "summary.json").read_text())
+    assert list(stored["sets"]) == ["latency@0ms", "latency@80ms"]
+    rows = read_rows(out / "runs.csv", studies.study("latency").columns)
+    by = {(r["set"], r["sample"]): r for r in rows}
+    for sample in (0, 1):
+        quick, late = by[("latency@0ms", sample)], by[("latency@80ms", sample)]
+        assert quick["mass_kg"] == late["mass_kg"] and quick["planner_seed"] == late["planner_seed"]
+        assert late["rms_error_m"] > 1.2 * quick["rms_error_m"], (quick["rms_error_m"], late["rms_error_m"])
+    bad = cli("latency", spec, "--latencies", "0,fast", "-o", tmp_path / "bad")
+    assert bad.returncode == 2 and "--latencies" in bad.stderr and not (tmp_path / "bad" / "runs.csv").exists()

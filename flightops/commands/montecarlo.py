@@ -52,6 +52,9 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                         help="outer loop (default nlhinf; the controllers study flies both)")
     parser.add_argument("--risks", default=None, metavar="P1,P2,...",
                         help="success study: the allowable risks compared (default: the spec's x 0.5, 1, 2)")
+    parser.add_argument("--latencies", default=None, metavar="S1,S2,...",
+                        help="latency study: the position source's latencies compared, s (default 0,0.012,0.016,0.04,0.08; "
+                             "the controller stays designed for the profile's own)")
     parser.add_argument("--target-probability", type=float, default=0.05, metavar="P",
                         help="risk study: collision probability per close approach P_adm is chosen for (default 0.05)")
     parser.add_argument("--physics-rate", type=float, default=500.0, metavar="HZ",
@@ -63,25 +66,34 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     parser.set_defaults(func=run)
 
 
+def _number_list(text: str | None, option: str, example: str, valid, expectation: str) -> tuple[float, ...] | None:
+    """The comma-separated numbers of ``option`` (None when it was not given), each finite and ``valid``."""
+    if text is None:
+        return None
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise InputError(option, "", f"comma-separated numbers ({example})", text) from None
+    if not values or any(not (math.isfinite(v) and valid(v)) for v in values):
+        raise InputError(option, "", expectation, text)
+    return values
+
+
 def _options(args):
     from flightops.montecarlo.studies import StudyOptions
 
     check_loop_rates(args.physics_rate, args.control_rate, "--control-rate")
     if not (0.0 < args.target_probability < 1.0):
         raise InputError("--target-probability", "", "a probability between 0 and 1", args.target_probability)
-    risks = None
-    if args.risks is not None:
-        try:
-            risks = tuple(float(v) for v in args.risks.split(",") if v.strip())
-        except ValueError:
-            raise InputError("--risks", "", "comma-separated numbers (0.1,0.2,0.4)", args.risks) from None
-        if not risks or any(not (math.isfinite(r) and r > 0) for r in risks):
-            raise InputError("--risks", "", "positive allowable risks", args.risks)
+    risks = _number_list(args.risks, "--risks", "0.1,0.2,0.4", lambda r: r > 0, "positive allowable risks")
+    latencies = _number_list(args.latencies, "--latencies", "0,0.02,0.04", lambda s: 0.0 <= s <= 1.0,
+                             "latencies between 0 and 1 s")
     for name, value, low in (("--runs", args.runs, 1), ("--workers", args.workers, 1), ("--batch", args.batch, 1),
                              ("--replay", args.replay, 0)):
         if value is not None and value < low:
             raise InputError(name, "", f"an integer >= {low}", value)
-    return StudyOptions(controller=args.controller, risks=risks, target_probability=args.target_probability,
+    return StudyOptions(controller=args.controller, risks=risks, latencies=latencies,
+                        target_probability=args.target_probability,
                         physics_rate_hz=args.physics_rate, control_rate_hz=args.control_rate)
 
 

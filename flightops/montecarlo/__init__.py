@@ -5,6 +5,7 @@ in :mod:`flightops.montecarlo.studies` (imported only when a study runs).
 """
 
 #: the studies, in the order the command lists them
-STUDY_NAMES = ("risk", "robustness", "success", "coverage", "controllers")
+STUDY_NAMES = ("risk", "robustness", "success", "coverage", "controllers", "latency")
 #: runs per set when ``--runs`` is not given
-DEFAULT_RUNS = {"risk": 500, "robustness": 500, "success": 100, "coverage": 100, "controllers": 100}
+DEFAULT_RUNS = {"risk": 500, "robustness": 500, "success": 100, "coverage": 100, "controllers": 100,
+                "latency": 100}

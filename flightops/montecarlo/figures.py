@@ -210,7 +210,30 @@ def controllers_figures(rows: list[dict], summary: dict) -> dict[str, bytes]:
     return {"controllers.png": _png(fig)}
 
 
+def latency_figures(rows: list[dict], summary: dict) -> dict[str, bytes]:
+    """Tracking error, peak tilt and success against the position source's latency, same vehicles."""
+    labels = list(summary["sets"])
+    fig, axes = _figure(1, 3, (13.0, 4.0))
+    _sets_box(axes[0, 0], rows, labels, "rms_error_m", "RMS tracking error (m, log)")
+    axes[0, 0].set_yscale("log")  # the runs that diverge are metres off, the others centimetres
+    _sets_box(axes[0, 1], rows, labels, "peak_tilt_deg", "peak commanded tilt (deg)")
+    ax = axes[0, 2]
+    rates = [summary["sets"][s]["success"] for s in labels]
+    rate = [100 * (r["rate"] or 0.0) for r in rates]
+    low = [100 * (r["ci_low"] or 0.0) for r in rates]
+    high = [100 * (r["ci_high"] or 0.0) for r in rates]
+    ax.errorbar(range(len(labels)), rate, yerr=[[m - lo for m, lo in zip(rate, low)], [hi - m for m, hi in zip(rate, high)]],
+                fmt="o-", capsize=3)
+    ax.set_xticks(range(len(labels)), labels)
+    ax.set_ylabel("success (%, 95 % CI)")
+    for a in axes.flat:
+        a.tick_params(axis="x", labelrotation=30)
+    fig.suptitle("Latency the design did not expect (NLH∞ designed for the profile's own), same samples")
+    return {"latency.png": _png(fig)}
+
+
 def figures(name: str, rows: list[dict], summary: dict) -> dict[str, bytes]:
     """The figures of study ``name``."""
     return {"risk": risk_figures, "robustness": robustness_figures, "success": success_figures,
-            "coverage": coverage_figures, "controllers": controllers_figures}[name](rows, summary)
+            "coverage": coverage_figures, "controllers": controllers_figures,
+            "latency": latency_figures}[name](rows, summary)

@@ -42,7 +42,7 @@ from flightops.montecarlo.runner import run_generator
 from flightops.planning import risk as risk_model
 from flightops.planning.planner import Plan, plan
 from flightops.review.metrics import coverage_efficiency
-from flightops.sim.multi import VehicleFlight, fly_tables
+from flightops.sim.multi import VehicleFlight, fly_tables, shared_design
 from flightops.sim.uncertainty import UncertaintyModel
 from flightops.vehicle.profiles import get_profile
 from flightops.world import MissionSpec
@@ -69,7 +69,10 @@ class RunSet:
 
     label : how figures and tables name it; planner : one of :data:`PLANNERS`;
     allowable_risk : P_adm (None: the spec's); controller : "nlhinf" or "pid";
-    uncertainty : "table1" or "none" (the latter also means the true obstacles are the priors).
+    uncertainty : "table1" or "none" (the latter also means the true obstacles are the priors);
+    latency : the position source's latency the vehicles fly with, s (None: the profile's); the
+    controller is designed for the profile's own latency either way, so a set with another one
+    measures what latency the design did not expect does to the flight.
     """
 
     label: str
@@ -77,6 +80,7 @@ class RunSet:
     allowable_risk: float | None = None
     controller: str = "nlhinf"
     uncertainty: str = "table1"
+    latency: float | None = None
 
 
 @dataclass(frozen=True)
@@ -185,15 +189,20 @@ def run_missions(context: MissionStudy, seed: int, indices: list[int], report: C
     for e, entry in enumerate(entries):
         if isinstance(entry[5], str):
             continue
-        groups.setdefault((entry[1].controller, entry[1].uncertainty), []).append(e)
+        groups.setdefault((entry[1].controller, entry[1].uncertainty, entry[1].latency), []).append(e)
     flights: dict[int, VehicleFlight] = {}
     flown_before = 0
-    for (controller, uncertainty), members in groups.items():
+    for (controller, uncertainty, latency), members in groups.items():
         def progress(fraction, base=flown_before, size=len(members)):
             report(PLAN_WEIGHT * len(indices) + (1 - PLAN_WEIGHT) * (base + fraction * size))
 
-        result = fly_tables([entries[e][5].setpoints for e in members], profile, [entries[e][4] for e in members],
-                            controller=controller, uncertainty=UncertaintyModel.named(uncertainty),
+        design = None  # designed for the profile's own latency (RunSet.latency)
+        if controller == "nlhinf":
+            design = shared_design(profile, spec.vehicle.max_acceleration, context.control_rate_hz,
+                                   spec.arrival_distance)
+        flown = profile if latency is None else replace(profile, sensor=replace(profile.sensor, latency=latency))
+        result = fly_tables([entries[e][5].setpoints for e in members], flown, [entries[e][4] for e in members],
+                            controller=controller, uncertainty=UncertaintyModel.named(uncertainty), design=design,
                             physics_rate_hz=context.physics_rate_hz, control_rate_hz=context.control_rate_hz,
                             obstacles=spec.obstacles, arrival_distance=spec.arrival_distance, dwell=spec.dwell_time,
                             max_tilt=spec.vehicle.max_tilt, max_acceleration=spec.vehicle.max_acceleration,

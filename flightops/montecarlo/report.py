@@ -189,19 +189,38 @@ def controllers_report(summary: dict, meta: dict) -> list[str]:
                      "NLH∞ keeps the tracking error and effort bounded (no PID comparison in the paper)"))
     lines = _table(rows) + ["", "ISE, IADU and tilt over the flights that did not crash. Paired over the same "
                             "samples, neither crashed (NLH∞ minus PID):", ""]
+    return lines + _comparison_lines(summary) + [""]
+
+
+def latency_report(summary: dict, meta: dict) -> list[str]:
+    rows = []
+    for label, s in summary["sets"].items():
+        f = s["figures_without_crashes"]
+        rows.append((label, f"median (mean [CI]): RMS error {_med(f['rms_error_m'])} m, max error "
+                     f"{_med(f['max_error_m'])} m, peak tilt {_med(f['peak_tilt_deg'])}°; crashed {_rate(s['crashed'])}, "
+                     f"success {_rate(s['success'])}", "the paper assumes no latency"))
+    lines = _table(rows) + ["", "The vehicles fly with the set's position-source latency; the NLH∞ design is the "
+                            "profile's own (made for its latency), so this is the latency it did not expect. "
+                            "Paired over the same samples against the first set:", ""]
+    return lines + _comparison_lines(summary) + [""]
+
+
+def _comparison_lines(summary: dict) -> list[str]:
+    lines = []
     for name, c in summary.get("comparisons", {}).items():
         if "median_difference" in c:
             lines.append(f"- {name}: median difference {_num(c['median_difference'])}, median ratio "
                          f"{_num(c['median_ratio'])} (Wilcoxon p = {_num(c['wilcoxon_p'], 2)})")
         elif "difference" in c and c["difference"] is not None:
             lines.append(f"- {name}: {100 * c['difference']:+.1f} points (McNemar p = {_num(c['mcnemar_p'], 2)})")
-    return lines + [""]
+    return lines
 
 
 def report(summary: dict, meta: dict, figure_names: list[str]) -> str:
     """The markdown text for ``summary`` (and the run's ``meta``: seed, time, workers, ...)."""
     body = {"risk": risk_report, "robustness": robustness_report, "success": success_report,
-            "coverage": coverage_report, "controllers": controllers_report}[summary["study"]](summary, meta)
+            "coverage": coverage_report, "controllers": controllers_report,
+            "latency": latency_report}[summary["study"]](summary, meta)
     lines = _header(summary, meta) + body
     if figure_names:
         lines += ["## Figures", ""] + [f"![{n}]({n})" for n in figure_names] + [""]

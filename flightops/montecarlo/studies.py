@@ -30,6 +30,10 @@ from flightops.world import MissionSpec
 
 #: the success study's allowable risks, as multiples of the spec's P_adm, when none are given
 RISK_FACTORS = (0.5, 1.0, 2.0)
+#: the latency study's latencies of the position source, s: none; 12 and 16 ms, what a PX4 vehicle's
+#: 50 Hz position stream and a Crazyflie's Kalman estimate on its 100 Hz log stream carry (measured on
+#: their SITL builds, docs/real-firmware.md); and beyond, to where the flights fail
+LATENCIES = (0.0, 0.012, 0.016, 0.04, 0.08)
 #: batches of plan-and-fly runs stay below this (memory: each vehicle keeps its positions)
 MISSION_BATCH = 256
 #: passes are short: larger batches
@@ -41,13 +45,15 @@ class StudyOptions:
     """Options of a study (what the command line sets).
 
     controller : the outer loop of every study but ``controllers``; risks : P_adm values of the
-    ``success`` study (None: the spec's times :data:`RISK_FACTORS`); target_probability : the
+    ``success`` study (None: the spec's times :data:`RISK_FACTORS`); latencies : the position
+    source's latencies (s) of the ``latency`` study (None: :data:`LATENCIES`); target_probability : the
     ``risk`` study's collision probability per close approach; clearance_range : the ``risk``
     study's designed clearances, m; physics_rate_hz, control_rate_hz : Hz.
     """
 
     controller: str = "nlhinf"
     risks: tuple[float, ...] | None = None
+    latencies: tuple[float, ...] | None = None
     target_probability: float = 0.05
     clearance_range: tuple[float, float] = (-0.25, 2.0)
     physics_rate_hz: float = 500.0
@@ -80,6 +86,9 @@ def run_sets(name: str, spec: MissionSpec, options: StudyOptions) -> tuple[RunSe
                 RunSet("plain-prm", "plain-prm", None, c))
     if name == "controllers":
         return (RunSet("nlhinf", "spec", None, "nlhinf"), RunSet("pid", "spec", None, "pid"))
+    if name == "latency":
+        return tuple(RunSet(f"latency@{1e3 * s:g}ms", "spec", None, c, latency=float(s))
+                     for s in (options.latencies or LATENCIES))
     raise ValueError(f"{name} is not a plan-and-fly study")
 
 

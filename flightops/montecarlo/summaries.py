@@ -207,6 +207,14 @@ def summarize_missions(name: str, rows: list[dict], context: MissionStudy) -> di
                                   for k in ("ise_x", "ise_y", "ise_z", "iadu_force", "iadu_roll", "iadu_pitch",
                                             "peak_tilt_deg", "max_error_m")}
         summary["comparisons"]["nlhinf vs pid: success"] = paired_success(a, b)
+    if name == "latency":  # each latency against the first set's (the least), paired over the same vehicles
+        first = context.sets[0].label
+        base = groups.get(first, [])
+        summary["comparisons"] = {}
+        for s in context.sets[1:]:
+            for k in ("rms_error_m", "max_error_m", "peak_tilt_deg"):
+                summary["comparisons"][f"{s.label} vs {first}: {k}"] = paired_figure(groups.get(s.label, []), base, k)
+            summary["comparisons"][f"{s.label} vs {first}: success"] = paired_success(groups.get(s.label, []), base)
     return summary
 
 
