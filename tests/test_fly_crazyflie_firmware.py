@@ -8,7 +8,8 @@ test reads the TRUE state from the physics.
 What they pin: every control mode flies the lab mission to the end and lands with the default
 bounds, the tracking error within 0.05 m RMS and every target of eq. 4 reached; a vehicle set down
 120 deg from the plan's yaw turns to it; a link cut of 1 s, and a 5 s outage that degrades first,
-each end on the ground without a fall; the imitation's figures are within 30 % of the firmware's.
+each end on the ground without a fall; a stale state is taken over and given back without a sag; the
+imitation's figures are within 30 % of the firmware's.
 """
 
 from __future__ import annotations
@@ -132,11 +133,11 @@ def test_firmware_sudden_5s_cut_while_streaming_ends_in_the_firmwares_own_motor_
     assert result.returncode != 0
 
 
-def _true_rms(result, vehicle) -> float:
+def _true_rms(result, vehicle, min_samples: int = 1000) -> float:
     samples = vehicle.samples
     rms, count = mission_rms_of_truth(read_log(result.report["log"]), [s.wall for s in samples],
                                       [s.position for s in samples])
-    assert count > 1000
+    assert count > min_samples
     return rms
 
 
@@ -159,3 +160,21 @@ def test_the_imitation_tracks_within_30_percent_of_the_firmware(cf_firmware_path
     assert firmware.returncode == 0 and imitation.returncode == 0, (firmware.stderr[-2000:], imitation.stderr[-2000:])
     assert theirs < RMS_BOUND
     assert abs(ours - theirs) <= 0.3 * theirs, (ours, theirs)
+
+
+def test_firmware_takes_over_a_stale_state_without_a_sag_and_gives_it_back(cf_firmware_path, lab, tmp_path):
+    """A 0.15 s stall of the state stream mid-mission (nlhinf): the firmware's PID position controller
+    flies the reference until our loop takes the vehicle back. Its velocity integrators had summed the
+    climb since take-off while our attitude setpoints flew (it runs on every tick): the motors dropped from
+    38.7k to 27.6k at the hand-over and the vehicle fell 0.14 m (true RMS 0.029-0.035 m over the flight);
+    with them off and its base thrust at the hover thrust (``CflibLink._prepare_position_fallback``) it
+    flew 0.009 m."""
+    faults = FaultPlan(stalls=(Window(3.0, 0.15),))
+    with FirmwareVehicle(cf_firmware_path, lab.first, faults=faults, seed=6) as vehicle:
+        result = _fly(lab, vehicle, tmp_path / "logs", "nlhinf", "--duration", "10")
+        assert result.returncode == 0, result.stderr[-3000:]
+        ours = _true_rms(result, vehicle, min_samples=500)  # 10 s of the mission
+        handed = [s for s in vehicle.samples if 3.0 <= s.time - vehicle.faults_armed_at <= 4.0]
+    assert "stale_state" in result.failsafes and "stale_state_cleared" in result.failsafes, result.failsafes
+    assert ours < 0.02, ours
+    assert max(abs(s.velocity[2]) for s in handed) < 0.2

@@ -44,6 +44,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from flightops.fly.envelope import GRAVITY
 from flightops.fly.link import (CAP_ATTITUDE, CAP_FULL_STATE, CAP_TRAJECTORY, AttitudeSetpoint, FullStateSetpoint,
                                 LinkError, LinkState, LinkStats, TrajectoryPiece)
 from flightops.fly.links import cflib_connection
@@ -66,7 +67,8 @@ ESTIMATOR_SETTLED_SPREAD = 0.001
 #: ... over this many samples at 10 Hz (Bitcraze's wait_for_position_estimator)
 ESTIMATOR_SETTLED_SAMPLES = 10
 _VARIANCES = ("kalman.varPX", "kalman.varPY", "kalman.varPZ")
-_PARAM_UINT8 = 0x08  # the firmware's parameter type codes of uint8_t and float
+_PARAM_UINT8 = 0x08  # the firmware's parameter type codes of uint8_t, uint16_t and float
+_PARAM_UINT16 = 0x09
 _PARAM_FLOAT = 0x06
 #: s the state stream has after the connection, at least: the log blocks' creation and start are four
 #: round trips, and a connect whose TOC download took its whole timeout must not fail for want of them
@@ -239,6 +241,8 @@ class CflibLink:
             # profile's 0.029 kg its height integrator sat at its limit in hover, and one descent sank the
             # vehicle 0.5 m below the reference (real firmware, SITL)
             self._write_parameter(cf, "ctrlMel.mass", _PARAM_FLOAT, self._mass, missing_ok=True)
+        else:
+            self._prepare_position_fallback(cf)
         self._write_parameter(cf, "stabilizer.controller", _PARAM_UINT8, controller)
         initial = self._positioning_pose(cf, timeout=min(5.0, timeout))
 
@@ -283,6 +287,25 @@ class CflibLink:
         shown = ", ".join(f"{v:.4f}" for v in samples[-1]) if samples else "none received"
         raise LinkError(f"{self.name}: the Kalman estimator did not settle within {timeout:g} s after its reset "
                         f"(position variances {shown} m^2): is the positioning system seen?")
+
+    def _prepare_position_fallback(self, cf) -> None:
+        """Make the PID's position controller fit to take over from our attitude stream mid-flight.
+
+        Our loop hands the vehicle to it when the state goes stale (full-state setpoints) and when a
+        degraded link lands it (the high-level commander). But the firmware runs that controller on every
+        tick, also while our attitude setpoints fly the vehicle (``controller_pid.c``): its velocity loop
+        then sees a velocity setpoint of 0, and its integrators sum minus the distance flown since take-off
+        (``position_controller_pid.c``; they reset only at zero thrust). Measured on the real firmware
+        (SITL, our physics), 0.7 m up: at a hand-over the motors dropped from 38.7k to 27.6k (15000 per
+        metre, vzKi) and the vehicle fell 0.14 m in 0.4 s before it held, which our loop, taking it back,
+        turned into an overshoot (0.67 m once). So its velocity integrators are switched off for the
+        session (RAM parameters, back at the next boot: the position loop's own integrator stays), and its
+        base thrust is the profile's hover thrust (36000 by default, 38421 for the crazyflie21 profile).
+        """
+        hover = int(round(self._thrust.command(self._mass * GRAVITY)))
+        self._write_parameter(cf, "posCtlPid.thrustBase", _PARAM_UINT16, hover, missing_ok=True)
+        for axis in "xyz":
+            self._write_parameter(cf, f"velCtlPid.v{axis}Ki", _PARAM_FLOAT, 0.0, missing_ok=True)
 
     def _write_parameter(self, cf, complete_name: str, type_code: int, value, timeout: float = 1.0,
                          attempts: int = 3, missing_ok: bool = False) -> None:
