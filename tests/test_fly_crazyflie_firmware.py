@@ -166,9 +166,9 @@ def test_firmware_takes_over_a_stale_state_without_a_sag_and_gives_it_back(cf_fi
     """A 0.15 s stall of the state stream mid-mission (nlhinf): the firmware's PID position controller
     flies the reference until our loop takes the vehicle back. Its velocity integrators had summed the
     climb since take-off while our attitude setpoints flew (it runs on every tick): the motors dropped from
-    38.7k to 27.6k at the hand-over and the vehicle fell 0.14 m (true RMS 0.029-0.035 m over the flight);
+    38.7k to 27.6k at the hand-over and the vehicle fell 0.13 m (true RMS 0.033 m over the 10 s);
     with them off and its base thrust at the hover thrust (``CflibLink._prepare_position_fallback``) it
-    flew 0.009 m."""
+    tracked 0.009 m RMS."""
     faults = FaultPlan(stalls=(Window(3.0, 0.15),))
     with FirmwareVehicle(cf_firmware_path, lab.first, faults=faults, seed=6) as vehicle:
         result = _fly(lab, vehicle, tmp_path / "logs", "nlhinf", "--duration", "10")

@@ -192,21 +192,20 @@ def run_missions(context: MissionStudy, seed: int, indices: list[int], report: C
         groups.setdefault((entry[1].controller, entry[1].uncertainty, entry[1].latency), []).append(e)
     flights: dict[int, VehicleFlight] = {}
     flown_before = 0
+    # one NLH∞ design for every group, made for the profile's own latency (RunSet.latency)
+    design = (shared_design(profile, spec.vehicle.max_acceleration, context.control_rate_hz, spec.arrival_distance)
+              if any(controller == "nlhinf" for controller, _, _ in groups) else None)
     for (controller, uncertainty, latency), members in groups.items():
         def progress(fraction, base=flown_before, size=len(members)):
             report(PLAN_WEIGHT * len(indices) + (1 - PLAN_WEIGHT) * (base + fraction * size))
 
-        design = None  # designed for the profile's own latency (RunSet.latency)
-        if controller == "nlhinf":
-            design = shared_design(profile, spec.vehicle.max_acceleration, context.control_rate_hz,
-                                   spec.arrival_distance)
         flown = profile if latency is None else replace(profile, sensor=replace(profile.sensor, latency=latency))
         result = fly_tables([entries[e][5].setpoints for e in members], flown, [entries[e][4] for e in members],
-                            controller=controller, uncertainty=UncertaintyModel.named(uncertainty), design=design,
+                            controller=controller, uncertainty=UncertaintyModel.named(uncertainty),
+                            design=design if controller == "nlhinf" else None,
                             physics_rate_hz=context.physics_rate_hz, control_rate_hz=context.control_rate_hz,
                             obstacles=spec.obstacles, arrival_distance=spec.arrival_distance, dwell=spec.dwell_time,
-                            max_tilt=spec.vehicle.max_tilt, max_acceleration=spec.vehicle.max_acceleration,
-                            record=record, progress=progress)
+                            max_tilt=spec.vehicle.max_tilt, record=record, progress=progress)
         flights.update(zip(members, result))
         flown_before += len(members)
     report(float(len(indices)))

@@ -207,7 +207,7 @@ def summarize_missions(name: str, rows: list[dict], context: MissionStudy) -> di
                                   for k in ("ise_x", "ise_y", "ise_z", "iadu_force", "iadu_roll", "iadu_pitch",
                                             "peak_tilt_deg", "max_error_m")}
         summary["comparisons"]["nlhinf vs pid: success"] = paired_success(a, b)
-    if name == "latency":  # each latency against the first set's (the least), paired over the same vehicles
+    if name == "latency":  # each latency against the first set's (0 ms by default), paired over the same vehicles
         first = context.sets[0].label
         base = groups.get(first, [])
         summary["comparisons"] = {}

@@ -6,7 +6,7 @@ that has no plan (idle, ``plan_init``'s state and a finished landing's) asks for
 motors off (``crtp_commander_high_level.c``, ``crtpCommanderHighLevelGetSetpoint``). So a notice that
 arrives before any landing does drops the vehicle until a landing arrives. Measured on the real firmware
 (SITL, our physics) under 60 % packet loss with the notice sent right after the landings: motors at 0
-for 0.1 s, 1.0-1.2 m/s of descent, in about one flight of three.
+for 0.1 s, 1.0-1.2 m/s of descent, in 3 of about 10 degraded-link landings.
 
 So the landing goes first, several copies, and the notice follows only ``HANDOVER_DELAY`` s later, with
 more copies of the landing before it: the planner has a landing by then unless every copy was lost

@@ -297,8 +297,8 @@ class CflibLink:
         then sees a velocity setpoint of 0, and its integrators sum minus the distance flown since take-off
         (``position_controller_pid.c``; they reset only at zero thrust). Measured on the real firmware
         (SITL, our physics), 0.7 m up: at a hand-over the motors dropped from 38.7k to 27.6k (15000 per
-        metre, vzKi) and the vehicle fell 0.14 m in 0.4 s before it held, which our loop, taking it back,
-        turned into an overshoot (0.67 m once). So its velocity integrators are switched off for the
+        metre, vzKi) and the vehicle fell 0.13 m in 0.4 s before it held, which our loop, taking it back,
+        turned into an overshoot (a climb at 1.1 m/s once). So its velocity integrators are switched off for the
         session (RAM parameters, back at the next boot: the position loop's own integrator stays), and its
         base thrust is the profile's hover thrust (36000 by default, 38421 for the crazyflie21 profile).
         """
