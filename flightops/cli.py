@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "flightops.commands.demo",
     "flightops.commands.montecarlo",
     "flightops.commands.control",
+    "flightops.commands.vehicle",
 )
 
 

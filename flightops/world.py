@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -24,6 +23,8 @@ import numpy as np
 import yaml
 
 from flightops.errors import InputError
+from flightops.spec_reader import REQUIRED as _REQUIRED
+from flightops.spec_reader import SpecReader as _Reader
 from flightops.vehicle import PROFILE_NAMES
 from flightops.vehicle.profiles import PROFILES
 
@@ -102,7 +103,7 @@ class VehicleLimits:
     body, not only its centre, clear of the obstacles (by default the profile's ``body_radius``).
     """
 
-    profile: str
+    profile: str  # a shipped profile's name, or the absolute path of a profile file
     max_speed: float  # m/s
     max_acceleration: float  # m/s^2
     max_tilt: float  # rad
@@ -208,111 +209,6 @@ def _deep_copy(value: Any) -> Any:
 # Loading
 
 
-class _Reader:
-    """Typed access to one mapping of the spec, with messages that name file and field."""
-
-    def __init__(self, source: str, mapping: Any, path: str, allowed: tuple[str, ...]):
-        self.source = source
-        self.path = path
-        if not isinstance(mapping, dict):
-            raise InputError(source, path or "(top level)", "a mapping of fields", mapping)
-        unknown = [k for k in mapping if k not in allowed]
-        if unknown:
-            where = f"{path}.{unknown[0]}" if path else str(unknown[0])
-            raise InputError(source, where, "a known field (one of: " + ", ".join(allowed) + ")", "unknown field")
-        self.mapping = mapping
-        self.document: dict = {}
-
-    def _name(self, key: str) -> str:
-        return f"{self.path}.{key}" if self.path else key
-
-    def _get(self, key: str, default: Any) -> Any:
-        if key in self.mapping and self.mapping[key] is not None:
-            return self.mapping[key]
-        if default is _REQUIRED:
-            raise InputError(self.source, self._name(key), "this field to be present", "nothing")
-        return default
-
-    def number(self, key: str, default: Any = None, *, low: float | None = None, high: float | None = None,
-               low_open: bool = False, what: str | None = None) -> float:
-        value = self._get(key, default)
-        expectation = what or _range_text("a number", low, high, low_open)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise InputError(self.source, self._name(key), expectation, value)
-        if low is not None and (value < low or (low_open and value <= low)):
-            raise InputError(self.source, self._name(key), expectation, value)
-        if high is not None and value > high:
-            raise InputError(self.source, self._name(key), expectation, value)
-        self.document[key] = float(value)
-        return float(value)
-
-    def integer(self, key: str, default: Any = None, *, low: int | None = None, high: int | None = None) -> int:
-        value = self._get(key, default)
-        expectation = _range_text("an integer", low, high, False)
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise InputError(self.source, self._name(key), expectation, value)
-        if (low is not None and value < low) or (high is not None and value > high):
-            raise InputError(self.source, self._name(key), expectation, value)
-        self.document[key] = int(value)
-        return int(value)
-
-    def boolean(self, key: str, default: Any = None) -> bool:
-        value = self._get(key, default)
-        if not isinstance(value, bool):
-            raise InputError(self.source, self._name(key), "true or false", value)
-        self.document[key] = value
-        return value
-
-    def text(self, key: str, default: Any = None, *, pattern: str | None = None, choices: tuple[str, ...] | None = None,
-             what: str | None = None) -> str:
-        value = self._get(key, default)
-        if choices is not None:
-            expectation = what or "one of " + ", ".join(choices)
-            if value not in choices:
-                raise InputError(self.source, self._name(key), expectation, value)
-        elif not isinstance(value, str) or (pattern is not None and not re.fullmatch(pattern, value)):
-            raise InputError(self.source, self._name(key), what or "a string", value)
-        self.document[key] = value
-        return value
-
-    def vector(self, key: str, length: int, default: Any = None, *, positive: bool = False) -> np.ndarray:
-        value = self._get(key, default)
-        kind = "positive numbers" if positive else "numbers"
-        expectation = f"a list of {length} {kind}"
-        if not isinstance(value, (list, tuple)) or len(value) != length:
-            raise InputError(self.source, self._name(key), expectation, value)
-        for item in value:
-            if isinstance(item, bool) or not isinstance(item, (int, float)) or not math.isfinite(item):
-                raise InputError(self.source, self._name(key), expectation, value)
-            if positive and item <= 0:
-                raise InputError(self.source, self._name(key), expectation, value)
-        self.document[key] = [float(v) for v in value]
-        return _frozen(value)
-
-    def child(self, key: str, allowed: tuple[str, ...], required: bool = True) -> "_Reader":
-        value = self.mapping.get(key)
-        if value is None:
-            if required:
-                raise InputError(self.source, self._name(key), "this section to be present", "nothing")
-            value = {}
-        reader = _Reader(self.source, value, self._name(key), allowed)
-        self.document[key] = reader.document
-        return reader
-
-
-_REQUIRED = object()
-
-
-def _range_text(kind: str, low: float | None, high: float | None, low_open: bool) -> str:
-    if low is not None and high is not None:
-        return f"{kind} {'>' if low_open else '>='} {low:g} and <= {high:g}"
-    if low is not None:
-        return f"{kind} {'>' if low_open else '>='} {low:g}"
-    if high is not None:
-        return f"{kind} <= {high:g}"
-    return kind
-
-
 _TOP_KEYS = ("format", "name", "workspace", "start", "obstacles", "sensor", "arrival", "vehicle", "planner",
              "trajectory", "setpoints", "home_geo")
 
@@ -358,13 +254,13 @@ def parse_mission(document: Any, source: str = "<mission>") -> MissionSpec:
 
     veh = top.child("vehicle", ("profile", "max_speed", "max_acceleration", "max_tilt_deg", "radius", "endurance",
                                 "reserve", "swap_time"))
-    profile = veh.text("profile", _REQUIRED, choices=PROFILE_NAMES)
+    profile, profile_params = _vehicle_profile(source, veh)
     vehicle = VehicleLimits(
         profile=profile,
         max_speed=veh.number("max_speed", _REQUIRED, low=0.0, low_open=True, high=30.0),
         max_acceleration=veh.number("max_acceleration", _REQUIRED, low=0.0, low_open=True, high=30.0),
         max_tilt=math.radians(veh.number("max_tilt_deg", 25.0, low=0.0, low_open=True, high=80.0)),
-        radius=veh.number("radius", PROFILES[profile].body_radius, low=0.0, high=MAX_CLEARANCE,
+        radius=veh.number("radius", profile_params.body_radius, low=0.0, high=MAX_CLEARANCE,
                           what=f"a body radius >= 0 and <= {MAX_CLEARANCE:g} m"),
         endurance=(veh.number("endurance", _REQUIRED, low=10.0, high=36000.0,
                               what="a flight time on one battery of 10 s to 10 h")
@@ -401,6 +297,29 @@ def parse_mission(document: Any, source: str = "<mission>") -> MissionSpec:
         planner=planner, trajectory=trajectory, setpoint_rate=rate, home_geo=home_geo, source=source, document=top.document,
         min_coverage=min_coverage,
     )
+
+
+def _vehicle_profile(source: str, veh: _Reader):
+    """``vehicle.profile``: a shipped profile's name, or a profile file (``*.yaml``) relative to the spec's
+    folder, which is loaded (and so validated) here; the name to record (a file's absolute path) and the profile."""
+    from flightops.vehicle.profiles import get_profile, is_profile_file
+
+    name = veh.text("profile", _REQUIRED, what=f"a vehicle profile ({', '.join(PROFILE_NAMES)}) or a profile "
+                    "file (.yaml, relative to the spec)")
+    if name in PROFILES:
+        return name, PROFILES[name]
+    if not is_profile_file(name):
+        raise InputError(source, "vehicle.profile", f"a vehicle profile ({', '.join(PROFILE_NAMES)}) or a profile "
+                         "file (.yaml, relative to the spec)", name)
+    spec_file = Path(source)
+    folder = spec_file.parent if spec_file.is_file() else Path.cwd()
+    path = (folder / name).resolve()
+    if not path.is_file():
+        raise InputError(source, "vehicle.profile", "a vehicle profile file that exists (relative to the spec's "
+                         f"folder: {path})", name)
+    resolved = str(path)
+    veh.document["profile"] = resolved
+    return resolved, get_profile(resolved)
 
 
 def _parse_obstacles(source: str, top: _Reader, workspace: Workspace) -> tuple[Obstacle, ...]:

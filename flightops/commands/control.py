@@ -23,7 +23,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
         description="Synthesise the NLH∞ outer loop for PROFILE at --rate and report gamma, the closed-loop poles "
                     "and the stability margins of the loop broken at the robust term (phase, delay, gain, disk), "
                     "with Bode and Nyquist plots (PNG) in --output.")
-    parser.add_argument("profile", metavar="PROFILE", help="a vehicle profile: paper, crazyflie21, px4_x500")
+    parser.add_argument("profile", metavar="PROFILE", help="a vehicle profile (paper, crazyflie21, px4_x500) or a profile file (.yaml)")
     parser.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="outer-loop rate (default 100 Hz)")
     parser.add_argument("--tolerance", type=float, default=None, metavar="M",
                         help="the tracking error the design tolerates, e_max (default 0.1 m)")
@@ -56,12 +56,7 @@ def run(args: argparse.Namespace, console: Console) -> int:
     from flightops.errors import InputError
     from flightops.vehicle.profiles import get_profile
 
-    try:
-        profile = get_profile(args.profile)
-    except (KeyError, ValueError, InputError):
-        from flightops.vehicle import PROFILE_NAMES
-
-        raise InputError("PROFILE", "", f"a vehicle profile ({', '.join(PROFILE_NAMES)})", args.profile) from None
+    profile = get_profile(args.profile, "PROFILE")
     if not (math.isfinite(args.rate) and 10.0 <= args.rate <= 1000.0):
         raise InputError("--rate", "", "an outer-loop rate between 10 and 1000 Hz", args.rate)
     tolerance = DEFAULT_POSITION_TOLERANCE if args.tolerance is None else args.tolerance

@@ -25,8 +25,9 @@ PEER_MODULES = {"crazyflie": "flightops.sim.crazyflie.serve", "px4": "flightops.
 def _add_file_options(parser: argparse.ArgumentParser) -> None:
     from flightops.vehicle import PROFILE_NAMES
 
-    parser.add_argument("--vehicle", choices=PROFILE_NAMES, default=None,
-                        help="vehicle profile (default: the setpoint file's 'vehicle' metadata)")
+    parser.add_argument("--vehicle", default=None, metavar="PROFILE",
+                        help=f"vehicle profile ({', '.join(PROFILE_NAMES)}) or a profile file (.yaml) "
+                             "(default: the setpoint file's 'vehicle' metadata)")
     parser.add_argument("--controller", choices=("nlhinf", "pid"), default="nlhinf", help="outer loop (default nlhinf)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--uncertainty", choices=("table1", "none"), default="table1",
@@ -93,17 +94,13 @@ def fly_file(args, console: Console) -> int:
     from flightops.setpoints import read_setpoints
     from flightops.sim.closed_loop import fly
     from flightops.sim.uncertainty import UncertaintyModel
-    from flightops.vehicle import PROFILE_NAMES
     from flightops.vehicle.profiles import get_profile
     from flightops.world import load_mission
 
     path = Path(args.source)
     table = read_setpoints(path)
-    vehicle = args.vehicle or table.meta.vehicle
-    if vehicle not in PROFILE_NAMES:
-        raise InputError(str(path), "metadata vehicle", f"a vehicle profile ({', '.join(PROFILE_NAMES)}) or --vehicle",
-                         vehicle)
-    profile = get_profile(vehicle)
+    profile = get_profile(args.vehicle, "--vehicle") if args.vehicle else get_profile(
+        table.meta.vehicle, f"{path}: metadata vehicle (or give --vehicle)")
     check_loop_rates(args.physics_rate, args.rate, "--rate")
     check_live(args.live, bool(args.log))
     mission = load_mission(args.mission) if args.mission else _find_mission(table.meta.mission, path)

@@ -82,12 +82,8 @@ def prepare_flight(request: FlightRequest, link_factory: Callable[..., VehicleLi
     table = read_setpoints(request.setpoints)
     if request.duration is not None:
         table = table.truncated(request.duration)
-    profile_name = request.vehicle or table.meta.vehicle
-    try:
-        profile = get_profile(profile_name)
-    except (KeyError, ValueError):
-        raise InputError(request.setpoints if request.vehicle is None else "--vehicle", "vehicle",
-                         "a known vehicle profile", profile_name) from None
+    profile = get_profile(request.vehicle, "--vehicle") if request.vehicle else get_profile(
+        table.meta.vehicle, f"{request.setpoints}: metadata vehicle (or give --vehicle)")
     envelope = flight_envelope(profile)
     limits = replace(steady_bound_for(request.limits, scheme),
                      max_speed=min(request.limits.max_speed, envelope.max_speed),

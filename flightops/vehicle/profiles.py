@@ -19,6 +19,7 @@ no published rotor data), the value is marked ASSUMED with the reasoning.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -479,9 +480,20 @@ PROFILES: dict[str, VehicleProfile] = {p.name: p for p in (PAPER, CRAZYFLIE21, P
 assert tuple(PROFILES) == PROFILE_NAMES, "flightops.vehicle.PROFILE_NAMES must list exactly the profiles defined here"
 
 
+def is_profile_file(name: str) -> bool:
+    """Whether ``name`` names a profile file (``*.yaml``/``*.yml``) rather than a shipped profile."""
+    return str(name).lower().endswith((".yaml", ".yml"))
+
+
 def get_profile(name: str, source: str = "--vehicle") -> VehicleProfile:
-    """The profile called ``name``; an :class:`InputError` naming ``source`` if there is none."""
-    try:
+    """The shipped profile called ``name``, or the profile in the YAML file ``name``
+    (:func:`~flightops.vehicle.profile_files.load_profile`); an :class:`InputError` naming ``source``
+    (or the file and its field) if there is none."""
+    if isinstance(name, str) and name in PROFILES:
         return PROFILES[name]
-    except KeyError:
-        raise InputError(source, "", f"a vehicle profile ({', '.join(PROFILE_NAMES)})", name) from None
+    if isinstance(name, (str, os.PathLike)) and is_profile_file(str(name)):
+        from flightops.vehicle.profile_files import load_profile
+
+        return load_profile(name)
+    raise InputError(source, "", f"a vehicle profile ({', '.join(PROFILE_NAMES)}) or a profile file (.yaml)",
+                     name) from None
