@@ -13,6 +13,7 @@ and the exports read it, nothing else. A file looks like::
     # max_speed: 2
     # max_acceleration: 2
     # max_tilt_deg: 25
+    # arrival_distance: 0.3
     # home_geo: 47.397742 8.545594 488
     t,x,y,z,vx,vy,vz,ax,ay,az,yaw,target
     0.000000,-4.000000,-4.000000,1.000000,0.000000,...,-1
@@ -20,7 +21,9 @@ and the exports read it, nothing else. A file looks like::
 SI units throughout (m, m/s, m/s^2, rad), world ENU. ``target`` is the index of the target point
 being held for data acquisition at that sample, or -1 while travelling. ``max_tilt_deg`` (optional,
 (0, 80]) is the mission's tilt limit: the executor's ground outer loop never commands more (files
-without it get the profile default, 25°). ``home_geo`` (optional: latitude, longitude deg, altitude m
+without it get the profile default, 25°). ``arrival_distance`` (optional, m) is the
+mission's d_arv (eq. 4): the NLH∞ design of every flight of the file, flown or simulated, tolerates a
+third of it (:mod:`flightops.control.mission_design`; files without it: 0.3 m, the paper's). ``home_geo`` (optional: latitude, longitude deg, altitude m
 AMSL) is where the frame's origin lies on Earth, so a vehicle that knows where its own local frame
 starts (a PX4's GPS_GLOBAL_ORIGIN) can fly the plan where it was planned. More metadata lines and more trailing columns may follow;
 a reader keeps the metadata it does not know in ``extra``.
@@ -65,6 +68,7 @@ class SetpointMeta:
     max_speed: float | None = None  # m/s
     max_acceleration: float | None = None  # m/s^2
     max_tilt_deg: float | None = None  # the mission's tilt limit (deg), the ceiling of the ground outer loop
+    arrival_distance: float | None = None  # m: the mission's d_arv (eq. 4), an input of the NLH∞ design
     home_geo: tuple[float, float, float] | None = None  # the frame's origin: latitude, longitude deg, altitude m AMSL
     extra: dict[str, str] = field(default_factory=dict)
 
@@ -171,6 +175,8 @@ def format_setpoints(table: SetpointTable) -> str:
         out.write(f"# max_acceleration: {meta.max_acceleration:g}\n")
     if meta.max_tilt_deg is not None:
         out.write(f"# max_tilt_deg: {meta.max_tilt_deg:g}\n")
+    if meta.arrival_distance is not None:
+        out.write(f"# arrival_distance: {meta.arrival_distance:g}\n")
     if meta.home_geo is not None:
         latitude, longitude, altitude = meta.home_geo
         out.write(f"# home_geo: {latitude:.9f} {longitude:.9f} {altitude:.3f}\n")
@@ -309,7 +315,7 @@ def _parse_meta(values: dict[str, tuple[str, int]], source: str) -> SetpointMeta
     mission, _ = need("mission")
     vehicle, _ = need("vehicle")
     known = {"format", "frame", "rate_hz", "mission", "vehicle", "workspace_center", "workspace_half_extents",
-             "max_speed", "max_acceleration", "max_tilt_deg", "home_geo"}
+             "max_speed", "max_acceleration", "max_tilt_deg", "arrival_distance", "home_geo"}
     extra = {k: v for k, (v, _) in values.items() if k not in known}
     max_tilt_deg = number("max_tilt_deg")
     if max_tilt_deg is not None and max_tilt_deg > 80.0:
@@ -319,7 +325,8 @@ def _parse_meta(values: dict[str, tuple[str, int]], source: str) -> SetpointMeta
                         workspace_center=triple("workspace_center", False),
                         workspace_half_extents=triple("workspace_half_extents", True),
                         max_speed=number("max_speed"), max_acceleration=number("max_acceleration"),
-                        max_tilt_deg=max_tilt_deg, home_geo=_home_geo(triple("home_geo", False), values, source),
+                        max_tilt_deg=max_tilt_deg, arrival_distance=number("arrival_distance", positive=True),
+                        home_geo=_home_geo(triple("home_geo", False), values, source),
                         extra=extra)
 
 

@@ -168,9 +168,14 @@ def test_lead_in_hover_settles_the_integrators_before_the_mission_clock():
     """Holding a hover setpoint with the Table I disturbances present from the start: without the
     lead-in the disturbances hit integrators at zero at mission time 0 (the worst of four vehicles
     drifts 0.21 m; 0.4 m before the anti-windup let the robust term off its limits); with it the
-    worst hover error is 0.13 m, the gust-and-noise level. Events stay on the mission clock."""
+    worst hover error is 0.13 m, the gust-and-noise level. Events stay on the mission clock. (The
+    design is a hover mission's, with no acceleration for the feed-forward to spend: the lead-in is
+    what is tested, not the design.)"""
+    from flightops.control.mission_design import MissionDesignInputs, mission_design
+
     table = waypoint_tour([[0, 0, 1.5], [0, 0, 1.5]], hold=2.0)
-    kw = dict(n=4, seed=21, uncertainty=UncertaintyModel.table1(), arrival_distance=0.3)
+    kw = dict(n=4, seed=21, uncertainty=UncertaintyModel.table1(), arrival_distance=0.3,
+              design=mission_design(PROFILES["paper"], 100.0, MissionDesignInputs(0.0, 0.3)))
     cold = fly(table, PROFILES["paper"], "nlhinf", lead_in=0.0, **kw)
     warm = fly(table, PROFILES["paper"], "nlhinf", **kw)
     e_cold = np.linalg.norm(cold.position - cold.setpoint_position[None], axis=2).max()

@@ -9,7 +9,8 @@ from flightops.montecarlo import missions, passes, studies
 from flightops.montecarlo.runner import run_study
 from flightops.planning.planner import plan
 from flightops.sim.closed_loop import fly
-from flightops.sim.multi import fly_tables, setpoints_at, shared_design
+from flightops.control.mission_design import MissionDesignInputs, mission_design
+from flightops.sim.multi import fly_tables, setpoints_at
 from flightops.sim.randomness import vehicle_rng
 from flightops.sim.trajectories import waypoint_tour
 from flightops.sim.uncertainty import UncertaintyModel
@@ -58,7 +59,7 @@ def test_setpoints_at_is_table_at_bit_for_bit(tmp_path):
 def test_one_table_flies_exactly_as_closed_loop_fly(tmp_path):
     spec = mm.load(tmp_path)
     table = tours()[0]
-    design = shared_design(PAPER, 3.0, 100.0, 0.3)
+    design = mission_design(PAPER, 100.0, MissionDesignInputs(3.0, 0.3))
     kwargs = dict(uncertainty=UncertaintyModel.table1(), obstacles=spec.obstacles, arrival_distance=0.3, dwell=0.3,
                   design=design)
     reference = fly(table, PAPER, "nlhinf", rngs=[vehicle_rng(7, 0)], record=True, **kwargs)

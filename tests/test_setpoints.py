@@ -107,9 +107,11 @@ def test_the_mission_tilt_limit_travels_in_the_header_and_sets_the_ground_loop_c
     assert "# max_tilt_deg: 20\n" in text
     back = parse_setpoints(text, "s.csv")
     assert back.meta.max_tilt_deg == 20.0 and "max_tilt_deg" not in back.meta.extra
-    loop = _outer_loop("nlhinf", PROFILES["paper"], 100.0, back.meta.max_tilt_deg)
+    loop = _outer_loop("nlhinf", PROFILES["paper"], 100.0, back)
     assert loop.batch.mission_tilt == pytest.approx(np.radians(20.0))  # the release's ceiling
-    assert _outer_loop("nlhinf", PROFILES["paper"], 100.0, None).batch.mission_tilt == pytest.approx(np.radians(25.0))
+    untilted = SetpointTable(*(getattr(back, k) for k in ("t", "position", "velocity", "acceleration", "yaw", "target")),
+                             replace(back.meta, max_tilt_deg=None))
+    assert _outer_loop("nlhinf", PROFILES["paper"], 100.0, untilted).batch.mission_tilt == pytest.approx(np.radians(25.0))
     with pytest.raises(InputError, match="max_tilt_deg") as info:
         parse_setpoints(text.replace("max_tilt_deg: 20", "max_tilt_deg: 120"), "s.csv")
     assert info.value.field.startswith("line ")

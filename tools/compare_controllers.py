@@ -31,7 +31,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from flightops.setpoints import read_setpoints  # noqa: E402
-from flightops.sim.closed_loop import default_design, fly  # noqa: E402
+from flightops.control.mission_design import MissionDesignInputs, mission_design  # noqa: E402
+from flightops.sim.closed_loop import fly  # noqa: E402
 from flightops.sim.randomness import split_streams, vehicle_rng  # noqa: E402
 from flightops.sim.trajectories import waypoint_tour  # noqa: E402
 from flightops.sim.uncertainty import UncertaintyModel  # noqa: E402
@@ -78,7 +79,7 @@ def main() -> None:
                               max_acceleration=mission.vehicle.max_acceleration * 0.75, hold=mission.dwell_time + 1.0,
                               vehicle=profile.name, mission=mission.name)
     plan_length = float(np.linalg.norm(np.diff(table.position, axis=0), axis=1).sum())
-    design = default_design(profile, table, args.rate, mission.arrival_distance)
+    design = mission_design(profile, args.rate, MissionDesignInputs.of_table(table, mission.arrival_distance))
     configs = {"NLH∞": ("nlhinf", design), "PID": ("pid", None)}
     if not args.no_envelope_column:
         configs["NLH∞, no 15° envelope"] = ("nlhinf", replace(design, command_tilt=None))

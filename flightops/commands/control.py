@@ -4,8 +4,11 @@ For each axis (horizontal: x and y share a design; vertical): gamma against its 
 the closed loop's slowest and least damped poles, and the margins of the loop broken at the robust
 term (:mod:`flightops.control.margins`): phase and delay margins at every gain crossover, gain
 margins at every phase crossover, the balanced disk margin; Bode and Nyquist plots as PNG.
-The design is :meth:`~flightops.control.nlhinf.NLHinfDesign.for_profile` with the given inputs, the
-one function both ``flightops fly`` and the simulator design with.
+The design is :func:`~flightops.control.mission_design.mission_design`, the one function
+``flightops fly``, the simulator and the studies design with: ``--setpoints FILE`` reports exactly
+the design a flight of that file flies (its mission's acceleration limit and d_arv / 3); without
+it, ``--tolerance`` (e_max) and ``--max-acceleration`` (default half the tilt budget) say what to
+design for.
 """
 
 from __future__ import annotations
@@ -30,6 +33,10 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-acceleration", type=float, default=None, metavar="M/S2",
                         help="the plan's largest acceleration, which the feed-forward spends of the tilt budget "
                              "(default: half of it)")
+    parser.add_argument("--setpoints", default=None, metavar="FILE",
+                        help="design for the mission of this setpoint file, as flightops fly and sim do "
+                             "(its max_acceleration and arrival_distance / 3); --tolerance and --max-acceleration "
+                             "override")
     parser.add_argument("-o", "--output", default=None, metavar="DIR",
                         help="where the PNG plots go (default control/PROFILE)")
     parser.set_defaults(func=run)
@@ -52,25 +59,39 @@ def run(args: argparse.Namespace, console: Console) -> int:
 
     from flightops.atomic import AtomicOutputs
     from flightops.control.margins import loop_at_input, loop_plots_png, margins
-    from flightops.control.nlhinf import DEFAULT_POSITION_TOLERANCE, NLHinfDesign
+    from dataclasses import replace
+
+    from flightops.control.mission_design import MissionDesignInputs, mission_design
+    from flightops.control.nlhinf import COMMAND_TILT, DEFAULT_POSITION_TOLERANCE
+    from flightops.vehicle.profiles import GRAVITY
     from flightops.errors import InputError
     from flightops.vehicle.profiles import get_profile
 
     profile = get_profile(args.profile, "PROFILE")
     if not (math.isfinite(args.rate) and 10.0 <= args.rate <= 1000.0):
         raise InputError("--rate", "", "an outer-loop rate between 10 and 1000 Hz", args.rate)
-    tolerance = DEFAULT_POSITION_TOLERANCE if args.tolerance is None else args.tolerance
-    if not (math.isfinite(tolerance) and tolerance > 0):
+    if args.tolerance is not None and not (math.isfinite(args.tolerance) and args.tolerance > 0):
         raise InputError("--tolerance", "", "a positive distance in m", args.tolerance)
     if args.max_acceleration is not None and not (math.isfinite(args.max_acceleration) and args.max_acceleration >= 0):
         raise InputError("--max-acceleration", "", "an acceleration >= 0 m/s^2", args.max_acceleration)
-    design = NLHinfDesign.for_profile(profile, args.rate, max_acceleration=args.max_acceleration,
-                                      position_tolerance=tolerance)
+    if args.setpoints is not None:
+        from flightops.setpoints import read_setpoints
+
+        inputs = MissionDesignInputs.of_table(read_setpoints(args.setpoints))
+    else:
+        inputs = MissionDesignInputs(max_acceleration=0.5 * GRAVITY * math.tan(COMMAND_TILT),
+                                     arrival_distance=3.0 * DEFAULT_POSITION_TOLERANCE)
+    if args.tolerance is not None:
+        inputs = replace(inputs, arrival_distance=3.0 * args.tolerance)
+    if args.max_acceleration is not None:
+        inputs = replace(inputs, max_acceleration=args.max_acceleration)
+    tolerance = inputs.position_tolerance
+    design = mission_design(profile, args.rate, inputs)
     horizontal, _, vertical = design.controllers()
     out_dir = Path(args.output or Path("control") / profile.name)
     outputs = AtomicOutputs()
     report = {"profile": profile.name, "rate_hz": args.rate, "tolerance_m": tolerance,
-              "max_acceleration": args.max_acceleration, "axes": {}, "files": {}}
+              "max_acceleration": inputs.max_acceleration, "setpoints": args.setpoints, "axes": {}, "files": {}}
     console.say(f"NLH∞ design of {profile.name} at {args.rate:g} Hz (e_max {tolerance:g} m); "
                 f"the loop broken at the robust term u")
     for axis, controller in (("horizontal", horizontal), ("vertical", vertical)):

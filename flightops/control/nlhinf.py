@@ -12,10 +12,11 @@ typesetting slip for ``K_p e + K_d e_dot + K_I ∫e``.)
 
 Default design (:meth:`NLHinfDesign.for_profile`): every weight is a physical size, none tuned.
 
-- e_max: the tracking error the mission tolerates (``fly`` uses d_arv / 3: eq. 4 asks the vehicle
-  to stay within d_arv of a target for delta t_DA; default 0.1 m).
+- e_max: the tracking error the mission tolerates (every flight of a mission, flown or simulated,
+  uses d_arv / 3, :mod:`flightops.control.mission_design`: eq. 4 asks the vehicle to stay within
+  d_arv of a target for delta t_DA; default 0.1 m).
 - u_max: what the command envelope leaves the robust term: ``g tan(15°)`` (the paper's Fig. 13
-  range for the commands) minus the plan's largest acceleration, which the feed-forward spends.
+  range for the commands) minus the mission's acceleration limit, which the feed-forward may spend.
   Vertically: the thrust error of Table I's ±30 % mass, 0.3 g.
 - the time scale ``w = sqrt(u_max / e_max)`` sets the velocity (e w) and integral (4 e / w) maxima.
 - the disturbance: Table I's force as an acceleration, (0.5 + 2 x 0.3) N / 0.75 kg (plus 0.3 g

@@ -123,7 +123,7 @@ def prepare_flight(request: FlightRequest, link_factory: Callable[..., VehicleLi
         link = AnchoredLink(link, table.position[0], home_geo=table.meta.home_geo if anchor == "geo" else None)
     controller = None
     if request.control == "nlhinf":
-        controller = _outer_loop(request.controller, profile, rate, table.meta.max_tilt_deg)
+        controller = _outer_loop(request.controller, profile, rate, table)
 
     plan_json = read_plan_json(Path(request.setpoints).with_name(
         Path(request.setpoints).name.replace(".setpoints.csv", ".plan.json")))
@@ -200,15 +200,20 @@ def _default_link(scheme: str, rest: str, request: FlightRequest, profile, table
     return open_link(request.link, profile)
 
 
-def _outer_loop(kind: str, profile, rate: float, max_tilt_deg: float | None = None):
-    """The ground outer loop; its tilt ceiling is the mission's (the setpoint file's ``max_tilt_deg``)."""
+def _outer_loop(kind: str, profile, rate: float, table: SetpointTable):
+    """The ground outer loop for flying ``table``: its tilt ceiling is the mission's (the file's
+    ``max_tilt_deg``), and the NLH∞ design is the mission's (:func:`~flightops.control.mission_design.mission_design`,
+    the one the simulator and the studies fly)."""
     from flightops.control.nlhinf import default_limits
 
+    max_tilt_deg = table.meta.max_tilt_deg
     limits = default_limits(profile) if max_tilt_deg is None else default_limits(profile, math.radians(max_tilt_deg))
     if kind == "nlhinf":
+        from flightops.control.mission_design import MissionDesignInputs, mission_design
         from flightops.control.nlhinf import nlhinf_outer_loop
 
-        return nlhinf_outer_loop(profile, rate, limits=limits)
+        design = mission_design(profile, rate, MissionDesignInputs.of_table(table))
+        return nlhinf_outer_loop(profile, rate, design=design, limits=limits)
     if kind == "pid":
         from flightops.control.pid import pid_outer_loop
 

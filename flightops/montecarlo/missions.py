@@ -42,7 +42,8 @@ from flightops.montecarlo.runner import run_generator
 from flightops.planning import risk as risk_model
 from flightops.planning.planner import Plan, plan
 from flightops.review.metrics import coverage_efficiency
-from flightops.sim.multi import VehicleFlight, fly_tables, shared_design
+from flightops.control.mission_design import MissionDesignInputs, mission_design
+from flightops.sim.multi import VehicleFlight, fly_tables
 from flightops.sim.uncertainty import UncertaintyModel
 from flightops.vehicle.profiles import get_profile
 from flightops.world import MissionSpec
@@ -193,7 +194,7 @@ def run_missions(context: MissionStudy, seed: int, indices: list[int], report: C
     flights: dict[int, VehicleFlight] = {}
     flown_before = 0
     # one NLH∞ design for every group, made for the profile's own latency (RunSet.latency)
-    design = (shared_design(profile, spec.vehicle.max_acceleration, context.control_rate_hz, spec.arrival_distance)
+    design = (mission_design(profile, context.control_rate_hz, MissionDesignInputs.of_spec(spec))
               if any(controller == "nlhinf" for controller, _, _ in groups) else None)
     for (controller, uncertainty, latency), members in groups.items():
         def progress(fraction, base=flown_before, size=len(members)):

@@ -257,6 +257,7 @@ def _table(spec: MissionSpec, samples: tuple, extra: dict) -> SetpointTable:
                         workspace_half_extents=tuple(float(v) for v in spec.workspace.half_extents),
                         max_speed=spec.vehicle.max_speed, max_acceleration=spec.vehicle.max_acceleration,
                         max_tilt_deg=round(math.degrees(spec.vehicle.max_tilt), 6),
+                        arrival_distance=spec.arrival_distance,
                         home_geo=None if spec.home_geo is None else (spec.home_geo.latitude, spec.home_geo.longitude,
                                                                      spec.home_geo.altitude),
                         extra=extra)

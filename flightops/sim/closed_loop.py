@@ -20,6 +20,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from flightops.control.mission_design import MissionDesignInputs, mission_design
 from flightops.control.nlhinf import NLHinfBatch, NLHinfDesign, default_limits
 from flightops.control.pid import PIDBatch, PIDGains
 from flightops.setpoints import SetpointTable
@@ -137,16 +138,6 @@ def make_outer_loop(controller: str, profile: VehicleProfile, n: int, rate_hz: f
 def heading(batch: VehicleBatch) -> np.ndarray:
     """The vehicles' yaw (rad, (N,)) as the attitude estimate gives it (the true attitude: its error is small)."""
     return dyn.euler_from_quaternion(batch.x[:, dyn.QUAT])[:, 2]
-
-
-def default_design(profile: VehicleProfile, table: SetpointTable, control_rate_hz: float,
-                   arrival_distance: float) -> NLHinfDesign:
-    """The NLH∞ design for flying ``table``: its largest horizontal acceleration is what the feed-forward
-    spends of the tilt budget, and the tolerated error is a third of d_arv (eq. 4 asks the vehicle to stay
-    within d_arv of a target for delta t_DA)."""
-    planned = float(np.max(np.linalg.norm(table.acceleration[:, :2], axis=1))) if len(table.t) else 0.0
-    return NLHinfDesign.for_profile(profile, control_rate_hz, max_acceleration=planned,
-                                    position_tolerance=arrival_distance / 3.0)
 
 
 #: control steps of setpoints evaluated at once per table
@@ -387,14 +378,15 @@ def fly(table: SetpointTable, profile: VehicleProfile, controller: str = "nlhinf
 
     :func:`fly_batch` of N copies of ``table``, with its parameters (``record`` here defaults to
     True) but for ``n`` and ``seed`` (the vehicles, unless ``rngs`` is given) and ``design``
-    (default :func:`default_design` for ``table``). The targets (eq. 4) are the table's, counted
+    (default :func:`~flightops.control.mission_design.mission_design` of the
+    table's mission: its acceleration limit and d_arv, ``arrival_distance`` where the file has none). The targets (eq. 4) are the table's, counted
     by the streaming accumulator (:class:`~flightops.sim.metrics.MetricsAccumulator`).
     """
     if rngs is None:
         rngs = vehicle_rngs(seed, n)
     n = len(rngs)
     if controller == "nlhinf" and design is None:
-        design = default_design(profile, table, control_rate_hz, arrival_distance)
+        design = mission_design(profile, control_rate_hz, MissionDesignInputs.of_table(table, arrival_distance))
     flight = fly_batch([table] * n, profile, rngs, controller, uncertainty, physics_rate_hz, control_rate_hz,
                        obstacles, arrival_distance, dwell, max_tilt, record, settle_time, design, gains,
                        stop_on_collision, lead_in, targets=target_positions(table))

@@ -12,10 +12,10 @@ vehicle-steps/s). :func:`fly_tables` flies N tables together through the same lo
   what the others do later changes nothing;
 - first hovers every vehicle ``lead_in`` s at its own first setpoint.
 
-What differs from ``fly``: one NLH∞ design serves the batch (:func:`shared_design`: for the
-mission's acceleration limit, not for each table's own largest acceleration as ``fly``'s
-default), so that a run's controller does not depend on the other runs of its batch; and the
-targets (below).
+What differs from ``fly``: the targets (below). The NLH∞ design is the same
+(:func:`~flightops.control.mission_design.mission_design`: for the mission's acceleration limit,
+which every plan of it respects), so one design serves the batch and a run's controller does not
+depend on the other runs of its batch.
 
 Vehicle i's randomness comes only from ``rngs[i]`` (parameters, gusts, noise, true obstacles),
 every operation of the loop is row by row, and the setpoints are evaluated exactly as
@@ -36,6 +36,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from flightops.control.mission_design import MissionDesignInputs, mission_design
 from flightops.control.nlhinf import NLHinfDesign
 from flightops.control.pid import PIDGains
 from flightops.review.metrics import target_visits
@@ -50,8 +51,7 @@ from flightops.vehicle.profiles import VehicleProfile
 
 #: what this module offers (setpoints_at, SetpointArrays, control_steps and Recording live in the loop's
 #: modules and are here for the callers that found them here)
-__all__ = ["Recording", "SetpointArrays", "VehicleFlight", "control_steps", "fly_tables", "setpoints_at",
-           "shared_design"]
+__all__ = ["Recording", "SetpointArrays", "VehicleFlight", "control_steps", "fly_tables", "setpoints_at"]
 
 
 @dataclass(frozen=True)
@@ -77,20 +77,6 @@ class VehicleFlight:
     recording: Recording | None
 
 
-def shared_design(profile: VehicleProfile, max_acceleration: float, control_rate_hz: float,
-                  arrival_distance: float) -> NLHinfDesign:
-    """One NLH∞ design for every table of a batch: for the largest acceleration any of them may have.
-
-    :func:`~flightops.sim.closed_loop.fly` designs for the table it flies (its largest planned
-    horizontal acceleration, :func:`~flightops.sim.closed_loop.default_design`). A batch of
-    different tables needs one design, and a run's controller must not depend on which other runs
-    share its batch; so the design here is made for ``max_acceleration`` (m/s^2; a study passes the
-    mission's limit, which every plan respects), with the same tolerated error (d_arv / 3).
-    """
-    return NLHinfDesign.for_profile(profile, control_rate_hz, max_acceleration=float(max_acceleration),
-                                    position_tolerance=arrival_distance / 3.0)
-
-
 def fly_tables(tables: Sequence[SetpointTable], profile: VehicleProfile, rngs: Sequence[np.random.Generator],
                controller: str = "nlhinf", uncertainty: UncertaintyModel | None = None,
                physics_rate_hz: float = 500.0, control_rate_hz: float = 100.0, obstacles=None,
@@ -101,7 +87,8 @@ def fly_tables(tables: Sequence[SetpointTable], profile: VehicleProfile, rngs: S
     """Fly table i with vehicle i (generator ``rngs[i]``), all in one batch.
 
     :func:`~flightops.sim.closed_loop.fly_batch`, with its parameters, but for ``design``
-    (default :func:`shared_design` for ``max_acceleration``, m/s^2, which is then required) and
+    (default :func:`~flightops.control.mission_design.mission_design` for ``max_acceleration``, m/s^2,
+    the mission's limit, which is then required) and
     ``record`` (each vehicle's :class:`Recording`, for a flight log).
 
     Returns
@@ -113,8 +100,8 @@ def fly_tables(tables: Sequence[SetpointTable], profile: VehicleProfile, rngs: S
         return []
     if controller == "nlhinf" and design is None:
         if max_acceleration is None:
-            raise ValueError("fly_tables needs a design or max_acceleration for the NLH-inf loop (see shared_design)")
-        design = shared_design(profile, max_acceleration, control_rate_hz, arrival_distance)
+            raise ValueError("fly_tables needs a design or max_acceleration for the NLH-inf loop (see mission_design)")
+        design = mission_design(profile, control_rate_hz, MissionDesignInputs(max_acceleration, arrival_distance))
     flight = fly_batch(tables, profile, rngs, controller, uncertainty, physics_rate_hz, control_rate_hz, obstacles,
                        arrival_distance, dwell, max_tilt, record, settle_time, design, gains, lead_in=lead_in,
                        keep_positions=True, progress=progress)
