@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 import flightops.sim.closed_loop as closed_loop
-from flightops.control.mission_design import DEFAULT_ARRIVAL_DISTANCE, MissionDesignInputs, mission_design
+from flightops.control.mission_design import (
+    DEFAULT_ARRIVAL_DISTANCE,
+    MIN_POSITION_TOLERANCE,
+    MissionDesignInputs,
+    mission_design,
+)
 from flightops.fly.session import FlightRequest, prepare_flight
 from flightops.setpoints import read_setpoints
 from flightops.vehicle.profiles import get_profile
@@ -43,7 +48,9 @@ def test_the_setpoint_file_carries_the_missions_design_inputs(lab):
     table = read_setpoints(lab.setpoints)
     assert table.meta.arrival_distance == spec.arrival_distance == 0.1
     assert MissionDesignInputs.of_table(table) == MissionDesignInputs.of_spec(spec)
-    assert MissionDesignInputs.of_table(table).position_tolerance == pytest.approx(0.1 / 3)
+    # d_arv / 3 = 0.033 m is below the floor a real loop's delay allows (mission_design's docstring)
+    assert MissionDesignInputs.of_table(table).position_tolerance == MIN_POSITION_TOLERANCE == 0.1
+    assert MissionDesignInputs(1.0, 0.6).position_tolerance == pytest.approx(0.2)
 
 
 def test_flown_simulated_and_studied_designs_are_one(lab, monkeypatch):
@@ -67,8 +74,7 @@ def test_flown_simulated_and_studied_designs_are_one(lab, monkeypatch):
     _same(flown, simulated[0])
     _same(flown, studied)
     _same(flown.controllers(), simulated[0].controllers())
-    # and the tolerance is the mission's d_arv / 3, not a constant
-    assert flown.horizontal.position_max == pytest.approx(spec.arrival_distance / 3)
+    assert flown.horizontal.position_max == MissionDesignInputs.of_spec(spec).position_tolerance
 
 
 def test_a_file_without_the_lines_is_designed_as_before(lab):
@@ -94,4 +100,4 @@ def test_the_control_report_of_a_setpoint_file_is_the_flown_design(lab, tmp_path
     horizontal, _, vertical = session.executor.controller.batch.design.controllers()
     assert report["axes"]["horizontal"]["gamma"] == horizontal.gamma
     assert report["axes"]["vertical"]["gamma"] == vertical.gamma
-    assert report["tolerance_m"] == pytest.approx(0.1 / 3) and report["max_acceleration"] == 1.0
+    assert report["tolerance_m"] == 0.1 and report["max_acceleration"] == 1.0

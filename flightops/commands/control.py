@@ -62,7 +62,7 @@ def run(args: argparse.Namespace, console: Console) -> int:
     from dataclasses import replace
 
     from flightops.control.mission_design import MissionDesignInputs, mission_design
-    from flightops.control.nlhinf import COMMAND_TILT, DEFAULT_POSITION_TOLERANCE
+    from flightops.control.nlhinf import COMMAND_TILT, DEFAULT_POSITION_TOLERANCE, NLHinfDesign
     from flightops.vehicle.profiles import GRAVITY
     from flightops.errors import InputError
     from flightops.vehicle.profiles import get_profile
@@ -81,12 +81,15 @@ def run(args: argparse.Namespace, console: Console) -> int:
     else:
         inputs = MissionDesignInputs(max_acceleration=0.5 * GRAVITY * math.tan(COMMAND_TILT),
                                      arrival_distance=3.0 * DEFAULT_POSITION_TOLERANCE)
-    if args.tolerance is not None:
-        inputs = replace(inputs, arrival_distance=3.0 * args.tolerance)
     if args.max_acceleration is not None:
         inputs = replace(inputs, max_acceleration=args.max_acceleration)
-    tolerance = inputs.position_tolerance
-    design = mission_design(profile, args.rate, inputs)
+    if args.tolerance is None:
+        tolerance = inputs.position_tolerance
+        design = mission_design(profile, args.rate, inputs)
+    else:  # a what-if outside any mission: the tolerance as given, below the missions' floor too
+        tolerance = args.tolerance
+        design = NLHinfDesign.for_profile(profile, args.rate, max_acceleration=inputs.max_acceleration,
+                                          position_tolerance=tolerance)
     horizontal, _, vertical = design.controllers()
     out_dir = Path(args.output or Path("control") / profile.name)
     outputs = AtomicOutputs()

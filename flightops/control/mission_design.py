@@ -12,7 +12,13 @@ outer loop here, from what the mission fixes and the setpoint file carries:
   controllers for one mission.)
 - ``arrival_distance``: the mission's d_arv (eq. 4); the design tolerates a third of it, ``e_max =
   d_arv / 3``: eq. 4 asks the vehicle to stay within d_arv of a target for delta t_DA, and a third
-  leaves room for the noise and the transients of the approach.
+  leaves room for the noise and the transients of the approach; but never less than
+  :data:`MIN_POSITION_TOLERANCE` (0.1 m). The tolerance sets the loop's bandwidth (``w = sqrt(u_max /
+  e_max)``), and a tighter one asks for more than a real loop's delay allows, which the profiles do not
+  yet carry (their latency is 0): the Crazyflie lab mission (d_arv 0.1 m) designed for e_max 0.033 m
+  tracked 0.09 m RMS on the real firmware (CrazySim SITL, the firmware's Kalman estimate 11-12 ms
+  late), and one flight fell at 1.2 m/s, against 0.010 m RMS designed for 0.1 m; the in-process
+  simulator, without the estimator's lag, flew both.
 
 A file without these lines (written before they existed, or by hand) is designed for the paper's
 d_arv of 0.3 m (``e_max`` 0.1 m, what ``fly`` used before) and, without a limit, for the largest
@@ -30,6 +36,8 @@ from flightops.vehicle.profiles import VehicleProfile
 
 #: d_arv (m) of a setpoint file that does not give one: the paper's (Section V).
 DEFAULT_ARRIVAL_DISTANCE = 0.3
+#: The smallest tracking error (m) a design is made to tolerate (module docstring: the loop's delay).
+MIN_POSITION_TOLERANCE = 0.1
 
 
 @dataclass(frozen=True)
@@ -41,8 +49,8 @@ class MissionDesignInputs:
 
     @property
     def position_tolerance(self) -> float:
-        """e_max, m: a third of d_arv."""
-        return self.arrival_distance / 3.0
+        """e_max, m: a third of d_arv, and at least :data:`MIN_POSITION_TOLERANCE`."""
+        return max(self.arrival_distance / 3.0, MIN_POSITION_TOLERANCE)
 
     @classmethod
     def of_table(cls, table, arrival_distance: float | None = None) -> "MissionDesignInputs":

@@ -13,7 +13,7 @@ typesetting slip for ``K_p e + K_d e_dot + K_I ∫e``.)
 Default design (:meth:`NLHinfDesign.for_profile`): every weight is a physical size, none tuned.
 
 - e_max: the tracking error the mission tolerates (every flight of a mission, flown or simulated,
-  uses d_arv / 3, :mod:`flightops.control.mission_design`: eq. 4 asks the vehicle to stay within
+  uses d_arv / 3 but at least 0.1 m, :mod:`flightops.control.mission_design`: eq. 4 asks the vehicle to stay within
   d_arv of a target for delta t_DA; default 0.1 m).
 - u_max: what the command envelope leaves the robust term: ``g tan(15°)`` (the paper's Fig. 13
   range for the commands) minus the mission's acceleration limit, which the feed-forward may spend.
