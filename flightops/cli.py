@@ -27,6 +27,7 @@ COMMAND_MODULES = (
     "flightops.commands.montecarlo",
     "flightops.commands.control",
     "flightops.commands.vehicle",
+    "flightops.commands.identify",
 )
 
 
