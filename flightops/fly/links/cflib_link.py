@@ -307,15 +307,17 @@ class CflibLink:
         for axis in "xyz":
             self._write_parameter(cf, f"velCtlPid.v{axis}Ki", _PARAM_FLOAT, 0.0, missing_ok=True)
 
-    def _write_parameter(self, cf, complete_name: str, type_code: int, value, timeout: float = 1.0,
-                         attempts: int = 3, missing_ok: bool = False) -> None:
+    def _write_parameter(self, cf, complete_name: str, type_code: int, value, timeout: float = 0.5,
+                         attempts: int = 8, missing_ok: bool = False) -> None:
         """Set a parameter by name (the parameter values need not have been read) and wait for the vehicle's
         answer, so that writes take effect in order (the initial pose before the estimator's reset).
 
         The firmware answers a set-by-name on the parameter port's misc channel with the command, the
         name and an error code (``param_logic.c``, ``paramSetByName``). LinkError when it refuses, or
         does not answer ``attempts`` times within ``timeout`` s; a parameter the vehicle does not have is
-        noted in :meth:`health` and skipped with ``missing_ok``.
+        noted in :meth:`health` and skipped with ``missing_ok``. Many short attempts (8 x 0.5 s) rather
+        than a few long ones: the SITL firmware's socket drops requests now and then (one write went
+        unanswered 3 x 1 s in a module run of 2026-12-24), and a repeated write is harmless.
         """
         from cflib.crtp.crtpstack import CRTPPort
 
