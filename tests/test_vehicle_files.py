@@ -160,3 +160,25 @@ def test_the_commands_take_a_profile_file(tmp_path, capsys):
     assert reports[0]["profile"] == "paper" and reports[1]["profile"] == "paper_stiff"
     assert reports[0]["axes"]["horizontal"]["gamma"] != reports[1]["axes"]["horizontal"]["gamma"]
     assert main(["vehicle", "check", str(tmp_path / "nothing.yaml")]) == 2
+
+
+def test_a_flight_with_a_profile_file_flies_it_and_logs_where_it_came_from(tmp_path):
+    """fly --vehicle FILE on the simulator: the vehicle flown is the file's, and the log names the file,
+    which flightops identify then takes as its base profile."""
+    from flightops.commands.identify import base_profile
+    from flightops.flightlog import read_log
+    from flightops.fly.session import FlightRequest, prepare_flight, run_flight
+
+    from crazyflie_flights import plan_lab_mission
+
+    mine = replace(PROFILES["crazyflie21"], name="cf_heavy", mass=0.032)
+    path = write_profile(mine, tmp_path / "heavy.yaml")
+    lab = plan_lab_mission(tmp_path / "lab")
+    session = prepare_flight(FlightRequest(setpoints=str(lab.setpoints), link="sim", vehicle=str(path),
+                                           log_dir=str(tmp_path / "logs"), duration=1.0))
+    assert session.executor.controller.batch.profile.mass == 0.032  # the file's vehicle is what is flown
+    report = run_flight(session)
+    assert report.outcome.name == "COMPLETED", report.outcome
+    log = read_log(report.log_path)
+    assert log.vehicle["profile"] == "cf_heavy" and log.vehicle["profile_file"] == str(path.resolve())
+    assert base_profile([log], None).mass == 0.032

@@ -46,7 +46,8 @@ def base_profile(logs, vehicle: str | None):
         return get_profile(vehicle, "--vehicle")
     names = []
     for log in logs:
-        name = log.vehicle.get("profile")
+        file = log.vehicle.get("profile_file")  # a profile file that flew (fly records it), if it is still there
+        name = file if file and Path(file).is_file() else log.vehicle.get("profile")
         if not name:
             raise InputError(log.path, "metadata vehicle.profile", "a log that names the vehicle profile it flew "
                              "(or give --vehicle)", None)

@@ -163,7 +163,7 @@ def _open_log(request: FlightRequest, table, scheme: str, profile, rate: float, 
         log_path,
         mission={"name": table.meta.mission, "setpoints": str(request.setpoints),
                  "plan_hash": table.meta.extra.get("plan_hash", "")},
-        vehicle={"profile": profile.name, "link": request.link},
+        vehicle=_vehicle_record(request, table, profile),
         controller=_controller_record(request, rate, controller),
         plan_json=plan_json, setpoints_csv=Path(request.setpoints).read_text())
     return recorder, log_path
@@ -219,6 +219,18 @@ def _outer_loop(kind: str, profile, rate: float, table: SetpointTable):
 
         return pid_outer_loop(profile, rate, limits=limits)
     raise InputError("--controller", "", "nlhinf or pid", kind)
+
+
+def _vehicle_record(request: FlightRequest, table, profile) -> dict:
+    """The log's vehicle metadata: the profile's name, and the file it came from if it is not a shipped one
+    (so that ``flightops identify`` and a reviewer find the very profile that flew)."""
+    from flightops.vehicle.profiles import is_profile_file
+
+    record = {"profile": profile.name, "link": request.link}
+    source = request.vehicle or table.meta.vehicle
+    if is_profile_file(source):
+        record["profile_file"] = str(Path(source).resolve())
+    return record
 
 
 def _controller_record(request: FlightRequest, rate: float, controller) -> dict:
