@@ -8,6 +8,7 @@ socket to rerun's real receiver, and the test reads back what arrived.
 from __future__ import annotations
 
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -58,7 +59,8 @@ class RerunServer:
     def __init__(self, folder: Path):
         self.port, self.saved = _free_port(), folder / "received.rrd"
         self.process = subprocess.Popen([sys.executable, "-m", "rerun", "--port", str(self.port), "--save",
-                                         str(self.saved)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                         str(self.saved)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                        start_new_session=True)  # a group: the native viewer is its child
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline:
             with socket.socket() as s:
@@ -69,11 +71,28 @@ class RerunServer:
         pytest.fail(f"rerun's server did not listen on {self.port}")
 
     def stop(self) -> None:
-        self.process.send_signal(signal.SIGINT)
+        """SIGINT to the whole group (``python -m rerun`` runs the native binary as its child, which
+        outlived a SIGINT to the wrapper alone: receivers were left running after the suite); the group is
+        given 20 s to save and leave, then killed."""
+        group = self.process.pid
         try:
-            self.process.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
+            os.killpg(group, signal.SIGINT)
+        except ProcessLookupError:
+            return
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            self.process.poll()
+            try:
+                os.killpg(group, 0)  # anyone of the group left?
+            except ProcessLookupError:
+                break
+            time.sleep(0.1)
+        else:
+            try:
+                os.killpg(group, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        self.process.wait(timeout=5)
 
     def rows(self) -> dict[str, int]:
         """Temporal rows received per entity (after :meth:`stop`)."""
