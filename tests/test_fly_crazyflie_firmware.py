@@ -152,12 +152,13 @@ def test_the_imitation_tracks_within_30_percent_of_the_firmware(cf_firmware_path
     (``sim/crazyflie/estimator.py``) the imitation flew 0.0088 m."""
     with FirmwareVehicle(cf_firmware_path, lab.first, seed=6) as vehicle:
         firmware = _fly(lab, vehicle, tmp_path / "firmware", "nlhinf")
+        assert firmware.returncode == 0, firmware.stderr[-3000:]  # before its figures: a flight that never flew
         theirs = _true_rms(firmware, vehicle)
     with SimulatedVehicle(lab.first) as vehicle:
         imitation = run_fly(fly_command(lab.setpoints, f"crazyflie:{vehicle.uri}", tmp_path / "imitation",
                                         "--control", "nlhinf"), timeout=300.0)
+        assert imitation.returncode == 0, imitation.stderr[-3000:]
         ours = _true_rms(imitation, vehicle)
-    assert firmware.returncode == 0 and imitation.returncode == 0, (firmware.stderr[-2000:], imitation.stderr[-2000:])
     assert theirs < RMS_BOUND
     assert abs(ours - theirs) <= 0.3 * theirs, (ours, theirs)
 
