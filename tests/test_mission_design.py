@@ -18,24 +18,9 @@ from flightops.vehicle.profiles import get_profile
 from flightops.world import load_mission
 
 from crazyflie_flights import plan_lab_mission
+from same_fields import assert_same_fields as _same
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def _same(a, b, path="design"):
-    """Field by field, arrays bit for bit."""
-    if hasattr(a, "__dataclass_fields__"):
-        assert type(a) is type(b), path
-        for name in a.__dataclass_fields__:
-            _same(getattr(a, name), getattr(b, name), f"{path}.{name}")
-    elif isinstance(a, np.ndarray):
-        assert np.array_equal(a, b), path
-    elif isinstance(a, (tuple, list)):
-        assert len(a) == len(b), path
-        for i, (x, y) in enumerate(zip(a, b)):
-            _same(x, y, f"{path}[{i}]")
-    else:
-        assert a == b, path
 
 
 @pytest.fixture(scope="module")

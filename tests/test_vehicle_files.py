@@ -1,10 +1,9 @@
 """Vehicle profiles as YAML files: the shipped three are files, a user's file is validated and flies."""
 
 import math
-from dataclasses import fields, replace
+from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
@@ -21,19 +20,9 @@ from flightops.vehicle.profile_files import (
 from flightops.vehicle.profiles import PROFILES, get_profile
 from flightops.world import load_mission
 
+from same_fields import assert_same_fields as _same
+
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def _same(a, b, path="profile"):
-    """Field by field, exactly (floats and arrays bit for bit); the first difference is named."""
-    if hasattr(a, "__dataclass_fields__"):
-        assert type(a) is type(b), path
-        for f in fields(a):
-            _same(getattr(a, f.name), getattr(b, f.name), f"{path}.{f.name}")
-    elif isinstance(a, np.ndarray):
-        assert a.shape == b.shape and np.array_equal(a, b), path
-    else:
-        assert a == b, path
 
 
 @pytest.mark.parametrize("name", sorted(PROFILES))
@@ -81,6 +70,7 @@ def _doc(**changes):
     ({"mass": KeyError}, "mass", "this field to be present"),
     ({"mass": -1.0}, "mass", "a mass > 0"),
     ({"mass": "heavy"}, "mass", "a mass > 0"),
+    ({"inertia": KeyError}, "inertia", "this field to be present"),
     ({"inertia": [[1e-3, 1e-4, 0], [0, 1e-3, 0], [0, 0, 2e-3]]}, "inertia", "symmetric positive-definite"),
     ({"inertia": [[1e-3, 0, 0], [0, -1e-3, 0], [0, 0, 2e-3]]}, "inertia", "symmetric positive-definite"),
     ({"drag_translational": [0.1, 0.1]}, "drag_translational", "a list of 3 numbers"),

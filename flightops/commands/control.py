@@ -57,15 +57,14 @@ def _poles(eigenvalues) -> dict:
 def run(args: argparse.Namespace, console: Console) -> int:
     import numpy as np
 
-    from flightops.atomic import AtomicOutputs
-    from flightops.control.margins import loop_at_input, loop_plots_png, margins
     from dataclasses import replace
 
+    from flightops.atomic import AtomicOutputs
+    from flightops.control.margins import loop_at_input, loop_plots_png, margins
     from flightops.control.mission_design import MissionDesignInputs, mission_design
     from flightops.control.nlhinf import COMMAND_TILT, DEFAULT_POSITION_TOLERANCE, NLHinfDesign
-    from flightops.vehicle.profiles import GRAVITY
     from flightops.errors import InputError
-    from flightops.vehicle.profiles import get_profile
+    from flightops.vehicle.profiles import GRAVITY, get_profile
 
     profile = get_profile(args.profile, "PROFILE")
     if not (math.isfinite(args.rate) and 10.0 <= args.rate <= 1000.0):

@@ -111,7 +111,7 @@ def _vector(reader: SpecReader, key: str, low: float = 0.0, length: int = 3, def
 
 
 def _inertia(reader: SpecReader) -> np.ndarray:
-    value = reader.mapping.get("inertia")
+    value = reader._get("inertia", REQUIRED)
     expectation = "a symmetric positive-definite 3x3 matrix in kg·m^2 (three rows of three numbers)"
     try:
         matrix = np.array(value, dtype=float)

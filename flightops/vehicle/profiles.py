@@ -496,4 +496,4 @@ def get_profile(name: str, source: str = "--vehicle") -> VehicleProfile:
 
         return load_profile(name)
     raise InputError(source, "", f"a vehicle profile ({', '.join(PROFILE_NAMES)}) or a profile file (.yaml)",
-                     name) from None
+                     name)
