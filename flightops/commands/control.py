@@ -93,9 +93,12 @@ def run(args: argparse.Namespace, console: Console) -> int:
     out_dir = Path(args.output or Path("control") / profile.name)
     outputs = AtomicOutputs()
     report = {"profile": profile.name, "rate_hz": args.rate, "tolerance_m": tolerance,
-              "max_acceleration": inputs.max_acceleration, "setpoints": args.setpoints, "axes": {}, "files": {}}
+              "max_acceleration": inputs.max_acceleration, "setpoints": args.setpoints,
+              "latency_s": profile.sensor.latency, "axes": {}, "files": {}}
     console.say(f"NLH∞ design of {profile.name} at {args.rate:g} Hz (e_max {tolerance:g} m); "
                 f"the loop broken at the robust term u")
+    console.say(f"  designed for the state {1000 * profile.sensor.latency:g} ms late (sensor.latency) and the "
+                f"command hold's {500 / args.rate:g} ms; a delay margin is the delay the loop takes beyond them")
     for axis, controller in (("horizontal", horizontal), ("vertical", vertical)):
         loop = loop_at_input(controller)
         result = margins(loop)

@@ -215,7 +215,7 @@ def identified_profile(identification: Identification, name: str | None = None,
         mass=float(identification.translation.mass),
         drag_translational=_frozen(drag),
         inertia=_frozen(scaled_inertia(base, identification.attitude.inertia_scale)),
-        sensor=replace(base.sensor, latency=latency),
+        sensor=replace(base.sensor, latency=latency, source_latency=min(base.sensor.source_latency, latency)),
         sources={**base.sources, "mass, drag_translational, inertia (roll/pitch), sensor.latency":
                  source or f"flightops identify from {logs} (base profile {base.name})"},
     )

@@ -200,7 +200,8 @@ def run_missions(context: MissionStudy, seed: int, indices: list[int], report: C
         def progress(fraction, base=flown_before, size=len(members)):
             report(PLAN_WEIGHT * len(indices) + (1 - PLAN_WEIGHT) * (base + fraction * size))
 
-        flown = profile if latency is None else replace(profile, sensor=replace(profile.sensor, latency=latency))
+        flown = profile if latency is None else replace(profile, sensor=replace(
+            profile.sensor, latency=latency, source_latency=min(profile.sensor.source_latency, latency)))
         result = fly_tables([entries[e][5].setpoints for e in members], flown, [entries[e][4] for e in members],
                             controller=controller, uncertainty=UncertaintyModel.named(uncertainty),
                             design=design if controller == "nlhinf" else None,

@@ -16,7 +16,7 @@ Modes, as the firmware has them:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -62,17 +62,24 @@ class SimulatedQuadrotor:
     start : where it rests on the ground, (x, y, 0) m (z is ignored: it starts on the ground).
     position_rate_hz : rate of the onboard position controller, Hz.
     heading : its yaw on the ground, rad.
+    onboard_estimator : whether :meth:`measure` feeds an estimator the simulated vehicle runs itself
+        (the Crazyflie firmware in the loop, the Crazyflie imitation's Kalman filter): its readings
+        are then the position source's, late by the profile's ``sensor.source_latency`` only, the
+        estimator making the rest of ``sensor.latency``. False: they are the state the ground receives,
+        late by all of ``sensor.latency`` (:class:`~flightops.vehicle.profiles.SensorNoise`).
     """
 
     def __init__(self, profile: VehicleProfile, rng: np.random.Generator, physics_rate_hz: float = 500.0,
                  uncertainty: UncertaintyModel | None = None, start=(0.0, 0.0, 0.0), position_rate_hz: float = 100.0,
-                 heading: float = 0.0):
+                 heading: float = 0.0, onboard_estimator: bool = False):
         self.profile = profile
         start = np.asarray(start, dtype=float).reshape(3)
         model = uncertainty if uncertainty is not None else UncertaintyModel.none()
         s = profile.sensor
         sensor = model.sensor(profile) if uncertainty is not None else SensorModel(s.position_sigma, s.velocity_sigma,
                                                                                    s.latency)
+        if onboard_estimator:
+            sensor = replace(sensor, latency=s.source_latency)
         ground = dyn.ground_state(profile, start, yaw=float(heading))
         self._batch = VehicleBatch(profile, [rng], ground, physics_rate_hz, model, sensor)
         self._remainder = 0.0
@@ -184,7 +191,7 @@ class SimulatedQuadrotor:
 
 def build_quadrotor(profile: VehicleProfile | str, seed: int = 0, physics_rate_hz: float = 500.0,
                     uncertainty: UncertaintyModel | str | None = None, start=(0.0, 0.0, 0.0),
-                    heading: float = 0.0) -> SimulatedQuadrotor:
+                    heading: float = 0.0, onboard_estimator: bool = False) -> SimulatedQuadrotor:
     """The simulated vehicle the protocol peers and the in-process link fly, built the one way.
 
     Parameters
@@ -196,6 +203,7 @@ def build_quadrotor(profile: VehicleProfile | str, seed: int = 0, physics_rate_h
         ``"table1"`` (the paper's Table I parameter spread, gusts and noise), or an ``UncertaintyModel``.
     start : where it rests on the ground, (x, y, z) m world ENU (z is ignored).
     heading : its yaw on the ground, rad.
+    onboard_estimator : see :class:`SimulatedQuadrotor`.
     """
     if isinstance(profile, str):
         from flightops.vehicle.profiles import get_profile
@@ -204,4 +212,5 @@ def build_quadrotor(profile: VehicleProfile | str, seed: int = 0, physics_rate_h
     if isinstance(uncertainty, str):
         uncertainty = None if uncertainty == "none" else UncertaintyModel.named(uncertainty)
     return SimulatedQuadrotor(profile, np.random.default_rng(seed), physics_rate_hz=physics_rate_hz,
-                              uncertainty=uncertainty, start=start, heading=heading)
+                              uncertainty=uncertainty, start=start, heading=heading,
+                              onboard_estimator=onboard_estimator)

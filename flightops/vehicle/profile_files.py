@@ -193,12 +193,17 @@ def _battery(top: SpecReader) -> BatteryModel:
 
 def _sensor(top: SpecReader) -> SensorNoise:
     r = top.child("sensor", tuple(f.name for f in fields(SensorNoise)))
+    latency = r.number("latency", 0.0, low=0.0, high=0.5,
+                       what="the delay of the state the ground loop receives (position source, estimator and "
+                            "telemetry together), between 0 and 0.5 s")
     return SensorNoise(position_sigma=r.number("position_sigma", REQUIRED, low=0.0, high=1.0,
                                                what="a standard deviation between 0 and 1 m"),
                        velocity_sigma=r.number("velocity_sigma", REQUIRED, low=0.0, high=2.0,
                                                what="a standard deviation between 0 and 2 m/s"),
-                       latency=r.number("latency", 0.0, low=0.0, high=0.5,
-                                        what="the position source's latency, between 0 and 0.5 s"))
+                       latency=latency,
+                       source_latency=r.number("source_latency", 0.0, low=0.0, high=latency,
+                                               what=f"the part of the latency ({latency:g} s) before the vehicle's "
+                                                    "estimator, between 0 and it"))
 
 
 def parse_profile(document: Any, source: str) -> VehicleProfile:

@@ -195,11 +195,29 @@ class BatteryModel:
 
 @dataclass(frozen=True)
 class SensorNoise:
-    """Standard deviations of the position source's output (motion capture, EKF), per axis."""
+    """The state the ground loop receives: its noise (standard deviations per axis) and how late it is.
+
+    ``latency`` is the whole delay between the vehicle's true state and the estimate that reaches
+    the ground loop: the position source (motion capture, GNSS), the vehicle's own estimator and its
+    telemetry stream together. The NLH∞ design is made for it, and the in-process simulator, which has
+    no estimator, delays its measurements by all of it.
+
+    ``source_latency`` is the part of it before the vehicle's estimator: how late the position
+    source's readings reach the vehicle. A simulated vehicle that runs an estimator of its own (the
+    Crazyflie firmware in the loop, the Crazyflie imitation's Kalman filter) feeds it readings this
+    late, and its estimator makes the rest; delayed by the whole ``latency`` there, the estimator's lag
+    would be counted twice. It is at most ``latency``.
+    """
 
     position_sigma: float  # m
     velocity_sigma: float  # m/s
     latency: float = 0.0  # s
+    source_latency: float = 0.0  # s, <= latency
+
+    def __post_init__(self):
+        if not 0.0 <= self.source_latency <= self.latency:
+            raise ValueError(f"sensor source_latency {self.source_latency} s must lie between 0 and the "
+                             f"latency {self.latency} s")
 
 
 @dataclass(frozen=True)
@@ -378,8 +396,11 @@ CRAZYFLIE21 = VehicleProfile(
     # the voltage drop 4.01 V -> 3.30 V over that current gives ~0.17 ohm (cables + cell).
     battery=BatteryModel(cells=1, capacity_ah=0.25, internal_resistance=0.17, idle_current=0.24,
                          current_per_newton=(4.44 - 0.24) / (57.9e-3 * 9.81)),
-    # motion capture through the Kalman filter: ~1 mm position, ~1 cm/s velocity (ASSUMED typical)
-    sensor=SensorNoise(position_sigma=0.001, velocity_sigma=0.01, latency=0.0),
+    # motion capture through the Kalman filter: ~1 mm position, ~1 cm/s velocity (ASSUMED typical).
+    # Latency MEASURED on the firmware (CrazySim SITL on our physics, docs/real-firmware.md): the Kalman
+    # filter's velocity estimate 11-12 ms behind the truth, plus half the 100 Hz log stream's period.
+    # The simulated motion capture delivers at once (source_latency 0); a real one adds its own few ms.
+    sensor=SensorNoise(position_sigma=0.001, velocity_sigma=0.01, latency=0.016, source_latency=0.0),
     crash_speed=1.5,
     tip_angle=math.radians(60.0),
     tumble_angle=math.radians(80.0),  # the firmware supervisor reports "tumbled" past ~60-90 deg
@@ -391,6 +412,7 @@ CRAZYFLIE21 = VehicleProfile(
         "mass, inner-loop gains": "bitcraze/crazyflie-firmware src/platform/interface/platform_defaults_cf2.h",
         "thrust_coefficient, battery current": "Bitcraze docs, 'PWM to Thrust' (thrust-stand table, rpm fit)",
         "motor time constant": "RotorPy crazyflie_params tau_m (Eschmann et al. 2024)",
+        "sensor latency": "measured on the firmware's SITL build (docs/real-firmware.md, Kalman filter)",
     },
 )
 
@@ -427,8 +449,12 @@ PX4_X500 = VehicleProfile(
     # 4S 5000 mAh LiPo (X500 kit); ~0.6 A/N (hover ~12 A at 20 N, ASSUMED typical), 0.06 ohm pack.
     battery=BatteryModel(cells=4, capacity_ah=5.0, internal_resistance=0.06, idle_current=0.5,
                          current_per_newton=0.6),
-    # PX4 EKF2 with GNSS/vision: ~2 cm position, ~5 cm/s velocity (ASSUMED typical vision fusion)
-    sensor=SensorNoise(position_sigma=0.02, velocity_sigma=0.05, latency=0.0),
+    # PX4 EKF2 with GNSS/vision: ~2 cm position, ~5 cm/s velocity (ASSUMED typical vision fusion).
+    # Latency DERIVED from what was measured on PX4 SITL (docs/real-firmware.md): both links ask for a
+    # 50 Hz position stream (LOCAL_POSITION_NED), 10 ms old on average, plus ~2 ms for EKF2's output and
+    # the link (its round trip 0.3-1.3 ms there). EKF2 compensates the GNSS delay it is told
+    # (EKF2_GPS_DELAY), so nothing is counted before the estimator (source_latency 0).
+    sensor=SensorNoise(position_sigma=0.02, velocity_sigma=0.05, latency=0.012, source_latency=0.0),
     crash_speed=2.5,
     tip_angle=math.radians(60.0),
     tumble_angle=math.radians(80.0),
@@ -439,6 +465,7 @@ PX4_X500 = VehicleProfile(
         "motor constants": "PX4/PX4-gazebo-models models/x500/model.sdf (MulticopterMotorModel)",
         "idle speed, hover thrust": "PX4-Autopilot ROMFS airframe 4001_gz_x500",
         "inner-loop gains": "PX4 parameter reference defaults (MC_*_P, MC_*RATE_*)",
+        "sensor latency": "the links' 50 Hz position stream on PX4 SITL (docs/real-firmware.md)",
     },
 )
 
@@ -467,13 +494,14 @@ PAPER = VehicleProfile(
     thrust_map=ThrustMap(kind="px4_normalised", hover_command=1.0 / 2.5, hover_newtons=_PAPER_MASS * GRAVITY),
     battery=BatteryModel(cells=3, capacity_ah=2.2, internal_resistance=0.05, idle_current=0.3,
                          current_per_newton=1.2),  # ASSUMED 3S 2200 mAh
-    sensor=SensorNoise(position_sigma=0.02, velocity_sigma=0.05, latency=0.0),  # ASSUMED, as px4_x500
+    sensor=SensorNoise(position_sigma=0.02, velocity_sigma=0.05, latency=0.012),  # ASSUMED, as px4_x500
     crash_speed=2.0,
     tip_angle=math.radians(60.0),
     tumble_angle=math.radians(80.0),
     tumble_time=0.5,
     body_radius=0.17 + 0.127,  # arm + 10 in propeller radius
-    sources={"mass, inertia, drag": "the paper, Table I", "rotors, battery, sensor": "ASSUMED (see comments)"},
+    sources={"mass, inertia, drag": "the paper, Table I", "rotors, battery, sensor": "ASSUMED (see comments)",
+             "sensor latency": "ASSUMED as px4_x500's (the paper assumes none)"},
 )
 
 PROFILES: dict[str, VehicleProfile] = {p.name: p for p in (PAPER, CRAZYFLIE21, PX4_X500)}

@@ -50,7 +50,8 @@ battery:
 sensor:
   position_sigma: 0.001
   velocity_sigma: 0.01
-  latency: 0.0
+  latency: 0.016
+  source_latency: 0.0
 crash_speed: 1.5
 tip_angle_deg: 60.0
 tumble_angle_deg: 80.0
@@ -62,3 +63,4 @@ sources:
   mass, inner-loop gains: bitcraze/crazyflie-firmware src/platform/interface/platform_defaults_cf2.h
   thrust_coefficient, battery current: Bitcraze docs, 'PWM to Thrust' (thrust-stand table, rpm fit)
   motor time constant: RotorPy crazyflie_params tau_m (Eschmann et al. 2024)
+  sensor latency: measured on the firmware's SITL build (docs/real-firmware.md, Kalman filter)

@@ -50,7 +50,8 @@ battery:
 sensor:
   position_sigma: 0.02
   velocity_sigma: 0.05
-  latency: 0.0
+  latency: 0.012
+  source_latency: 0.0
 crash_speed: 2.5
 tip_angle_deg: 60.0
 tumble_angle_deg: 80.0
@@ -61,3 +62,4 @@ sources:
   motor constants: PX4/PX4-gazebo-models models/x500/model.sdf (MulticopterMotorModel)
   idle speed, hover thrust: PX4-Autopilot ROMFS airframe 4001_gz_x500
   inner-loop gains: PX4 parameter reference defaults (MC_*_P, MC_*RATE_*)
+  sensor latency: the links' 50 Hz position stream on PX4 SITL (docs/real-firmware.md)

@@ -126,7 +126,7 @@ class SimulatedCrazyflie:
 
             ground = (float(start[0]), float(start[1]), 0.0)
             physics = build_quadrotor("crazyflie21", seed, physics_rate_hz, uncertainty, start=ground,
-                                      heading=heading)
+                                      heading=heading, onboard_estimator=True)  # its Kalman filter lags
         self._physics = physics
         self._dt = 1.0 / physics_rate_hz
         self._max_catch_up_steps = max(1, int(round(max_catch_up / self._dt)))

@@ -127,7 +127,8 @@ class FirmwareCrazyflie:
         if not 1.0 <= pose_rate_hz <= IMU_RATE_HZ:
             raise ValueError(f"pose_rate_hz must be within 1-{IMU_RATE_HZ:g} Hz, got {pose_rate_hz}")
         self._physics = build_quadrotor("crazyflie21", seed, IMU_RATE_HZ, uncertainty,
-                                        start=(float(start[0]), float(start[1]), 0.0), heading=heading)
+                                        start=(float(start[0]), float(start[1]), 0.0), heading=heading,
+                                        onboard_estimator=True)  # the firmware's Kalman filter makes its lag
         self._motors = wire.MotorModel.for_profile(self._physics.profile)
         self._dt = 1.0 / IMU_RATE_HZ
         self._pose_every = max(1, int(round(IMU_RATE_HZ / pose_rate_hz)))
