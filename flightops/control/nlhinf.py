@@ -75,6 +75,7 @@ from flightops.control.command import (AttitudeBatch, AttitudeCommand, Limits, b
                                       setpoint_arrays)
 from flightops.control.hinf import HinfController, HinfWeights, synthesise
 from flightops.control.inner_model import InnerModel, hold_delay, horizontal_model, vertical_model
+from flightops.control.spin import SpinCompensator
 from flightops.setpoints import Setpoint
 from flightops.vehicle import table1
 from flightops.vehicle.dynamics import row_times_matrix
@@ -120,6 +121,9 @@ class NLHinfDesign:
     #: x e_max (the horizontal position_max): a vehicle this far off may tilt up to the mission's limit
     #: until it is back within 2 e_max (None: never; see the module docstring)
     envelope_release: float | None = 5.0
+    #: filter the horizontal force of a spinning vehicle so that it flies as a still one
+    #: (:mod:`flightops.control.spin`; needs ``inner_horizontal``)
+    spin_compensation: bool = True
 
     def controllers(self) -> tuple[HinfController, HinfController, HinfController]:
         h = synthesise(self.horizontal, self.gamma, self.gamma_factor, self.lag, self.inner_horizontal)
@@ -261,6 +265,8 @@ class NLHinfBatch:
         self._gy1_t = np.ascontiguousarray(self.Gy1.transpose(0, 2, 1))
         self.gamma = max(c.gamma for c in self.axes)
         self.gamma_opt = max(c.gamma_opt for c in self.axes)
+        self.spin_compensator = (SpinCompensator(self.design.inner_horizontal, n, self.dt)
+                                 if self.design.spin_compensation and self.design.inner_horizontal is not None else None)
         self.reset(0.0, np.zeros((n, 3)), np.zeros((n, 3)))
 
     def reset(self, t: float, position: np.ndarray, velocity: np.ndarray, setpoint_position=None,
@@ -280,6 +286,9 @@ class NLHinfBatch:
         self.released = np.zeros(self.n, dtype=bool)
         self.previous_yaw = None
         self.spin_rate = np.zeros(self.n)
+        self.yaw_rate = np.zeros(self.n)
+        if getattr(self, "spin_compensator", None) is not None:
+            self.spin_compensator.reset(np.ones(self.n, dtype=bool))
         self.previous_y = None
         self.previous_acc = None
 
@@ -334,17 +343,20 @@ class NLHinfBatch:
         force = feedforward + m * u
         limits = self.limits
         release = self.design.envelope_release
+        spinning = self._spinning(yaw_meas)
         if release is not None and self.mission_tilt > limits.max_tilt:
             e_max = self.design.horizontal.position_max
             off = np.hypot(e_p[:, 0], e_p[:, 1])
-            spinning = self._spinning(yaw_meas)
             self.released = ((self.released | (off > release * e_max)) & ~(off < 2.0 * e_max)
                              & ~spinning)
             limits = replace(limits, max_tilt=np.where(self.released, self.mission_tilt, limits.max_tilt))
-        cmd = force_to_attitude(force, yaw_d if yaw_meas is None else bounded_yaw(yaw_d, yaw_meas), limits)
+        yaw_cmd = yaw_d if yaw_meas is None else bounded_yaw(yaw_d, yaw_meas)
+        cmd = force_to_attitude(force, yaw_cmd, limits)
         self.u_applied = (cmd.force - feedforward) / m
         self.saturated = cmd.saturated
         self.excess = force - cmd.force  # what the limits cut, signed
+        if self.spin_compensator is not None:
+            cmd = self._compensate_spin(cmd, yaw_cmd, spinning)
         for a in range(3):
             k = self.control_index[a]
             if k >= 0:
@@ -361,6 +373,28 @@ class NLHinfBatch:
         estimate = np.concatenate([self.xhat[:, :, 0], self.xhat[:, :, 1], self.xhat[:, :, 2]], axis=1)
         return cmd, error, estimate
 
+    def _compensate_spin(self, cmd: AttitudeBatch, yaw_cmd, spinning: np.ndarray) -> AttitudeBatch:
+        """The command of the spinning vehicles through the spin compensator (:mod:`flightops.control.spin`).
+
+        The outer loop's own force (saturated, what its estimator and anti-windup carry) is filtered
+        horizontally by K_r, so the spinning vehicle delivers what the design expects of a still one;
+        the filtered force is limited to the mission's tilt (K_r may lead the command a little past
+        the design's envelope). The other vehicles' commands are untouched.
+        """
+        comp = self.spin_compensator
+        comp.reset(~spinning)
+        rows = np.flatnonzero(spinning)
+        if rows.size == 0:
+            return cmd
+        f = cmd.force[rows]
+        out = comp.step(rows, self.yaw_rate, f[:, 0] + 1j * f[:, 1])
+        g = np.column_stack([out.real, out.imag, f[:, 2]])
+        limits = replace(self.limits, max_tilt=self.mission_tilt)
+        spun = force_to_attitude(g, np.asarray(yaw_cmd, dtype=float)[rows], limits)
+        thrust, roll, pitch, force = cmd.thrust.copy(), cmd.roll.copy(), cmd.pitch.copy(), cmd.force.copy()
+        thrust[rows], roll[rows], pitch[rows], force[rows] = spun.thrust, spun.roll, spun.pitch, spun.force
+        return replace(cmd, thrust=thrust, roll=roll, pitch=pitch, force=force)
+
     def _spinning(self, yaw_meas) -> np.ndarray:
         """Which vehicles turn faster than ``SPIN_RATE`` (rad/s), from the measured heading (low-passed, 0.5 s).
 
@@ -372,8 +406,10 @@ class NLHinfBatch:
             return np.zeros(self.n, dtype=bool)
         yaw = np.asarray(yaw_meas, dtype=float)
         if self.previous_yaw is not None:
-            rate = np.abs(wrap_angle(yaw - self.previous_yaw)) / self.dt
+            signed = wrap_angle(yaw - self.previous_yaw) / self.dt
+            rate = np.abs(signed)
             self.spin_rate += (rate - self.spin_rate) * min(1.0, self.dt / 0.5)
+            self.yaw_rate += (signed - self.yaw_rate) * min(1.0, self.dt / 0.5)
         self.previous_yaw = yaw
         return self.spin_rate > SPIN_RATE
 
