@@ -41,12 +41,25 @@ vehicle more than ``envelope_release`` x e_max (0.5 m by default) off its setpoi
 tilt up to the mission's own limit (``vehicle.max_tilt``) until it is back within 2 e_max. That
 vehicle then stays within 0.95 m. Not for a spinning vehicle (heading turning faster than
 ``SPIN_RATE``, a yaw torque beyond the rotors' authority): its tilt loop resonates near this
-loop's crossover, and released, one such vehicle of 500 crashed. On paper_sil, 50 Table I seeds:
+loop's crossover (see the spin compensation below), and released, one such vehicle of 500 crashed. On paper_sil, 50 Table I seeds:
 ISE x+y p90 2.43 -> 2.00 m²s, max error p90 0.73 -> 0.64 m, collisions unchanged, and 82 % of
 the seeds (was 100 %) keep their commands within ±15° (``tools/compare_controllers.py``; Fig. 13
 of the Monte Carlo reports the share). A release at 3 e_max tracked a little better (p90 1.91)
 but kept only 56 % within ±15°. An earlier try, widening the envelope by each vehicle's steady
 push, was worse on every figure.
+
+**Spin compensation** (not in the paper, which has no yaw in its design). A vehicle whose yaw
+torque exceeds the rotors' authority spins (12 of 500 robustness samples on paper_sil, 1.5-6.5
+rad/s), and its body-frame attitude loop, seen from the world, has a slow lightly damped mode
+inside this loop's crossover: designed for a still vehicle, the loop is unstable from about 3
+rad/s, and 4 of the 500 crashed. Their horizontal force is therefore filtered by ``K_r = G_0 /
+G_r`` (:mod:`flightops.control.spin`, r the measured heading's rate), so that they deliver what
+eq. 28-29 expect of a still vehicle; the estimator and the anti-windup keep the unfiltered force.
+Robustness study, paper_sil, 500 runs, seed 0: crashes 4 -> 0; the 12 spinning vehicles: 4 -> 0
+crashes, 6 -> 0 collisions, 4 -> 9 successes, max error median 3.3 -> 0.34 m (worst 3.2 m, a
+vehicle with a 0.96 N push); the other 488 flown: ISE x+y p50/p90/p99 1.94/2.77/9.20 m²s and max
+error p50/p90/p99 0.32/0.47/0.76 m, unchanged (466 bit for bit; 22 turned faster than 1 rad/s for a
+while: ISE -13 % to +2 %, median -0.07 %).
 
 Discretisation (:func:`discretise`): the estimator is integrated exactly over one period with the
 applied control held (zero-order hold, as the link holds it), the measurement taken as linear

@@ -35,15 +35,16 @@ to both, is cancelled before realising it. The spin rate is the measured heading
 low-passed (0.5 s); the inertia ratio is not known to the controller, so ``K_r`` is made for
 ``k`` = :data:`GYROSCOPIC_DESIGN` = 2, the robust choice over Table I's ±30 % on each of J_xx and J_zz
 (k from 0.08 to 2.7): linearised, the least damping over that range is 0.13 at 3 rad/s, 0.07 at 4 and
--0.02 at 6 (k = 2.7 only; 0.11 for k <= 2), against 0.01, -0.07, -0.19 for a compensator made for
-the nominal k = 1. Only the command changes: the estimator and the anti-windup of
+at 6 rad/s 0.015 (k = 0.08) to 0.15 (k = 1), and -0.02 at the corner k = 2.7 (J_xx -30 %, J_zz +30 %);
+made for the nominal k = 1 it would be 0.01, -0.07 and -0.19. Only the command changes: the estimator and the anti-windup of
 :class:`~flightops.control.nlhinf.NLHinfBatch` keep the outer loop's own (nominal) force, so a
 vehicle that does not spin flies exactly as before.
 
 The filter is discretised exactly (zero-order hold) at the loop rate on a grid of spin rates
-(:data:`RATE_STEP`), up to :data:`RATE_LIMIT`; beyond it the inner loop itself is unstable
-(the paper vehicle's attitude loop has a pole at +0.26 1/s at 15 rad/s), and the compensator stays at
-the limit.
+(:data:`RATE_STEP`), up to :data:`RATE_LIMIT`, where it stays for faster spins. The paper vehicle's
+attitude loop is itself unstable in the spinning frame from 11 rad/s (k = 1; 8.5 rad/s at k = 2,
+15.5 at k = 0.1): no outer-loop filter of the command makes a vehicle that spins so fast fly as a
+still one. No robustness sample (seed 0) spins faster than 6.5 rad/s at hover.
 """
 
 from __future__ import annotations
