@@ -303,10 +303,16 @@ def test_the_envelope_is_released_for_a_vehicle_pushed_beyond_it():
 
 def test_the_envelope_stays_closed_for_a_spinning_vehicle():
     """A vehicle whose yaw torque beats the rotors spins, and its tilt loop resonates near this loop's
-    crossover; released, one such Table I vehicle of 500 crashed. Its envelope stays closed."""
+    crossover; released, one such Table I vehicle of 500 crashed. Its envelope stays closed.
+
+    The point mass here has no attitude loop, so the spin compensator (control/spin.py, which makes up
+    for a spinning attitude loop and may lead the command past 15° for a moment) is left out: this
+    test is about the release gate only."""
+    from dataclasses import replace
+
     from flightops.control.nlhinf import SPIN_RATE, NLHinfDesign
 
-    design = NLHinfDesign.for_profile(PROFILES["paper"])
+    design = replace(NLHinfDesign.for_profile(PROFILES["paper"]), spin_compensation=False)
     _, spinning_tilt = _hover_against_a_push(design, 17.0, spin=3.0 * SPIN_RATE)
     _, slow_turn_tilt = _hover_against_a_push(design, 17.0, spin=0.5 * SPIN_RATE)
     assert spinning_tilt <= 15.0 + 1e-6
