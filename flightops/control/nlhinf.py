@@ -41,12 +41,25 @@ vehicle more than ``envelope_release`` x e_max (0.5 m by default) off its setpoi
 tilt up to the mission's own limit (``vehicle.max_tilt``) until it is back within 2 e_max. That
 vehicle then stays within 0.95 m. Not for a spinning vehicle (heading turning faster than
 ``SPIN_RATE``, a yaw torque beyond the rotors' authority): its tilt loop resonates near this
-loop's crossover, and released, one such vehicle of 500 crashed. On paper_sil, 50 Table I seeds:
+loop's crossover (see the spin compensation below), and released, one such vehicle of 500 crashed. On paper_sil, 50 Table I seeds:
 ISE x+y p90 2.43 -> 2.00 m²s, max error p90 0.73 -> 0.64 m, collisions unchanged, and 82 % of
 the seeds (was 100 %) keep their commands within ±15° (``tools/compare_controllers.py``; Fig. 13
 of the Monte Carlo reports the share). A release at 3 e_max tracked a little better (p90 1.91)
 but kept only 56 % within ±15°. An earlier try, widening the envelope by each vehicle's steady
 push, was worse on every figure.
+
+**Spin compensation** (not in the paper, which has no yaw in its design). A vehicle whose yaw
+torque exceeds the rotors' authority spins (12 of 500 robustness samples on paper_sil, 1.5-6.5
+rad/s), and its body-frame attitude loop, seen from the world, has a slow lightly damped mode
+inside this loop's crossover: designed for a still vehicle, the loop is unstable from about 3
+rad/s, and 4 of the 500 crashed. Their horizontal force is therefore filtered by ``K_r = G_0 /
+G_r`` (:mod:`flightops.control.spin`, r the measured heading's rate), so that they deliver what
+eq. 28-29 expect of a still vehicle; the estimator and the anti-windup keep the unfiltered force.
+Robustness study, paper_sil, 500 runs, seed 0: crashes 4 -> 0; the 12 spinning vehicles: 4 -> 0
+crashes, 6 -> 0 collisions, 4 -> 9 successes, max error median 3.3 -> 0.34 m (worst 3.2 m, a
+vehicle with a 0.96 N push); the other 488 flown: ISE x+y p50/p90/p99 1.94/2.77/9.20 m²s and max
+error p50/p90/p99 0.32/0.47/0.76 m, unchanged (466 bit for bit; 22 turned faster than 1 rad/s for a
+while: ISE -13 % to +2 %, median -0.07 %).
 
 Discretisation (:func:`discretise`): the estimator is integrated exactly over one period with the
 applied control held (zero-order hold, as the link holds it), the measurement taken as linear
@@ -75,6 +88,7 @@ from flightops.control.command import (AttitudeBatch, AttitudeCommand, Limits, b
                                       setpoint_arrays)
 from flightops.control.hinf import HinfController, HinfWeights, synthesise
 from flightops.control.inner_model import InnerModel, hold_delay, horizontal_model, vertical_model
+from flightops.control.spin import SpinCompensator
 from flightops.setpoints import Setpoint
 from flightops.vehicle import table1
 from flightops.vehicle.dynamics import row_times_matrix
@@ -120,6 +134,9 @@ class NLHinfDesign:
     #: x e_max (the horizontal position_max): a vehicle this far off may tilt up to the mission's limit
     #: until it is back within 2 e_max (None: never; see the module docstring)
     envelope_release: float | None = 5.0
+    #: filter the horizontal force of a spinning vehicle so that it flies as a still one
+    #: (:mod:`flightops.control.spin`; needs ``inner_horizontal``)
+    spin_compensation: bool = True
 
     def controllers(self) -> tuple[HinfController, HinfController, HinfController]:
         h = synthesise(self.horizontal, self.gamma, self.gamma_factor, self.lag, self.inner_horizontal)
@@ -261,6 +278,8 @@ class NLHinfBatch:
         self._gy1_t = np.ascontiguousarray(self.Gy1.transpose(0, 2, 1))
         self.gamma = max(c.gamma for c in self.axes)
         self.gamma_opt = max(c.gamma_opt for c in self.axes)
+        self.spin_compensator = (SpinCompensator(self.design.inner_horizontal, n, self.dt)
+                                 if self.design.spin_compensation and self.design.inner_horizontal is not None else None)
         self.reset(0.0, np.zeros((n, 3)), np.zeros((n, 3)))
 
     def reset(self, t: float, position: np.ndarray, velocity: np.ndarray, setpoint_position=None,
@@ -280,6 +299,9 @@ class NLHinfBatch:
         self.released = np.zeros(self.n, dtype=bool)
         self.previous_yaw = None
         self.spin_rate = np.zeros(self.n)
+        self.yaw_rate = np.zeros(self.n)
+        if getattr(self, "spin_compensator", None) is not None:
+            self.spin_compensator.reset(np.ones(self.n, dtype=bool))
         self.previous_y = None
         self.previous_acc = None
 
@@ -334,17 +356,20 @@ class NLHinfBatch:
         force = feedforward + m * u
         limits = self.limits
         release = self.design.envelope_release
+        spinning = self._spinning(yaw_meas)
         if release is not None and self.mission_tilt > limits.max_tilt:
             e_max = self.design.horizontal.position_max
             off = np.hypot(e_p[:, 0], e_p[:, 1])
-            spinning = self._spinning(yaw_meas)
             self.released = ((self.released | (off > release * e_max)) & ~(off < 2.0 * e_max)
                              & ~spinning)
             limits = replace(limits, max_tilt=np.where(self.released, self.mission_tilt, limits.max_tilt))
-        cmd = force_to_attitude(force, yaw_d if yaw_meas is None else bounded_yaw(yaw_d, yaw_meas), limits)
+        yaw_cmd = yaw_d if yaw_meas is None else bounded_yaw(yaw_d, yaw_meas)
+        cmd = force_to_attitude(force, yaw_cmd, limits)
         self.u_applied = (cmd.force - feedforward) / m
         self.saturated = cmd.saturated
         self.excess = force - cmd.force  # what the limits cut, signed
+        if self.spin_compensator is not None:
+            cmd = self._compensate_spin(cmd, yaw_cmd, spinning)
         for a in range(3):
             k = self.control_index[a]
             if k >= 0:
@@ -361,6 +386,28 @@ class NLHinfBatch:
         estimate = np.concatenate([self.xhat[:, :, 0], self.xhat[:, :, 1], self.xhat[:, :, 2]], axis=1)
         return cmd, error, estimate
 
+    def _compensate_spin(self, cmd: AttitudeBatch, yaw_cmd, spinning: np.ndarray) -> AttitudeBatch:
+        """The command of the spinning vehicles through the spin compensator (:mod:`flightops.control.spin`).
+
+        The outer loop's own force (saturated, what its estimator and anti-windup carry) is filtered
+        horizontally by K_r, so the spinning vehicle delivers what the design expects of a still one;
+        the filtered force is limited to the mission's tilt (K_r may lead the command a little past
+        the design's envelope). The other vehicles' commands are untouched.
+        """
+        comp = self.spin_compensator
+        comp.reset(~spinning)
+        rows = np.flatnonzero(spinning)
+        if rows.size == 0:
+            return cmd
+        f = cmd.force[rows]
+        out = comp.step(rows, self.yaw_rate, f[:, 0] + 1j * f[:, 1])
+        g = np.column_stack([out.real, out.imag, f[:, 2]])
+        limits = replace(self.limits, max_tilt=self.mission_tilt)
+        spun = force_to_attitude(g, np.asarray(yaw_cmd, dtype=float)[rows], limits)
+        thrust, roll, pitch, force = cmd.thrust.copy(), cmd.roll.copy(), cmd.pitch.copy(), cmd.force.copy()
+        thrust[rows], roll[rows], pitch[rows], force[rows] = spun.thrust, spun.roll, spun.pitch, spun.force
+        return replace(cmd, thrust=thrust, roll=roll, pitch=pitch, force=force)
+
     def _spinning(self, yaw_meas) -> np.ndarray:
         """Which vehicles turn faster than ``SPIN_RATE`` (rad/s), from the measured heading (low-passed, 0.5 s).
 
@@ -372,8 +419,10 @@ class NLHinfBatch:
             return np.zeros(self.n, dtype=bool)
         yaw = np.asarray(yaw_meas, dtype=float)
         if self.previous_yaw is not None:
-            rate = np.abs(wrap_angle(yaw - self.previous_yaw)) / self.dt
+            signed = wrap_angle(yaw - self.previous_yaw) / self.dt
+            rate = np.abs(signed)
             self.spin_rate += (rate - self.spin_rate) * min(1.0, self.dt / 0.5)
+            self.yaw_rate += (signed - self.yaw_rate) * min(1.0, self.dt / 0.5)
         self.previous_yaw = yaw
         return self.spin_rate > SPIN_RATE
 
