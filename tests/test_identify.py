@@ -7,9 +7,9 @@ larger roll/pitch inertia (Table I: +-30 %) and a 70 ms position-source latency 
 or GNSS pipeline). On top of it the simulator adds Table I's constant disturbance force and
 torque (drawn from the flight's seed) and the sensor noise; one test adds the simulator's gusts.
 
-It is flown by the PID outer loop, which tolerates the latency (the nominal NLH∞ design, made for
-12 ms, rings on some seeds and lands on the tracking failsafe), through the executor and the
-flight-log recorder, exactly as ``flightops fly`` logs a flight. The identified profile is then what
+It is flown by the PID outer loop, which tolerates the latency (the nominal NLH∞ design does not:
+it oscillates and lands on the tracking failsafe), through the executor and the flight-log
+recorder, exactly as ``flightops fly`` logs a flight. The identified profile is then what
 the NLH∞ design is made on, and its worst flight must track the true vehicle much better than the
 nominal design's worst.
 """
@@ -352,10 +352,10 @@ def test_nlhinf_designed_on_the_identified_profile_tracks_the_true_vehicle_bette
     """Same true vehicle, same seeds, same (unseen) trajectory: the NLH∞ loop designed on the nominal
     profile, against the one designed on the profile file ``flightops identify`` wrote, each the
     mission's design as ``flightops fly`` makes it, judged by the worst of seeds 21-25 (true tracking
-    RMS). Measured: nominal 0.068-0.097 m on four seeds and 0.495 m on seed 21, which lands on the
-    tracking failsafe; identified 0.070-0.091 m, all flown. The 70 ms latency is what the nominal design
-    misses most: made for the paper profile's 12 ms it copes on most seeds and rings on some (made for
-    none, as the profiles were before they carried a latency, it tracked 0.34-0.76 m and landed twice)."""
+    RMS). Measured: nominal 0.34-0.76 m (two of five land on the tracking failsafe), identified
+    0.070-0.091 m, all flown. The 70 ms latency is what the nominal design misses most: designed for
+    none (the paper profile's), its loop rings; designed for 12 ms it copes on four seeds of five and
+    lands on seed 21 (0.50 m): the worst flight is what the test compares."""
     from flightops.vehicle.profiles import get_profile as load
 
     code, _, stderr, profile_path, _ = cli_output

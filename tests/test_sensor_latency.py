@@ -65,8 +65,10 @@ def test_a_source_latency_beyond_the_latency_is_refused():
         SensorNoise(0.0, 0.0, latency=0.01, source_latency=0.02)
 
 
-@pytest.mark.parametrize("name", sorted(PROFILES))
-def test_every_shipped_profile_carries_a_latency_with_its_source(name):
+@pytest.mark.parametrize("name, latency", [("crazyflie21", 0.016), ("px4_x500", 0.012), ("paper", 0.0)])
+def test_every_shipped_profile_carries_a_latency_with_its_source(name, latency):
+    """The real vehicles' figures as measured on their firmwares' SITL builds; the paper's vehicle has
+    none, as the paper's simulation (its profile reproduces the paper's figures)."""
     profile = PROFILES[name]
-    assert profile.sensor.latency > 0.0
+    assert profile.sensor.latency == latency and profile.sensor.source_latency == 0.0
     assert any("latency" in key for key in profile.sources), profile.sources

@@ -85,7 +85,7 @@ def _doc(**changes):
     ({"battery__cell_ocv": [3.7] * 11}, "battery.cell_ocv", "increasing"),
     ({"battery__cells": 0}, "battery.cells", "an integer >= 1"),
     ({"sensor__latency": 2.0}, "sensor.latency", "between 0 and 0.5 s"),
-    ({"sensor__source_latency": 0.02}, "sensor.source_latency", "the part of the latency (0.012 s) before"),
+    ({"sensor__source_latency": 0.02}, "sensor.source_latency", "the part of the latency (0 s) before"),
     ({"tip_angle_deg": 120.0}, "tip_angle_deg", "<= 90 deg"),
     ({"format": "rotorpy"}, "format", "flightops-vehicle/1"),
     ({"name": "my vehicle!"}, "name", "a name of letters"),

@@ -494,14 +494,18 @@ PAPER = VehicleProfile(
     thrust_map=ThrustMap(kind="px4_normalised", hover_command=1.0 / 2.5, hover_newtons=_PAPER_MASS * GRAVITY),
     battery=BatteryModel(cells=3, capacity_ah=2.2, internal_resistance=0.05, idle_current=0.3,
                          current_per_newton=1.2),  # ASSUMED 3S 2200 mAh
-    sensor=SensorNoise(position_sigma=0.02, velocity_sigma=0.05, latency=0.012),  # ASSUMED, as px4_x500
+    # noise ASSUMED as px4_x500's; no latency, as in the paper's simulation (Section V), whose figures this
+    # profile reproduces. Flown with px4_x500's 12 ms (and designed for it), the robustness study on
+    # paper_sil, 500 runs, seed 0, lost 18 successes of 410 (a target's dwell missed), RMS +4 %, no crash;
+    # `flightops montecarlo latency` measures that effect.
+    sensor=SensorNoise(position_sigma=0.02, velocity_sigma=0.05, latency=0.0),
     crash_speed=2.0,
     tip_angle=math.radians(60.0),
     tumble_angle=math.radians(80.0),
     tumble_time=0.5,
     body_radius=0.17 + 0.127,  # arm + 10 in propeller radius
     sources={"mass, inertia, drag": "the paper, Table I", "rotors, battery, sensor": "ASSUMED (see comments)",
-             "sensor latency": "ASSUMED as px4_x500's (the paper assumes none)"},
+             "sensor latency": "the paper: none in its simulation (Section V)"},
 )
 
 PROFILES: dict[str, VehicleProfile] = {p.name: p for p in (PAPER, CRAZYFLIE21, PX4_X500)}

@@ -50,7 +50,7 @@ battery:
 sensor:
   position_sigma: 0.02
   velocity_sigma: 0.05
-  latency: 0.012
+  latency: 0.0
   source_latency: 0.0
 crash_speed: 2.0
 tip_angle_deg: 60.0
@@ -60,4 +60,4 @@ body_radius: 0.29700000000000004
 sources:
   mass, inertia, drag: the paper, Table I
   rotors, battery, sensor: ASSUMED (see comments)
-  sensor latency: ASSUMED as px4_x500's (the paper assumes none)
+  sensor latency: 'the paper: none in its simulation (Section V)'
