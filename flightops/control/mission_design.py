@@ -14,11 +14,13 @@ outer loop here, from what the mission fixes and the setpoint file carries:
   d_arv / 3``: eq. 4 asks the vehicle to stay within d_arv of a target for delta t_DA, and a third
   leaves room for the noise and the transients of the approach; but never less than
   :data:`MIN_POSITION_TOLERANCE` (0.1 m). The tolerance sets the loop's bandwidth (``w = sqrt(u_max /
-  e_max)``), and a tighter one asks for more than a real loop's delay allows, which the profiles do not
-  yet carry (their latency is 0): the Crazyflie lab mission (d_arv 0.1 m) designed for e_max 0.033 m
-  tracked 0.09 m RMS on the real firmware (CrazySim SITL, the firmware's Kalman estimate 11-12 ms
-  late), and one flight fell at 1.2 m/s, against 0.010 m RMS designed for 0.1 m; the in-process
-  simulator, without the estimator's lag, flew both.
+  e_max)``), and a tighter one asks for more than the real loop allows: the Crazyflie lab mission
+  (d_arv 0.1 m) designed for e_max 0.033 m tracked 0.09 m RMS on the real firmware (CrazySim SITL,
+  the firmware's Kalman estimate 11-12 ms late), and one flight fell at 1.2 m/s, against 0.010 m RMS
+  designed for 0.1 m; the in-process simulator, without the estimator's lag, flew both. Designed for
+  the 16 ms the crazyflie21 profile now carries (``sensor.latency``), the 0.033 m design fell too
+  (1.2 m/s): the delay is not all of it (the linearised loop keeps a 72 ms delay margin there), so
+  the floor stays.
 
 A file without these lines (written before they existed, or by hand) is designed for the paper's
 d_arv of 0.3 m (``e_max`` 0.1 m, what ``fly`` used before) and, without a limit, for the largest
