@@ -10,13 +10,14 @@ One run, one protocol for every peer (ours, RotorPy, crazyflow):
   number of steps per timing (``--seconds`` x 500) and the best of the same number of repeats (the
   machine is shared); results are waited for (JAX's ``block_until_ready``) inside the timing;
 - **threads**: the issue's "2 cores" is a budget of ``--threads`` (default 2) threads for every peer:
-  ours ``numba.set_num_threads`` (its compiled step runs one thread so far), RotorPy ``torch.set_num_threads``, crazyflow a worker process pinned
+  ours ``VehicleBatch(threads=)`` (numba's parallel loop over the vehicles), RotorPy ``torch.set_num_threads``, crazyflow a worker process pinned
   to that many cores (``os.sched_setaffinity``) with XLA's CPU threads limited to match. Each peer is
   timed at 1 thread and at the budget, and its best counts (RotorPy is faster with one torch thread);
 - **chunks**: steps advanced per call. 1 is one physics step per call; 5 is one control period of a
   100 Hz outer loop at 500 Hz physics (the most a closed loop with the controller outside the physics
   can ask for); 1000 is the whole timing in one call (crazyflow's ``jax.lax.scan``, what it is
-  fast at). crazyflow has a multi-step call; ours is that many calls of its step, RotorPy's is timed per call.
+  fast at). Ours (``VehicleBatch.advance``) and crazyflow have a multi-step call; RotorPy has none (its
+  step is timed per call).
 
 What one step of each peer contains (the fairness of the ratios):
 
@@ -92,30 +93,24 @@ def best_rate(n: int, steps: int, repeats: int, setup, advance, chunk: int = 1, 
     return n * steps / best
 
 
-def set_threads(threads: int) -> None:
-    """Our numba threads (the compiled step's parallel loop over vehicles)."""
-    import numba
-
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-
-
-def ours(n: int, steps: int, profile, engine: str = "compiled", repeats: int = 3, chunk: int = 1) -> float:
-    """Our physics step alone, the vehicles hovering high up (nobody lands mid-run)."""
+def ours(n: int, steps: int, profile, engine: str = "compiled", repeats: int = 3, chunk: int = 1,
+         threads: int = 1) -> float:
+    """Our physics step alone (``VehicleBatch.advance``: ``chunk`` steps in one compiled call), the
+    vehicles hovering high up (nobody lands mid-run)."""
     def setup():
         batch = VehicleBatch(profile, vehicle_rngs(1, n), dyn.hover_state(profile, [0, 0, 20.0], n), RATE,
-                             UncertaintyModel.table1(), engine=engine)
+                             UncertaintyModel.table1(), engine=engine, threads=threads)
         batch.set_attitude(0.0, 0.0, 0.0, 0.0, True, profile.weight)
         return batch
 
     def advance(batch, k):
-        for _ in range(k):
-            batch.step()
+        batch.advance(k)
         return batch
 
     return best_rate(n, steps, repeats, setup, advance, chunk)
 
 
-def closed_loop(n: int, seconds: float, profile, repeats: int = 3) -> tuple[float, float]:
+def closed_loop(n: int, seconds: float, profile, repeats: int = 3, threads: int = 1) -> tuple[float, float]:
     """The NLH∞ closed loop (fly_batch, Table I) on a hand-made tour: (vehicle-steps/s at the physics
     rate, the share of the time in the outer loop and its estimator)."""
     from flightops.control import nlhinf
@@ -140,14 +135,16 @@ def closed_loop(n: int, seconds: float, profile, repeats: int = 3) -> tuple[floa
         finally:
             spent[0] += time.perf_counter() - t
 
-    fly_batch([table], profile, vehicle_rngs(1, 1), "nlhinf", UncertaintyModel.table1(), lead_in=0.0)  # warm-up
+    fly_batch([table], profile, vehicle_rngs(1, 1), "nlhinf", UncertaintyModel.table1(), lead_in=0.0,
+              threads=threads)  # warm-up
     best, share = float("inf"), 0.0
     nlhinf.NLHinfBatch.update = timed
     try:
         for _ in range(repeats):
             spent[0] = 0.0
             t = time.perf_counter()
-            fly_batch([table] * n, profile, vehicle_rngs(1, n), "nlhinf", UncertaintyModel.table1(), lead_in=0.0)
+            fly_batch([table] * n, profile, vehicle_rngs(1, n), "nlhinf", UncertaintyModel.table1(), lead_in=0.0,
+                      threads=threads)
             wall = time.perf_counter() - t
             if wall < best:
                 best, share = wall, spent[0] / wall
@@ -284,15 +281,16 @@ def main() -> None:
     # ours: 1 vehicle and the batch, at each thread count and chunk; the numpy reference once
     table = {}
     for threads in budgets:
-        set_threads(threads)
         for chunk in chunks:
-            table[f"ours_t{threads}_c{chunk}"] = ours(n, steps, profile, repeats=repeats, chunk=chunk)
-    set_threads(args.threads)
+            table[f"ours_t{threads}_c{chunk}"] = ours(n, steps, profile, repeats=repeats, chunk=chunk, threads=threads)
     figures["ours_single"] = ours(1, steps, profile, repeats=repeats, chunk=chunks[0])
     figures["ours_batch_numpy"] = ours(n, steps, profile, engine="numpy", repeats=repeats, chunk=chunks[0])
     if not args.no_closed_loop:
-        loop, share = closed_loop(n, args.seconds * 5, profile, repeats=repeats)
-        figures.update(closed_loop_batch=loop, closed_loop_outer_share=share)
+        for threads in budgets:
+            loop, share = closed_loop(n, args.seconds * 5, profile, repeats=repeats, threads=threads)
+            figures[f"closed_loop_t{threads}"] = loop
+            if loop >= figures.get("closed_loop_batch", 0.0):
+                figures.update(closed_loop_batch=loop, closed_loop_outer_share=share, closed_loop_threads=threads)
     if not args.no_rotorpy:
         for threads in budgets:
             rate = rotorpy(n, steps, profile, repeats, threads)
@@ -312,7 +310,8 @@ def main() -> None:
     figures["load_after"] = os.getloadavg()[0]
 
     def best(prefix, chunk=None):
-        rates = [v for k, v in table.items() if k.startswith(prefix + "_") and (chunk is None or k.endswith(f"_c{chunk}"))]
+        rates = [v for k, v in table.items()
+                 if k.startswith(prefix + "_") and (chunk is None or k.endswith(f"_c{chunk}"))]
         return max(rates) if rates else None
 
     ours_best = best("ours")
@@ -347,13 +346,16 @@ def main() -> None:
         if figures[f"{peer}_batch"]:
             same = ", ".join(f"{c}/call {figures[f'ratio_ours_to_{peer}_c{c}']:.2f}" for c in chunks
                              if figures.get(f"ratio_ours_to_{peer}_c{c}"))
-            say(f"physics, ours / {name}: {figures[f'ratio_ours_to_{peer}']:.2f} (each at its best; same chunk: {same})")
+            say(f"physics, ours / {name}: {figures[f'ratio_ours_to_{peer}']:.2f} "
+                f"(each at its best; same chunk: {same})")
     for error in figures.get("crazyflow_errors", []):
         say(f"crazyflow not measured: {error}")
     if "closed_loop_batch" in figures:
         loop, share = figures["closed_loop_batch"], figures["closed_loop_outer_share"]
-        say(f"ours, NLH∞ closed loop, batch of {n}: {loop:,.0f} vehicle-steps/s (outer loop and estimator "
-            f"{100 * share:.0f} % of its time; a 120 s mission at 500 Hz: {n * 60000 / loop:.1f} s)")
+        say(f"ours, NLH∞ closed loop, batch of {n}: {loop:,.0f} vehicle-steps/s at its best ("
+            + ", ".join(f"{t} thread(s) {figures[f'closed_loop_t{t}']:,.0f}" for t in budgets)
+            + f"; outer loop and estimator {100 * share:.0f} % of its time; a 120 s mission at 500 Hz: "
+            f"{n * 60000 / loop:.1f} s)")
 
 
 if __name__ == "__main__":

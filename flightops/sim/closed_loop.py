@@ -236,7 +236,7 @@ def fly_batch(tables: Sequence[SetpointTable], profile: VehicleProfile, rngs: Se
               record: bool = False, settle_time: float = 0.0, design: NLHinfDesign | None = None,
               gains: PIDGains | None = None, stop_on_collision: bool = False, lead_in: float = LEAD_IN,
               targets: tuple[np.ndarray, np.ndarray] | None = None, keep_positions: bool = False,
-              progress: Callable[[float], None] | None = None) -> BatchFlight:
+              progress: Callable[[float], None] | None = None, threads: int = 1) -> BatchFlight:
     """The closed loop: table i flown by vehicle i (generator ``rngs[i]``), all in one batch.
 
     :func:`fly` (one table, N vehicles) and :func:`flightops.sim.multi.fly_tables` (N tables)
@@ -270,6 +270,7 @@ def fly_batch(tables: Sequence[SetpointTable], profile: VehicleProfile, rngs: Se
         (:func:`~flightops.sim.metrics.target_positions` of a shared table); None: none.
     keep_positions : keep the true positions at the control rate (``positions``).
     progress : called now and then with the fraction of the control steps done (0..1).
+    threads : threads of the compiled physics step (a speed setting: the numbers do not depend on it).
     """
     n = len(tables)
     if len(rngs) != n:
@@ -284,7 +285,7 @@ def fly_batch(tables: Sequence[SetpointTable], profile: VehicleProfile, rngs: Se
     first = _setpoints(tables, np.zeros(1))
     p_first, v_first, yaw_first = first.position[0], first.velocity[0], first.yaw[0]
     batch = VehicleBatch(profile, list(rngs), dyn.hover_state(profile, p_first, n, yaw_first, mass=None),
-                         physics_rate_hz, uncertainty)
+                         physics_rate_hz, uncertainty, threads=threads)
     # hover at the vehicle's own (perturbed) mass: rotors at its hover speed
     batch.x[:, dyn.ROTORS] = np.sqrt(batch.params.mass * dyn.GRAVITY / 4.0 / profile.rotors.thrust_coefficient)[:, None]
     batch.motors_on[:] = True
@@ -302,8 +303,7 @@ def fly_batch(tables: Sequence[SetpointTable], profile: VehicleProfile, rngs: Se
     for _ in range(int(round(lead_in * control_rate_hz))):
         cmd, _, _ = outer.update(p0, v0, p_first, still, still, yaw_first, heading(batch))
         batch.set_attitude(cmd.roll, cmd.pitch, cmd.yaw, 0.0, True, cmd.thrust, mask=~batch.crashed)
-        for _ in range(substeps):
-            batch.step()
+        batch.advance(substeps)
         p0, v0 = batch.measure()
     lead_time = batch.t  # mission time 0 on the physics clock
     ids, positions = targets if targets is not None else (np.zeros(0, dtype=int), np.zeros((0, 3)))
@@ -344,8 +344,7 @@ def fly_batch(tables: Sequence[SetpointTable], profile: VehicleProfile, rngs: Se
             snapshot = acc.result(batch.crashed, batch.crash_reason)
             early.update((int(i), snapshot.vehicle(int(i))) for i in done)
         if k < total - 1:
-            for _ in range(substeps):
-                batch.step()
+            batch.advance(substeps)
         if progress is not None and (k % report_every == 0 or k == total - 1):
             progress((k + 1) / total)
     return BatchFlight(metrics=acc.result(batch.crashed, batch.crash_reason), ends=ends, early=early,

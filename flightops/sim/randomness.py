@@ -35,21 +35,37 @@ class ChunkedNormal:
     """Standard normal draws of width ``k`` per step for N vehicles, each from its own generator.
 
     ``next()`` returns an (N, k) array; vehicle i's rows are the consecutive rows of
-    ``generators[i].standard_normal((CHUNK, k))`` calls.
+    ``generators[i].standard_normal((CHUNK, k))`` calls. The buffer is vehicle-major, (N, CHUNK, k):
+    each call fills its own contiguous block in place, and a compiled loop over one vehicle's steps
+    reads its draws in order (:meth:`take`).
     """
 
     def __init__(self, generators: list[np.random.Generator], k: int, chunk: int = CHUNK):
         self.generators = generators
         self.k = k
         self.chunk = chunk
-        self.buffer = np.empty((chunk, len(generators), k))
+        self.buffer = np.empty((len(generators), chunk, k))
         self.index = chunk
+
+    def _refill(self) -> None:
+        for i, g in enumerate(self.generators):
+            g.standard_normal((self.chunk, self.k), out=self.buffer[i])
+        self.index = 0
 
     def next(self) -> np.ndarray:
         if self.index >= self.chunk:
-            for i, g in enumerate(self.generators):
-                self.buffer[:, i, :] = g.standard_normal((self.chunk, self.k))
-            self.index = 0
-        out = self.buffer[self.index]
+            self._refill()
+        out = self.buffer[:, self.index]
         self.index += 1
+        return out
+
+    def take(self, k: int) -> np.ndarray:
+        """The next ``m`` steps' draws at once, (N, m, k) with 1 <= m <= ``k``: what ``m`` calls of
+        :meth:`next` return (``take(m)[:, j]`` is the j-th), up to the end of the drawn chunk (call
+        again for the rest)."""
+        if self.index >= self.chunk:
+            self._refill()
+        m = min(int(k), self.chunk - self.index)
+        out = self.buffer[:, self.index:self.index + m]
+        self.index += m
         return out

@@ -66,16 +66,21 @@ class VehicleBatch:
     engine : ``"compiled"`` (the numba step of :mod:`flightops.vehicle.fast_step`, the default
         when numba is installed) or ``"numpy"`` (the reference of :mod:`flightops.vehicle.attitude`
         and :mod:`flightops.vehicle.dynamics`). Both give the same flight to rounding.
+    threads : threads of the compiled step (above 1, numba's parallel loop over the vehicles; its
+        threading layer here is not fork-safe, see :data:`flightops.vehicle.fast_step.advance_serial`;
+        default 1: the Monte Carlo runner is parallel across processes). A speed setting only: every
+        vehicle's numbers are the same, bit for bit, on any number of threads and in any batch.
     """
 
     def __init__(self, profile: VehicleProfile, rngs: list[np.random.Generator], initial_state: np.ndarray,
                  physics_rate_hz: float = 500.0, uncertainty: UncertaintyModel | None = None,
-                 sensor: SensorModel | None = None, engine: str | None = None):
+                 sensor: SensorModel | None = None, engine: str | None = None, threads: int = 1):
         if engine is None:
             engine = "compiled" if fast_step.AVAILABLE else "numpy"
         if engine not in ("compiled", "numpy") or (engine == "compiled" and not fast_step.AVAILABLE):
             raise ValueError(f"engine {engine!r}: expected 'numpy' or (with numba installed) 'compiled'")
         self.engine = engine
+        self.threads = max(1, int(threads))
         self.profile = profile
         self.n = n = len(rngs)
         self.dt = 1.0 / float(physics_rate_hz)
@@ -119,7 +124,7 @@ class VehicleBatch:
         # each rotor's thrust (N), flown instead of the inner loop while direct_rotors is set
         self.rotor_thrust = np.zeros((n, 4))
         self.direct_rotors = False
-        self._flags = None  # the compiled step's output flags, allocated on first use
+        self._scalars = None  # the compiled step's constants, packed on first use
 
     # ----------------------------------------------------------------------------------------
     def set_attitude(self, roll, pitch, yaw, yaw_rate, yaw_absolute, thrust, mask: np.ndarray | None = None) -> None:
@@ -165,14 +170,28 @@ class VehicleBatch:
 
     def step(self) -> None:
         """Advance one physics step with the held attitude setpoints."""
+        self.advance(1)
+
+    def advance(self, steps: int) -> None:
+        """Advance ``steps`` physics steps with the held attitude setpoints: exactly ``steps`` calls of
+        :meth:`step` (the same numbers, draws and events), in one compiled call per block of draws."""
+        if self.engine == "numpy":
+            for _ in range(int(steps)):
+                self._step_reference()
+            return
+        done = 0
+        while done < steps:
+            noise = self.gust_noise.take(int(steps) - done)
+            self._advance_compiled(noise)
+            done += noise.shape[1]
+
+    def _step_reference(self) -> None:
+        """One step of the numpy reference engine."""
         gust = self.gusts.step(self.gust_noise.next())
         force = self.constant_force + gust[:, :3] + self.extra_force
         torque = self.constant_torque + gust[:, 3:] + self.extra_torque
         active = self.motors_on & ~self.crashed
-        if self.engine == "compiled":
-            hard, tipped, tumbled = self._step_compiled(force, torque, active)
-        else:
-            hard, tipped, tumbled = self._step_numpy(force, torque, active)
+        hard, tipped, tumbled = self._step_numpy(force, torque, active)
         self.steps += 1
         self.t = self.steps * self.dt
         if hard.any():
@@ -205,33 +224,53 @@ class VehicleBatch:
         self.charge_used += self.profile.battery.current(total) * self.dt / 3600.0
         return contact.hard_landing, contact.tipped & resting, self.tumble_timer > self.profile.tumble_time
 
-    def _step_compiled(self, force, torque, active):
-        inner, p, prof = self.inner, self.params, self.profile
+    def _advance_compiled(self, gust_noise: np.ndarray) -> None:
+        """``gust_noise.shape[1]`` steps of the compiled engine (:func:`flightops.vehicle.fast_step.advance`)."""
+        k = gust_noise.shape[1]
+        inner, p, prof, gusts, delay = self.inner, self.params, self.profile, self.gusts, self.delay
         has_prev = inner.prev_rates is not None
         if not has_prev:
             inner.prev_rates = np.zeros((self.n, 3))
-        if self._flags is None:
-            self._flags = (np.zeros(self.n, dtype=bool), np.zeros(self.n, dtype=bool), np.zeros(self.n, dtype=bool))
+        if self._scalars is None:
+            battery = prof.battery
+            values = dict(thrust_lo=inner.thrust_lo, thrust_hi=inner.thrust_hi, kf=p.thrust_coefficient,
+                          speed_min=p.speed_min, speed_max=p.speed_max, tau_up=p.time_constant_up,
+                          tau_down=p.time_constant_down, dt=self.dt, crash_speed=prof.crash_speed,
+                          tip_angle=prof.tip_angle, tumble_angle=prof.tumble_angle, tumble_time=prof.tumble_time,
+                          idle_current=battery.idle_current, current_per_newton=battery.current_per_newton,
+                          gust_decay=gusts.decay, gust_active=float(gusts.active))
+            self._scalars = np.array([float(values[name]) for name in fast_step.SCALARS])
             self._speed_cmd = np.zeros((self.n, 4))
+            self._crash_step = np.zeros(self.n, dtype=np.int64)
+            self._spin_reaction = np.ascontiguousarray(p.spin_reaction, dtype=float)
             self.on_ground = np.array(self.on_ground, dtype=bool)
-        hard, tipped, tumbled = self._flags
-        battery = prof.battery
+            gusts.value = np.ascontiguousarray(gusts.value, dtype=float)
         if self.direct_rotors:
             kind = fast_step.KIND_DIRECT
         else:
             kind = fast_step.KIND_CRAZYFLIE if inner.kind == "crazyflie" else fast_step.KIND_PX4
-        fast_step.step_batch(
-            self.x, self._speed_cmd, kind,
-            inner.gain_table, inner.mix_torque, float(inner.thrust_lo), float(inner.thrust_hi), inner.att_integral,
-            inner.rate_integral, inner.prev_rates, has_prev, self.roll, self.pitch, self.yaw, self.yaw_rate,
-            self.yaw_absolute, self.thrust, self.rotor_thrust, active, self.on_ground, float(p.thrust_coefficient),
-            p.torque_matrix, np.ascontiguousarray(p.spin_reaction, dtype=float),
-            float(p.speed_min), float(p.speed_max), float(p.time_constant_up), float(p.time_constant_down), p.mass,
-            p.inertia, p.inertia_inv, p.drag_translational, p.drag_rotational, np.ascontiguousarray(force),
-            np.ascontiguousarray(torque), self.dt, float(prof.crash_speed), float(prof.tip_angle),
-            float(prof.tumble_angle), float(prof.tumble_time), self.tumble_timer, self.charge_used,
-            float(battery.idle_current), float(battery.current_per_newton), hard, tipped, tumbled)
-        return hard, tipped, tumbled
+        before = self.crashed.copy()
+        kernel = fast_step.advance if self.threads > 1 else fast_step.advance_serial
+        with fast_step.threads(self.threads):
+            kernel(
+                k, self.x, self._speed_cmd, kind, inner.gain_table, inner.mix_torque, self._scalars, inner.att_integral,
+                inner.rate_integral, inner.prev_rates, has_prev, self.roll, self.pitch, self.yaw, self.yaw_rate,
+                self.yaw_absolute, self.thrust, self.rotor_thrust, self.motors_on, self.crashed, self.crash_reason,
+                self._crash_step, self.on_ground, p.torque_matrix, self._spin_reaction, p.mass, p.inertia,
+                p.inertia_inv,
+                p.drag_translational, p.drag_rotational, self.constant_force, self.constant_torque, self.extra_force,
+                self.extra_torque, gusts.value, gust_noise, gusts.innovation, self.tumble_timer, self.charge_used,
+                delay.buffer, delay.head)
+        first = self.steps
+        self.steps += k
+        self.t = self.steps * self.dt
+        delay.head = (delay.head + k) % (delay.steps + 1)  # where DelayLine.push would have left it
+        new = np.flatnonzero(self.crashed & ~before)
+        # the events in the order step() by step() gives them: by step, then reason, then vehicle
+        for i in sorted(new, key=lambda i: (self._crash_step[i], self.crash_reason[i], i)):
+            reason = CrashReason(int(self.crash_reason[i]))
+            self.events.append(SimEvent((first + int(self._crash_step[i]) + 1) * self.dt, int(i),
+                                        f"crash:{reason.name.lower()}", reason.message))
 
     # ----------------------------------------------------------------------------------------
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
