@@ -153,6 +153,29 @@ class TrajectoryParams:
 
 
 @dataclass(frozen=True)
+class FleetParams:
+    """The ``fleet`` section: how far apart the vehicles of a fleet stay, and where each one starts.
+
+    separation: m, the least horizontal distance between two vehicles' centres (unless vertically
+    apart); vertical_separation: m, how far below another a vehicle must be to pass under it
+    horizontally closer than ``separation`` (a Crazyflie's downwash); homes: m, shape (N, 2), each
+    vehicle's home (x, y) on the ground; it takes off to the spec's start height above it.
+    """
+
+    separation: float
+    vertical_separation: float
+    homes: np.ndarray
+
+
+#: the most vehicles a spec may plan for
+MAX_VEHICLES = 16
+#: m added to the two vehicles' body radii for the default ``fleet.separation``
+SEPARATION_MARGIN = 0.3
+#: m, the default ``fleet.vertical_separation`` (below a Crazyflie's downwash)
+DEFAULT_VERTICAL_SEPARATION = 0.5
+
+
+@dataclass(frozen=True)
 class GeoHome:
     """Where the local ENU origin lies on Earth, for the QGroundControl export (deg, deg, m AMSL)."""
 
@@ -181,6 +204,8 @@ class MissionSpec:
     source: str
     document: dict  # the spec as loaded, with defaults filled in (echoed into plan files)
     min_coverage: float | None = None  # sensor.min_coverage: the share of the free volume to see
+    vehicles: int = 1  # how many vehicles share the targets (``vehicles``)
+    fleet: FleetParams | None = None  # with vehicles > 1: separations and homes (``fleet``)
 
     @property
     def hold_time(self) -> float:
@@ -210,7 +235,7 @@ def _deep_copy(value: Any) -> Any:
 
 
 _TOP_KEYS = ("format", "name", "workspace", "start", "obstacles", "sensor", "arrival", "vehicle", "planner",
-             "trajectory", "setpoints", "home_geo")
+             "trajectory", "setpoints", "home_geo", "vehicles", "fleet")
 
 
 def parse_mission(document: Any, source: str = "<mission>") -> MissionSpec:
@@ -291,12 +316,77 @@ def parse_mission(document: Any, source: str = "<mission>") -> MissionSpec:
             altitude=geo.number("altitude", 0.0, low=-500.0, high=9000.0),
         )
 
+    vehicles, fleet = _parse_fleet(top, workspace, start, profile_params.body_radius)
+
     return MissionSpec(
         name=name, workspace=workspace, start=start, obstacles=obstacles, sensor_radius=sensor_radius,
         arrival_distance=arrival_distance, dwell_time=dwell, hold_margin=hold_margin, vehicle=vehicle,
         planner=planner, trajectory=trajectory, setpoint_rate=rate, home_geo=home_geo, source=source, document=top.document,
-        min_coverage=min_coverage,
+        min_coverage=min_coverage, vehicles=vehicles, fleet=fleet,
     )
+
+
+def _parse_fleet(top: _Reader, workspace: Workspace, start: np.ndarray, body_radius: float):
+    """``vehicles`` and ``fleet`` -> (N, FleetParams or None).
+
+    A spec without them (or with ``vehicles: 1``) echoes neither, so its plan (and plan hash) is
+    what it was before fleets existed.
+    """
+    source = top.source
+    vehicles = top.integer("vehicles", 1, low=1, high=MAX_VEHICLES)
+    if vehicles == 1:
+        top.document.pop("vehicles", None)
+        if top.mapping.get("fleet") is not None:
+            raise InputError(source, "fleet", "a fleet section only with vehicles >= 2", "vehicles: 1")
+        return 1, None
+    fl = top.child("fleet", ("separation", "vertical_separation", "homes"), required=False)
+    separation = fl.number("separation", 2.0 * body_radius + SEPARATION_MARGIN, low=0.0, low_open=True, high=100.0,
+                           what="a horizontal separation > 0 and <= 100 m")
+    vertical = fl.number("vertical_separation", DEFAULT_VERTICAL_SEPARATION, low=0.0, high=100.0,
+                         what="a vertical separation >= 0 and <= 100 m")
+    raw = fl.mapping.get("homes")
+    if raw is None:
+        homes = default_homes(workspace, start, vehicles, separation, source)
+    else:
+        expectation = f"a list of {vehicles} homes [x, y] in metres (one per vehicle), inside the workspace"
+        if not isinstance(raw, list) or len(raw) != vehicles or not all(
+                isinstance(h, (list, tuple)) and len(h) == 2 and all(
+                    not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) for v in h)
+                for h in raw):
+            raise InputError(source, "fleet.homes", expectation, raw)
+        homes = np.array(raw, dtype=float)
+        for k, home in enumerate(homes):
+            if not workspace.contains(np.array([home[0], home[1], start[2]])):
+                raise InputError(source, f"fleet.homes[{k}]", "a home inside the workspace's x-y extents",
+                                 [float(v) for v in home])
+    fl.document["homes"] = homes.tolist()
+    return vehicles, FleetParams(separation=separation, vertical_separation=vertical, homes=_frozen(homes))
+
+
+def default_homes(workspace: Workspace, start: np.ndarray, count: int, separation: float,
+                  source: str = "<mission>") -> np.ndarray:
+    """The default homes: the spec's start, then neighbours 2 x ``separation`` apart along x.
+
+    They go from the start towards the workspace's centre along x; a home that would leave the
+    workspace starts a new row 2 x ``separation`` towards the centre along y.
+    """
+    step = 2.0 * separation
+    sx = 1.0 if workspace.center[0] >= start[0] else -1.0
+    sy = 1.0 if workspace.center[1] >= start[1] else -1.0
+    homes = []
+    x, y = float(start[0]), float(start[1])
+    while len(homes) < count:
+        if not workspace.contains(np.array([x, y, start[2]])):
+            if len(homes) and x == float(start[0]):
+                break  # a new row is out of the box too
+            x, y = float(start[0]), y + sy * step
+            continue
+        homes.append((round(x, 9), round(y, 9)))
+        x += sx * step
+    if len(homes) < count:
+        raise InputError(source, "fleet.homes", f"{count} homes {step:g} m apart inside the workspace "
+                         "(give fleet.homes, or a smaller fleet.separation)", f"room for {len(homes)}")
+    return np.array(homes, dtype=float)
 
 
 def _vehicle_profile(source: str, veh: _Reader):

@@ -65,13 +65,21 @@ def _home_for(spec, home: str | None) -> tuple[float, float, float]:
 
 
 def render_files(p: Plan, out_dir: Path, exports: tuple[str, ...] = (), home: tuple | None = None,
-                 plot: bool = False) -> tuple[dict[str, tuple[Path, bytes]], list[str]]:
-    """Every file of a plan in memory -> ({kind: (path, bytes)}, warnings)."""
+                 plot: bool = False, fleet=None) -> tuple[dict[str, tuple[Path, bytes]], list[str]]:
+    """Every file of a plan in memory -> ({kind: (path, bytes)}, warnings).
+
+    ``fleet``: a :class:`~flightops.planning.fleet.FleetPlan` of ``p``: its vehicles' setpoint files
+    and ``NAME.fleet.json`` replace the one vehicle's setpoint files.
+    """
     name = p.spec.name
     files: dict[str, tuple[Path, bytes]] = {}
     warnings: list[str] = []
     files["plan"] = (out_dir / f"{name}.plan.json", (to_json(plan_document(p), indent=1) + "\n").encode())
-    if p.sorties:  # one file per battery, and the manifest that flies them in turn; no whole-mission file
+    if fleet is not None:
+        from flightops.planning.fleet import fleet_files
+
+        files.update(fleet_files(fleet, out_dir))
+    elif p.sorties:  # one file per battery, and the manifest that flies them in turn; no whole-mission file
         for sortie in p.sorties:
             files[f"sortie{sortie.index}"] = (out_dir / sortie_file_name(name, sortie.index),
                                               format_setpoints(sortie.setpoints).encode())
@@ -152,13 +160,21 @@ def plan_to_files(spec_path, out_dir, seed: int | None = None, exports: tuple[st
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError("command line", "--output", "a folder for the plan's files", f"{out_dir} is a file")
     spec = load_mission(spec_path)
+    if spec.vehicles > 1 and exports:
+        raise InputError("command line", "--export", f"no export for a fleet (vehicles: {spec.vehicles}) yet",
+                         exports[0])
     home_geo = _home_for(spec, home) if "qgc" in exports else None
     bar = _StageBar(spec.name)
     try:
         p = plan(spec, seed=seed, progress=bar)
     finally:
         bar.close()
-    files, warnings = render_files(p, out_dir, tuple(exports), home_geo, plot)
+    fleet = None
+    if spec.vehicles > 1:
+        from flightops.planning.fleet import plan_fleet
+
+        fleet = plan_fleet(spec, base=p)
+    files, warnings = render_files(p, out_dir, tuple(exports), home_geo, plot, fleet=fleet)
     outputs = AtomicOutputs()
     for path, data in files.values():
         outputs.add(path, data)
@@ -168,6 +184,8 @@ def plan_to_files(spec_path, out_dir, seed: int | None = None, exports: tuple[st
     summary = {"mission": spec.name, "seed": p.seed, "plan_hash": p.plan_hash, "planner": p.config_name,
                **p.summary, "timings": {**p.timings, "total": sum(p.timings.values())},
                "files": {kind: str(path) for kind, (path, _) in files.items()}, "warnings": warnings}
+    if fleet is not None:
+        summary["fleet"] = fleet.summary
     console.say(format_summary(summary))
     return summary
 
@@ -198,5 +216,17 @@ def format_summary(summary: dict) -> str:
         added = summary.get("coverage_targets_added", 0)
         lines.insert(2, f"  coverage {100.0 * summary['coverage']:.1f} % of the free volume within the sensor radius"
                         + (f" ({added} targets added for sensor.min_coverage)" if added else ""))
+    if "fleet" in summary:
+        f = summary["fleet"]
+        one = f["one_vehicle"]
+        near = f["closest_approach"]
+        lines.insert(2, f"  fleet of {f['vehicles']}: makespan {f['makespan_s']:.1f} s (one vehicle "
+                        f"{one['makespan_s']:.1f} s), distance {f['total_distance_m']:.1f} m (one vehicle "
+                        f"{one['distance_m']:.1f} m), start offsets "
+                        + ", ".join(f"{o:g}" for o in f["start_offsets_s"]) + " s")
+        horizontal = "n/a" if near["horizontal_m"] is None else f"{near['horizontal_m']:.2f} m"
+        lines.insert(3, f"  closest approach {horizontal} horizontally ({near['vertical_m']:.2f} m vertically) of "
+                        f"vehicles {near['vehicles'][0]} and {near['vehicles'][1]} at t = {near['time_s']:.1f} s; "
+                        f"separation {f['separation_m']:.3g} m, vertical {f['vertical_separation_m']:.3g} m")
     lines += [f"  wrote {path}" for path in summary["files"].values()]
     return "\n".join(lines)

@@ -1,0 +1,246 @@
+"""A fleet's separation in space and time: every vehicle's flight on one clock, the check, the offsets.
+
+The rule (``fleet.separation`` s, ``fleet.vertical_separation`` v): two vehicles conflict at a
+time when their centres are closer than ``s`` horizontally *and* less than ``v`` apart
+vertically. A vehicle may pass closer than ``s`` only at least ``v`` below or above the other
+(below a Crazyflie the downwash reaches about 0.5 m). The rule is the same for both, so it is
+symmetric: "a vehicle below another must be at least v below".
+
+**One clock.** Fleet time 0 is when the vehicles that start at once begin their setpoint files.
+Each vehicle's whole day is put on that clock (:func:`vehicle_track`): on the ground at its home
+(z = 0) until its take-off, the take-off straight up to its first setpoint, each sortie's
+setpoints, the landing straight down, the battery swap on the ground, and so on; after its last
+landing it stays on the ground at home. The take-off and landing are timed as the executor flies
+them by default (``flightops/fly/preflight.py``: up at 0.5 m/s, down at 0.3 m/s, at least 2 s
+each, and 1 s settling before the setpoints begin), written here from those figures because
+planning imports nothing from ``fly``. A vehicle's *start offset* delays all of that: it waits
+on the ground at home (fleet flying, not built yet, will hold its take-off until then).
+
+**The check** (:func:`closest_approach`) knows nothing of the planner: it takes the vehicles'
+positions sampled on one time grid and compares every pair at every sample (brute force, one
+numpy array per pair). It reports the pair, time and place of the closest approach: the
+smallest horizontal distance among the samples where the two are vertically closer than ``v``.
+Between two samples the relative position moves at most ``v_rel dt`` (v_rel the largest relative
+speed), so :func:`deconflict` asks for ``s + v_rel dt / 2`` (and ``v`` likewise) at the samples.
+
+**Enforcement** (:func:`deconflict`), simplest robust first: priority order, vehicle 1 starts at
+0; each next vehicle gets the smallest start offset (a multiple of ``step``) at which it keeps
+the rule with every vehicle before it. A vehicle whose home is within ``s`` of another's cannot
+be helped by waiting (both stand on the ground): then no offset works and the error names the
+pair, the time and the place of their closest approach at the best offset tried. Altitude layers
+and replanning the later vehicle's route around the earlier ones are not built.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightops.errors import PlanningError
+
+#: the executor's defaults (flightops/fly/preflight.py, executor.py), written from them
+TAKEOFF_SPEED = 0.5  # m/s
+LANDING_SPEED = 0.3  # m/s
+MIN_MOVE_TIME = 2.0  # s, the shortest take-off or landing
+TAKEOFF_SETTLE = 1.0  # s at the first setpoint before the setpoints begin
+
+
+def takeoff_time(height: float) -> float:
+    """s from leaving the ground to the first setpoint's time (the climb and the settling)."""
+    return max(MIN_MOVE_TIME, float(height) / TAKEOFF_SPEED) + TAKEOFF_SETTLE
+
+
+def landing_time(height: float) -> float:
+    """s from the last setpoint to the ground."""
+    return max(MIN_MOVE_TIME, float(height) / LANDING_SPEED)
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One vehicle's flights for the clock: home (x, y) m, and each sortie's (t s, position m (n, 3)).
+
+    ``gap`` s: from one sortie's last setpoint to the next one's first (``vehicle.swap_time``, at
+    least a landing and a take-off).
+    """
+
+    home: np.ndarray
+    sorties: tuple
+    gap: float
+
+    def span(self) -> float:
+        """s from the first sortie's first setpoint to the last one's last."""
+        return float(sum(t[-1] for t, _ in self.sorties) + self.gap * (len(self.sorties) - 1))
+
+    def first_height(self) -> float:
+        return float(self.sorties[0][1][0, 2]) if self.sorties else 0.0
+
+
+def gap_between(swap_time: float, height: float) -> float:
+    """The time between two sorties: the swap time, but never less than a landing and a take-off."""
+    return max(float(swap_time), landing_time(height) + takeoff_time(height))
+
+
+def vehicle_track(flight: Flight, offset: float, times: np.ndarray) -> np.ndarray:
+    """Where the vehicle is (m, shape (len(times), 3)) at each fleet time, with its start delayed by ``offset`` s.
+
+    Linear between the knots: ground -> first setpoint (take-off), the setpoints, last setpoint ->
+    the ground below it (landing); on the ground at home outside its flights.
+    """
+    ground = np.array([flight.home[0], flight.home[1], 0.0])
+    knots_t, knots_p = [], []
+    begin = float(offset)
+    for t, pos in flight.sorties:
+        t = np.asarray(t, dtype=float)
+        pos = np.asarray(pos, dtype=float)
+        first, last = pos[0], pos[-1]
+        up = takeoff_time(first[2])
+        knots_t += [[begin - up], [begin - TAKEOFF_SETTLE]]
+        knots_p += [[first * [1, 1, 0] + ground * [0, 0, 1]], [first]]
+        knots_t.append(begin + t)
+        knots_p.append(pos)
+        end = begin + t[-1]
+        knots_t.append([end + landing_time(last[2])])
+        knots_p.append([np.array([last[0], last[1], 0.0])])
+        begin = end + flight.gap
+    if not knots_t:
+        return np.broadcast_to(ground, (len(times), 3)).copy()
+    kt = np.concatenate([np.atleast_1d(np.asarray(k, dtype=float)) for k in knots_t])
+    kp = np.vstack([np.atleast_2d(np.asarray(k, dtype=float)) for k in knots_p])
+    out = np.empty((len(times), 3))
+    for axis in range(3):
+        out[:, axis] = np.interp(times, kt, kp[:, axis], left=ground[axis], right=kp[-1, axis])
+    return out
+
+
+@dataclass(frozen=True)
+class Approach:
+    """The closest approach of a fleet (:func:`closest_approach`).
+
+    pair: the two vehicles (0-based); time: s on the fleet clock; positions: m, shape (2, 3);
+    horizontal, vertical: m, their distances there. ``horizontal`` is the smallest horizontal
+    distance among the samples where the two are vertically closer than ``vertical_separation``
+    (inf if there is none: then ``pair`` is the pair closest in 3D). min_distance: m, the smallest 3D
+    distance of any pair at any sample. conflicts: samples (pair x time) that break the rule.
+    """
+
+    pair: tuple[int, int]
+    time: float
+    positions: np.ndarray
+    horizontal: float
+    vertical: float
+    min_distance: float
+    conflicts: int
+
+    def ok(self, separation: float) -> bool:
+        return not self.horizontal < separation
+
+    def describe(self) -> str:
+        a, b = self.pair
+        pa, pb = (", ".join(f"{v:.2f}" for v in p) for p in self.positions)
+        return (f"vehicles {a + 1} and {b + 1} at t = {self.time:.2f} s: {self.horizontal:.3f} m apart horizontally, "
+                f"{self.vertical:.3f} m vertically, at ({pa}) and ({pb})")
+
+    def document(self) -> dict:
+        a, b = self.pair
+        return {"vehicles": [a + 1, b + 1], "time_s": float(self.time), "positions": self.positions.tolist(),
+                "horizontal_m": None if math.isinf(self.horizontal) else float(self.horizontal),
+                "vertical_m": float(self.vertical), "min_distance_3d_m": float(self.min_distance),
+                "conflicting_samples": int(self.conflicts)}
+
+
+def closest_approach(times: np.ndarray, tracks: np.ndarray, separation: float,
+                     vertical_separation: float) -> Approach:
+    """The check: every pair of vehicles at every sample, brute force.
+
+    times: s, shape (S,); tracks: m, shape (V, S, 3), every vehicle's position at each time (V >= 2).
+    """
+    tracks = np.asarray(tracks, dtype=float)
+    count = tracks.shape[0]
+    if count < 2:
+        raise ValueError("closest_approach needs at least two vehicles")
+    best = None  # (horizontal, -vertical..., pair, k)
+    nearest = math.inf
+    conflicts = 0
+    for a in range(count):
+        for b in range(a + 1, count):
+            d = tracks[a] - tracks[b]
+            horizontal = np.hypot(d[:, 0], d[:, 1])
+            vertical = np.abs(d[:, 2])
+            nearest = min(nearest, float(np.min(np.sqrt(horizontal ** 2 + vertical ** 2))))
+            close = vertical < vertical_separation
+            conflicts += int(np.count_nonzero(close & (horizontal < separation)))
+            if close.any():
+                masked = np.where(close, horizontal, np.inf)
+                k = int(np.argmin(masked))
+                key = (float(masked[k]), 0.0)
+            else:
+                k = int(np.argmin(horizontal ** 2 + vertical ** 2))
+                key = (math.inf, float(np.hypot(horizontal[k], vertical[k])))
+            if best is None or key < best[0]:
+                best = (key, (a, b), k)
+    (_, _), (a, b), k = best
+    d = tracks[a, k] - tracks[b, k]
+    horizontal = float(np.hypot(d[0], d[1]))
+    vertical = float(abs(d[2]))
+    if not vertical < vertical_separation:
+        horizontal_report = math.inf
+    else:
+        horizontal_report = horizontal
+    return Approach(pair=(a, b), time=float(times[k]), positions=np.array([tracks[a, k], tracks[b, k]]),
+                    horizontal=horizontal_report, vertical=vertical, min_distance=nearest, conflicts=conflicts)
+
+
+def fleet_clock(flights, offsets, rate_hz: float) -> np.ndarray:
+    """The sample times (s) covering every vehicle from its first take-off to its last landing."""
+    first = min(float(o) - takeoff_time(f.first_height()) for f, o in zip(flights, offsets)) - 1.0
+    last = max(float(o) + f.span() + landing_time(10.0) for f, o in zip(flights, offsets)) + 1.0
+    step = 1.0 / float(rate_hz)
+    return first + np.arange(int(math.ceil((last - first) / step)) + 1) * step
+
+
+def check_fleet(flights, offsets, separation: float, vertical_separation: float, rate_hz: float) -> Approach:
+    """The check over the whole fleet with these start offsets, on a clock at ``rate_hz``."""
+    times = fleet_clock(flights, offsets, rate_hz)
+    tracks = np.stack([vehicle_track(f, o, times) for f, o in zip(flights, offsets)])
+    return closest_approach(times, tracks, separation, vertical_separation)
+
+
+def deconflict(flights, separation: float, vertical_separation: float, rate_hz: float, max_speed: float,
+               step: float = 0.5, source: str = "<mission>") -> tuple[list[float], Approach]:
+    """Start offsets (s) that keep the rule, in priority order, and the check's closest approach.
+
+    Raises PlanningError naming the pair, the time and the place when a vehicle fits no offset.
+    """
+    margin = max_speed * (1.0 / rate_hz)  # 2 v_max dt / 2: what the distance may lose between samples
+    need_h, need_v = separation + margin, vertical_separation + margin
+    count = len(flights)
+    horizon = sum(f.span() + takeoff_time(f.first_height()) + landing_time(f.first_height()) + f.gap
+                  for f in flights) + step
+    longest = [0.0] + [horizon] * (count - 1)
+    times = fleet_clock(flights, longest, rate_hz)
+    offsets = [0.0]
+    tracks = [vehicle_track(flights[0], 0.0, times)]
+    for k in range(1, count):
+        chosen, least_bad = None, None
+        for offset in np.arange(0.0, horizon + step, step):
+            candidate = vehicle_track(flights[k], float(offset), times)
+            approach = closest_approach(times, np.stack(tracks + [candidate]), need_h, need_v)
+            if approach.ok(need_h):
+                chosen = float(offset)
+                break
+            if least_bad is None or approach.horizontal > least_bad.horizontal:
+                least_bad = approach
+        if chosen is None:
+            raise PlanningError(
+                f"{source}: the fleet cannot be deconflicted by delaying vehicle {k + 1}'s start: closest, "
+                f"{least_bad.describe()} (fleet.separation {separation:g} m, fleet.vertical_separation "
+                f"{vertical_separation:g} m); move their homes apart (fleet.homes) or lower the separations")
+        offsets.append(chosen)
+        tracks.append(vehicle_track(flights[k], chosen, times))
+    final = check_fleet(flights, offsets, separation, vertical_separation, rate_hz)
+    if not final.ok(separation):  # cannot happen unless the search above is wrong: never hand it out
+        raise PlanningError(f"{source}: the deconflicted fleet fails its check ({final.describe()}); "
+                            "report this as a bug")
+    return offsets, final
