@@ -152,7 +152,7 @@ def plan_fleet(spec, seed: int | None = None, progress=None, base=None) -> Fleet
     """
     clock = time.perf_counter()
     p = base if base is not None else pl.plan(spec, seed=seed, progress=progress)
-    spec = p.spec
+    spec = replace(p.spec, vehicles=spec.vehicles, fleet=spec.fleet)  # the plan's seed, this spec's fleet
     started = time.perf_counter()
     fleet = spec.fleet
     count = spec.vehicles
