@@ -60,7 +60,7 @@ def test_the_fleet_ends_sooner_than_one_vehicle_and_shares_every_target_once(nam
         held = set()
         for table in vp.setpoints:  # each flight takes off from its home and lands there
             assert np.allclose(table.position[0], vp.home) and np.allclose(table.position[-1], vp.home)
-            assert table.meta.extra["vehicle"] == f"{vp.index}/{len(fp.vehicles)}"
+            assert table.meta.extra["fleet_vehicle"] == f"{vp.index}/{len(fp.vehicles)}"
             held |= set(table.target[table.target >= 0].tolist())
             if spec.vehicle.endurance is not None:
                 assert table.duration <= budget(spec.vehicle.endurance, spec.vehicle.reserve) + 0.01

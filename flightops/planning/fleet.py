@@ -283,7 +283,7 @@ def _vehicle_route(vspec, p, tour, targets, nodes, config, chunk, rng, tp, v, co
     visit, leg_plan, flown = best
     visited = np.array([k - 1 for k in visit], dtype=int)
     whole = replace(leg_plan, result=replace(leg_plan.result, order=visited))
-    tag = {"plan_hash": p.plan_hash, "seed": str(p.seed), "vehicle": f"{v + 1}/{count}"}
+    tag = {"plan_hash": p.plan_hash, "seed": str(p.seed), "fleet_vehicle": f"{v + 1}/{count}"}
     split = pl.plan_sorties(vspec, whole, flown, targets, config, p.inflated) \
         if vspec.vehicle.endurance is not None else ()
     if not split:
