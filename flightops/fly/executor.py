@@ -257,6 +257,11 @@ class FlightExecutor:
         self._asked_while_heard = False  # the vehicle was asked to land itself over a link that was alive
         self._final_state: LinkState | None = None
         self._flight_stats = None  # the newest LinkStats taken while flying
+        # a fleet's requests (request_hold / request_resume / request_land), read once a cycle
+        self._fleet_wants_hold = False
+        self._fleet_land_why: str | None = None
+        self._fleet_hold_why = "fleet hold"
+        self._fleet_holding: tuple[Phase, float] | None = None  # (the phase held, when) while a fleet hold lasts
 
     # ------------------------------------------------------------------ public
 
@@ -264,6 +269,36 @@ class FlightExecutor:
         """Ctrl-C / SIGTERM: the first lands, the second stops the motors. Safe from a signal handler."""
         with self._interrupt_lock:
             self._interrupts += 1
+
+    def request_hold(self, why: str = "fleet hold") -> None:
+        """A fleet's hold (thread-safe): from TAKEOFF or MISSION the vehicle holds at its current
+        *setpoint* (not its measured position) and the mission's time stops, until
+        :meth:`request_resume`; unlike a failsafe's hold it does not land by itself after
+        ``hold_before_land``. Asked before take-off, the take-off holds at its first cycle. A vehicle
+        already holding on its own failsafe, or landing, is left to it."""
+        with self._interrupt_lock:
+            self._fleet_wants_hold = True
+            self._fleet_hold_why = why
+
+    def request_resume(self) -> None:
+        """End a fleet hold (thread-safe): the take-off or the mission goes on where it stopped."""
+        with self._interrupt_lock:
+            self._fleet_wants_hold = False
+
+    def request_land(self, why: str = "fleet landing") -> None:
+        """Land now, from wherever the vehicle is (thread-safe; as a failsafe's landing)."""
+        with self._interrupt_lock:
+            self._fleet_land_why = why
+
+    @property
+    def fleet_holding(self) -> bool:
+        """Whether the vehicle is in a fleet hold (:meth:`request_hold`)."""
+        return self._fleet_holding is not None
+
+    @property
+    def mission_time(self) -> float:
+        """Mission time flown so far (s)."""
+        return self._mission_time
 
     def run(self) -> FlightReport:
         """Fly; return the report. LinkError (connect) and PreflightRefused propagate, unarmed."""
@@ -438,6 +473,38 @@ class FlightExecutor:
         self._reference = LandingReference(t, start, self.limits.landing_speed, yaw=yaw)
         self._enter(Phase.LAND, why)
 
+    def _fleet_requests(self, t: float, state: LinkState | None) -> None:
+        """Act on a fleet's requests (:meth:`request_hold`, :meth:`request_resume`, :meth:`request_land`)."""
+        with self._interrupt_lock:
+            wants_hold, land_why = self._fleet_wants_hold, self._fleet_land_why
+            hold_why = self._fleet_hold_why
+        if self._fleet_holding is not None and self.phase != Phase.HOLD:
+            self._fleet_holding = None  # a failsafe or Ctrl-C ended the hold (it lands)
+        if land_why is not None and self.phase in (Phase.TAKEOFF, Phase.MISSION, Phase.HOLD):
+            self._fleet_holding = None
+            self._start_landing(t, state, land_why)
+            return
+        if wants_hold and self._fleet_holding is None and self.phase in (Phase.TAKEOFF, Phase.MISSION):
+            held = self.phase
+            current = self._reference_at(t)
+            self._reference = HoldReference(current.position.copy(), yaw=float(current.yaw))
+            self._fleet_holding = (held, t)
+            self._enter(Phase.HOLD, hold_why)
+        elif not wants_hold and self._fleet_holding is not None and self.phase == Phase.HOLD:
+            held, since = self._fleet_holding
+            self._fleet_holding = None
+            where = self._reference.at(t)
+            if held == Phase.MISSION:
+                self._mission_start += t - since  # the mission's time stood still while it held
+                if self._mission_start_vehicle is not None:
+                    self._mission_start_vehicle += t - since
+                self._enter(Phase.MISSION, f"fleet hold over after {t - since:.2f} s")
+            else:
+                self._reference = MoveReference.between(t, where.position, self.table.position[0],
+                                                        self.limits.takeoff_speed, min_duration=1.0,
+                                                        yaw=float(self.table.yaw[0]))
+                self._enter(Phase.TAKEOFF, f"fleet hold over after {t - since:.2f} s")
+
     def _abort(self, why: str) -> None:
         if self.phase in (Phase.ABORT, Phase.DONE):
             return
@@ -489,6 +556,7 @@ class FlightExecutor:
         if interrupts == 1 and self.phase in (Phase.TAKEOFF, Phase.MISSION, Phase.HOLD):
             self._failsafe(Failsafe.INTERRUPT)
             self._start_landing(t, self._fresh(state, now_clock), "interrupted")
+        self._fleet_requests(t, self._fresh(state, now_clock))
 
         age = state.age(now_clock) if state is not None else math.inf
         if state is not None and state.received != self._last_state_seen:
@@ -591,7 +659,7 @@ class FlightExecutor:
                 self._mission_completed = True
                 self._start_landing(t, state if fresh else None, "mission complete")
         elif self.phase == Phase.HOLD:
-            if t - self._phase_start >= self.limits.hold_before_land:
+            if self._fleet_holding is None and t - self._phase_start >= self.limits.hold_before_land:
                 self._start_landing(t, state if fresh else None, "hold time over")
         elif self.phase == Phase.LAND:
             if self._is_landed(t, state, fresh):

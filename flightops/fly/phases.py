@@ -26,7 +26,8 @@ class Phase(enum.Enum):
         return self in (Phase.TAKEOFF, Phase.MISSION, Phase.HOLD, Phase.LAND)
 
 
-#: The transitions the executor may take. HOLD, LAND and ABORT are reachable from every airborne phase.
+#: The transitions the executor may take. HOLD, LAND and ABORT are reachable from every airborne phase;
+#: HOLD goes back to TAKEOFF or MISSION only when a fleet hold (:meth:`FlightExecutor.request_hold`) is resumed.
 #: A stale state estimate or a degraded link changes who commands the vehicle (:class:`Commander`), not
 #: the phase: the mission goes on where the vehicle can fly it without us.
 TRANSITIONS: dict[Phase, frozenset[Phase]] = {
@@ -35,7 +36,7 @@ TRANSITIONS: dict[Phase, frozenset[Phase]] = {
     Phase.ARM: frozenset({Phase.TAKEOFF, Phase.DISARM, Phase.DONE, Phase.ABORT}),
     Phase.TAKEOFF: frozenset({Phase.MISSION, Phase.HOLD, Phase.LAND, Phase.ABORT}),
     Phase.MISSION: frozenset({Phase.LAND, Phase.HOLD, Phase.ABORT}),
-    Phase.HOLD: frozenset({Phase.LAND, Phase.ABORT}),
+    Phase.HOLD: frozenset({Phase.LAND, Phase.ABORT, Phase.TAKEOFF, Phase.MISSION}),  # back: a fleet hold resumed
     Phase.LAND: frozenset({Phase.DISARM, Phase.DONE, Phase.ABORT}),  # DONE: the link never came back
     Phase.DISARM: frozenset({Phase.DONE, Phase.ABORT}),
     Phase.DONE: frozenset(),

@@ -48,6 +48,7 @@ class FlightRequest:
     px4_params: dict = field(default_factory=dict)  # --px4-param: written to a PX4 vehicle before the checks
     accept_px4_failsafes: bool = False  # fly although a lost ground station would not end in PX4 landing it
     live: str | None = None  # --live: stream the flight to a rerun viewer (flightops.review.live)
+    epoch_ns: int | None = None  # the log's wall-clock time of the executor's t = 0 (a fleet's one clock); None: now
 
 
 @dataclass
@@ -146,7 +147,7 @@ def prepare_flight(request: FlightRequest, link_factory: Callable[..., VehicleLi
                             connect_timeout=request.connect_timeout)
     try:
         executor = FlightExecutor(link, table, config, controller=controller, recorder=recorder,
-                                  trajectory_pieces=pieces)
+                                  trajectory_pieces=pieces, epoch_ns=request.epoch_ns)
     except Exception:
         if recorder is not None:
             recorder.close()

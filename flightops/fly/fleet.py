@@ -1,0 +1,638 @@
+"""Fly a fleet manifest (``NAME.fleet.json``) in the in-process simulator: every vehicle at once, on one clock.
+
+:func:`read_fleet_manifest` validates the whole manifest before anything is made (the format, every
+vehicle's fields, every sortie's setpoint file, that each belongs to the manifest's plan and starts
+over its vehicle's home); :class:`FleetFlight` flies it.
+
+**One clock** (:mod:`flightops.fly.lockstep`). Each vehicle is its own in-process simulated vehicle
+(:class:`~flightops.fly.links.sim_link.InProcessSimLink`, resting at its home, seeded ``seed + K - 1``)
+flown by its own :class:`~flightops.fly.executor.FlightExecutor` in its own thread at its own rate;
+one scheduler runs them on one simulated clock. Fleet time 0 is when the vehicles without a start
+offset begin their flights (connect, preflight, take-off); a vehicle with ``start_offset_s`` d stands on
+the ground at its home, unarmed, until fleet time d, so its setpoints begin d s after theirs, as the
+plan's deconfliction has it. A vehicle with several sorties flies them in turn (as
+:mod:`flightops.fly.sorties` does, no operator waits), each sortie's setpoints beginning the plan's
+gap (``vehicle.swap_time``, at least a landing and a take-off) after the previous one's ended: the same
+simulated vehicle lands at home, waits and flies again (its battery is not swapped in the simulator).
+
+**The fleet failsafe.** Each vehicle's own failsafes are its executor's. A vehicle *stops* when it
+holds or lands on its own (a failsafe, a crash, a tracking error, an error in its loop) before its
+mission's end. Then:
+
+1. every other vehicle in the air holds where it is, at its current setpoint (a fleet hold: its
+   mission's time stands still; it does not land by itself after ``hold_before_land``); a vehicle on
+   the ground waiting for its start or its next sortie waits; a vehicle landing at the end of its
+   mission lands (straight down at its home, as planned).
+2. The conflict is cleared when every stopped vehicle is on the ground, disarmed (its flight over),
+   and out of the others' way: at its home (within ``start_tolerance``), or where no remaining setpoint
+   of any other vehicle (nor the column above its home) comes within ``separation_m`` horizontally
+   while less than ``vertical_separation_m`` apart vertically. Then the others resume where they stopped,
+   and the fleet's remaining timeline (waiting starts, next sorties) moves by the hold's length, so their
+   offsets relative to each other are kept. The stopped vehicle's remaining sorties are not flown.
+3. If a stopped vehicle comes down in another's way, or the conflict is not cleared within
+   :data:`FLEET_HOLD_LIMIT` s of fleet time, every held vehicle lands straight down where it holds (the
+   hold kept the plan's horizontal separations) and no waiting vehicle takes off.
+
+Ctrl-C (:meth:`FleetFlight.request_stop`) lands every vehicle in the air and starts no other; a second
+stops the motors (each executor's own interrupt path). A vehicle that never took off (refused
+preflight) stands at its home: not a conflict.
+
+**Separation flown** is measured from the simulated vehicles' *true* positions (not their estimates),
+every pair at every sample of :data:`SAMPLE_PERIOD` on the one clock, by the plan's rule: the least
+horizontal distance while the two are vertically closer than ``vertical_separation_m``, and the least 3D
+distance.
+
+Not built: several real vehicles over their links, simulated fleets behind the real protocols.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from flightops.errors import InputError
+from flightops.fly.phases import Outcome, Phase
+from flightops.setpoints import read_setpoints
+
+#: the fleet manifest's format (written by flightops.planning.fleet; spelled here so fly imports nothing of planning)
+FLEET_FORMAT = "flightops-fleet-manifest/1"
+#: s of fleet time between two samples of the true positions (separation, targets, the fleet rule)
+SAMPLE_PERIOD = 0.01
+#: s of fleet time a fleet hold may last before every held vehicle lands
+FLEET_HOLD_LIMIT = 30.0
+#: m: a stopped vehicle this close to its home (horizontally) is at home
+AT_HOME = 0.3
+
+
+@dataclass(frozen=True)
+class FleetSortie:
+    index: int
+    setpoints: Path
+    duration: float
+    first: np.ndarray  # the first setpoint (m)
+
+
+@dataclass(frozen=True)
+class FleetVehicle:
+    index: int
+    home: np.ndarray  # (x, y, take-off height) m
+    profile: str
+    offset: float
+    sorties: tuple[FleetSortie, ...]
+
+
+@dataclass(frozen=True)
+class FleetManifest:
+    path: Path
+    mission: str
+    plan_hash: str
+    separation: float
+    vertical_separation: float
+    swap_time: float
+    vehicles: tuple[FleetVehicle, ...]
+    document: dict
+    planned_closest: dict | None
+
+
+def _number(source, name, value, low=0.0, strict=False):
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and (
+        value > low if strict else value >= low)
+    if not ok:
+        raise InputError(source, name, f"a number {'>' if strict else '>='} {low:g}", value)
+    return float(value)
+
+
+def read_fleet_manifest(path: str | Path) -> FleetManifest:
+    """The fleet manifest at ``path`` with every vehicle's setpoint files read and checked.
+
+    Raises
+    ------
+    InputError
+        Naming the manifest (or the setpoint file) and the field.
+    """
+    path = Path(path)
+    source = str(path)
+    try:
+        document = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(source, "", "an existing fleet manifest", "no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(source, "", "a fleet manifest (JSON)", str(exc)) from None
+    if not isinstance(document, dict) or document.get("format") != FLEET_FORMAT:
+        got = document.get("format") if isinstance(document, dict) else type(document).__name__
+        raise InputError(source, "format", f"'{FLEET_FORMAT}'", got)
+    separation = _number(source, "separation_m", document.get("separation_m"), strict=True)
+    vertical = _number(source, "vertical_separation_m", document.get("vertical_separation_m"))
+    swap = _number(source, "swap_time_s", document.get("swap_time_s", 0.0))
+    entries = document.get("vehicles")
+    if not isinstance(entries, list) or len(entries) < 2:
+        raise InputError(source, "vehicles", "a list of at least two vehicles", entries)
+    plan_hash = str(document.get("plan_hash", ""))
+    vehicles = []
+    for k, entry in enumerate(entries):
+        where = f"vehicles[{k}]"
+        if not isinstance(entry, dict):
+            raise InputError(source, where, "a vehicle (an object)", entry)
+        if entry.get("index") != k + 1:
+            raise InputError(source, f"{where}.index", f"{k + 1} (the vehicles in order)", entry.get("index"))
+        home = entry.get("home")
+        if not (isinstance(home, list) and len(home) == 3 and all(
+                isinstance(h, (int, float)) and not isinstance(h, bool) and math.isfinite(h) for h in home)):
+            raise InputError(source, f"{where}.home", "[x, y, take-off height] in m", home)
+        profile = entry.get("profile")
+        if not isinstance(profile, str) or not profile:
+            raise InputError(source, f"{where}.profile", "a vehicle profile name", profile)
+        offset = _number(source, f"{where}.start_offset_s", entry.get("start_offset_s"))
+        sorties_in = entry.get("sorties")
+        if not isinstance(sorties_in, list) or not sorties_in:
+            raise InputError(source, f"{where}.sorties", "a non-empty list of sorties", sorties_in)
+        sorties = []
+        for j, sortie in enumerate(sorties_in):
+            sfield = f"{where}.sorties[{j}].setpoints"
+            if not isinstance(sortie, dict) or not isinstance(sortie.get("setpoints"), str):
+                raise InputError(source, sfield, "a setpoint file name", sortie)
+            file = path.parent / sortie["setpoints"]
+            if not file.exists():
+                raise InputError(source, sfield, "an existing setpoint file beside the manifest",
+                                 f"{sortie['setpoints']} (no such file)")
+            table = read_setpoints(file)  # its own InputError names the file and the line
+            if plan_hash and table.meta.extra.get("plan_hash") != plan_hash:
+                raise InputError(str(file), "plan_hash", f"{plan_hash} (the manifest's plan)",
+                                 table.meta.extra.get("plan_hash"))
+            if table.meta.vehicle != profile:
+                raise InputError(str(file), "vehicle", f"{profile} (the manifest's {where}.profile)",
+                                 table.meta.vehicle)
+            first = np.array(table.position[0], dtype=float)
+            off = float(np.hypot(first[0] - home[0], first[1] - home[1]))
+            if off > AT_HOME:
+                raise InputError(source, f"{where}.home", f"the point below {file.name}'s first setpoint "
+                                 f"({first[0]:.2f}, {first[1]:.2f})", f"{home} ({off:.2f} m away)")
+            sorties.append(FleetSortie(j + 1, file, float(table.duration), first))
+        vehicles.append(FleetVehicle(k + 1, np.array(home, dtype=float), profile, offset, tuple(sorties)))
+    closest = document.get("closest_approach") if isinstance(document.get("closest_approach"), dict) else None
+    return FleetManifest(path, str(document.get("mission", "")), plan_hash, separation, vertical, swap,
+                         tuple(vehicles), document, closest)
+
+
+def _gap(swap_time: float, height: float) -> float:
+    """s from one sortie's last setpoint to the next one's first: the plan's rule (planning/deconfliction.py,
+    written again here from the executor's defaults: up 0.5 m/s, down 0.3 m/s, at least 2 s each, 1 s settling)."""
+    return max(float(swap_time), max(2.0, height / 0.3) + max(2.0, height / 0.5) + 1.0)
+
+
+@dataclass
+class FleetOptions:
+    """How to fly a fleet (``flightops fly NAME.fleet.json`` takes these from its options)."""
+
+    link: str = "sim"
+    log_dir: str | None = "logs"
+    seed: int = 0
+    uncertainty: str = "none"
+    rate_hz: float | None = None
+    control: str = "nlhinf"
+    controller: str = "nlhinf"
+    limits: object = None  # FlightLimits; None: the defaults
+    faults: dict = field(default_factory=dict)  # vehicle index (1-based) -> FaultPlan, for tests and studies
+    on_sample: Callable | None = None  # called as on_sample(t, flight) at every sample (tests)
+
+
+@dataclass
+class _Vehicle:
+    spec: FleetVehicle
+    pid: int
+    link: object = None
+    executor: object = None
+    session: object = None
+    reports: list = field(default_factory=list)
+    log_paths: list = field(default_factory=list)
+    run_starts: list = field(default_factory=list)  # fleet time each flight's executor started
+    mission_starts: list = field(default_factory=list)  # fleet time each sortie's setpoints began
+    done: bool = False
+    flying: bool = False
+    stopped: str | None = None  # why it stopped (the fleet failsafe's trigger)
+    fleet_landing: bool = False
+    error: str | None = None
+    cleared: bool | None = None  # stopped, then down: out of the others' way (None: not down yet)
+
+
+class FleetFlight:
+    """One fleet flight (see the module docstring): ``FleetFlight(manifest, options).run()``."""
+
+    def __init__(self, manifest: FleetManifest, options: FleetOptions | None = None, say=lambda text: None):
+        from flightops.fly.lockstep import Lockstep
+        from flightops.fly.preflight import FlightLimits
+
+        self.manifest = manifest
+        self.options = options or FleetOptions()
+        if self.options.link != "sim":
+            raise InputError("--link", "", "sim for a fleet manifest (flying several real vehicles over their "
+                             "links is not built yet)", self.options.link)
+        self.limits = self.options.limits or FlightLimits()
+        self.say = say
+        self.lockstep = Lockstep()
+        self.vehicles = [_Vehicle(v, pid) for pid, v in enumerate(manifest.vehicles)]
+        self._interrupts = 0
+        self._lock = threading.Lock()
+        self.holding_since: float | None = None
+        self.paused = 0.0  # s of fleet hold so far: the fleet's timeline moved by it
+        self.landing_all: str | None = None
+        self.events: list[dict] = []
+        self.log = None
+        self.log_dir: Path | None = None
+        count = len(self.vehicles)
+        self._pairs = [(a, b) for a in range(count) for b in range(a + 1, count)]
+        self.pair_min = {p: {"horizontal_m": math.inf, "horizontal_t": None, "distance_m": math.inf,
+                             "distance_t": None, "vertical_at_horizontal_m": None} for p in self._pairs}
+        self.targets = _plan_targets(manifest)
+        self.target_best = [(math.inf, None)] * len(self.targets)
+        self._epoch_ns = time.time_ns()
+        self.wall_s = 0.0
+
+    # ---------------------------------------------------------------- public
+
+    def request_stop(self) -> None:
+        """Ctrl-C: every vehicle in the air lands, none takes off; the second stops the motors. Signal-safe."""
+        with self._lock:
+            self._interrupts += 1
+        for v in self.vehicles:
+            if v.executor is not None:
+                v.executor.request_stop()
+
+    def run(self) -> "FleetReport":
+        self._prepare_all()
+        wall = time.perf_counter()
+        self._event("start", 0.0, vehicles=len(self.vehicles),
+                    offsets_s=[v.spec.offset for v in self.vehicles])
+        threads = [threading.Thread(target=self._fly_vehicle, args=(v,), name=f"fleet-v{v.spec.index}", daemon=True)
+                   for v in self.vehicles]
+        supervisor = threading.Thread(target=self._supervise, name="fleet-supervisor", daemon=True)
+        for v in self.vehicles:
+            self.lockstep.join(v.pid, v.spec.offset)
+        self.lockstep.join(len(self.vehicles), 0.0)
+        for thread in threads + [supervisor]:
+            thread.start()
+        self.lockstep.start()
+        for thread in threads + [supervisor]:
+            while thread.is_alive():  # a timeout, so that Ctrl-C reaches the handler at once
+                thread.join(0.1)
+        self.wall_s = time.perf_counter() - wall
+        report = self._report()
+        for (a, b), m in self.pair_min.items():
+            self._event("separation", self.lockstep.now, vehicles=[a + 1, b + 1], **m)
+        self._event("end", self.lockstep.now, outcome=report.outcome.name.lower())
+        if self.log is not None:
+            self.log.close()
+        return report
+
+    # ---------------------------------------------------------------- setting up
+
+    def _prepare_all(self) -> None:
+        from flightops.fly.fleet_log import FLEET_LOG_FORMAT, FleetLog
+        from flightops.fly.recording import log_path_for
+
+        for v in self.vehicles:  # every vehicle's flights validated (and its link made) before any log is written
+            for sortie in v.spec.sorties:
+                self._prepare(v, sortie, 0.0, log=False)
+        if self.options.log_dir is not None:
+            self.log_dir = log_path_for(self.options.log_dir, self.manifest.mission, "fleet-sim").with_suffix("")
+            self.log = FleetLog(self.log_dir / "fleet.jsonl")
+            self.log.write("manifest", 0.0, format=FLEET_LOG_FORMAT, manifest=str(self.manifest.path),
+                           document=self.manifest.document)
+
+    def _link_for(self, v: _Vehicle, profile):
+        if v.link is None:
+            from flightops.fly.links.sim_link import InProcessSimLink
+            from flightops.fly.lockstep import LockstepSimClock
+            from flightops.sim.uncertainty import UncertaintyModel
+
+            uncertainty = (UncertaintyModel.named(self.options.uncertainty)
+                           if self.options.uncertainty != "none" else None)
+            home = v.spec.home
+            v.link = InProcessSimLink(profile, seed=self.options.seed + v.spec.index - 1,
+                                      start=(float(home[0]), float(home[1]), 0.0), uncertainty=uncertainty,
+                                      faults=self.options.faults.get(v.spec.index))
+            v.link.clock = LockstepSimClock(self.lockstep, v.pid, v.link)
+        return v.link
+
+    def _prepare(self, v: _Vehicle, sortie: FleetSortie, now: float, log: bool):
+        from flightops.fly.session import FlightRequest, prepare_flight
+
+        log_dir = None
+        if log and self.log_dir is not None:
+            log_dir = str(self.log_dir / (f"v{v.spec.index}" + (f".s{sortie.index:02d}" if len(v.spec.sorties) > 1
+                                                                   else "")))
+        request = FlightRequest(setpoints=str(sortie.setpoints), link="sim", control=self.options.control,
+                                rate_hz=self.options.rate_hz, log_dir=log_dir, controller=self.options.controller,
+                                seed=self.options.seed + v.spec.index - 1, uncertainty=self.options.uncertainty,
+                                limits=self.limits, epoch_ns=self._epoch_ns + int(round(now * 1e9)))
+        if not log:
+            request = replace(request, log_dir=None)
+        return prepare_flight(request, link_factory=lambda scheme, rest, req, profile, table: self._link_for(v, profile))
+
+    # ---------------------------------------------------------------- the vehicles' threads
+
+    def _interrupted(self) -> bool:
+        with self._lock:
+            return self._interrupts > 0
+
+    def _wait_for(self, v: _Vehicle, planned: float) -> bool:
+        """Stand on the ground until fleet time ``planned`` (moved by the fleet's holds); False: do not fly."""
+        clock = v.link.clock
+        while True:
+            if self._interrupted() or self.landing_all or v.stopped:
+                return False
+            if self.holding_since is None and clock.now() - self.paused >= planned - 1e-9:
+                return True
+            clock.sleep_until(clock.now() + 0.05)
+
+    def _fly_vehicle(self, v: _Vehicle) -> None:
+        from flightops.fly.session import run_flight
+
+        lockstep = self.lockstep
+        lockstep.wait_turn(v.pid)
+        try:
+            planned = v.spec.offset
+            for sortie in v.spec.sorties:
+                if not self._wait_for(v, planned):
+                    break
+                now = v.link.clock.now()
+                v.session = self._prepare(v, sortie, now, log=True)  # its t = 0 is now
+                v.executor = v.session.executor
+                if self._interrupted():
+                    v.executor.request_stop()
+                v.run_starts.append(now)
+                self._event("start", now, vehicle=v.spec.index, sortie=sortie.index, planned_s=planned + self.paused)
+                v.flying = True
+                try:
+                    report = run_flight(v.session)
+                finally:
+                    v.flying = False
+                    v.session = None
+                v.reports.append(report)
+                v.log_paths.append(report.log_path)
+                mission = next((t for t, p in report.phases if p == Phase.MISSION.name), None)
+                ended = next((t for t, p in reversed(report.phases) if p == Phase.LAND.name), None)
+                if mission is not None:
+                    v.mission_starts.append(now + mission)
+                self._event("landed", v.link.clock.now(), vehicle=v.spec.index, sortie=sortie.index,
+                            outcome=report.outcome.name.lower(), position=v.link.vehicle.state.position)
+                if report.outcome is not Outcome.COMPLETED:
+                    if not v.stopped and not v.fleet_landing and report.outcome is not Outcome.NOT_FLOWN:
+                        v.stopped = f"ended {report.outcome.value}"
+                    break
+                # the next sortie's setpoints begin the plan's gap after these ended; its flight starts the
+                # time this one took from its start to its setpoints earlier
+                pre = mission if mission is not None else 0.0
+                end = now + (ended if ended is not None else mission + sortie.duration)
+                planned = end + _gap(self.manifest.swap_time, float(v.spec.home[2])) - pre - self.paused
+        except BaseException as exc:  # a bug in a vehicle's flight: it is stopped (its executor landed it)
+            v.error = f"{type(exc).__name__}: {exc}"
+            v.stopped = v.stopped or f"its flight failed ({v.error})"
+            self._event("error", v.link.clock.now() if v.link else 0.0, vehicle=v.spec.index, text=v.error)
+        finally:
+            if v.session is not None and v.session.recorder is not None:  # prepared, never flown
+                v.session.recorder.close()
+                v.session = None
+            v.done = True
+            lockstep.leave(v.pid)
+
+    # ---------------------------------------------------------------- the supervisor
+
+    def _supervise(self) -> None:
+        lockstep = self.lockstep
+        pid = len(self.vehicles)
+        lockstep.wait_turn(pid)
+        try:
+            while not all(v.done for v in self.vehicles):
+                t = lockstep.now
+                positions = []
+                for v in self.vehicles:
+                    if v.flying:
+                        v.link.advance_to(t)
+                    positions.append(np.array(v.link.vehicle.state.position, dtype=float))
+                self._measure(t, positions)
+                self._fleet_rule(t, positions)
+                if self.options.on_sample is not None:
+                    self.options.on_sample(t, self)
+                lockstep.sleep_until(pid, t + SAMPLE_PERIOD)
+        finally:
+            lockstep.leave(pid)
+
+    def _measure(self, t: float, positions) -> None:
+        v_sep = self.manifest.vertical_separation
+        for a, b in self._pairs:
+            d = positions[a] - positions[b]
+            horizontal, vertical = float(math.hypot(d[0], d[1])), float(abs(d[2]))
+            m = self.pair_min[(a, b)]
+            distance = math.sqrt(horizontal ** 2 + vertical ** 2)
+            if distance < m["distance_m"]:
+                m["distance_m"], m["distance_t"] = distance, t
+            if vertical < v_sep and horizontal < m["horizontal_m"]:
+                m["horizontal_m"], m["horizontal_t"], m["vertical_at_horizontal_m"] = horizontal, t, vertical
+        for k, target in enumerate(self.targets):
+            for v, p in zip(self.vehicles, positions):
+                d = float(np.linalg.norm(p - target))
+                if d < self.target_best[k][0]:
+                    self.target_best[k] = (d, v.spec.index)
+
+    def _stops(self, t: float) -> None:
+        """Mark the vehicles that held or landed on their own before their mission's end."""
+        for v in self.vehicles:
+            ex = v.executor
+            if v.stopped or v.fleet_landing or not v.flying or ex is None or self._interrupted():
+                continue
+            phase = ex.phase
+            why = None
+            if phase == Phase.HOLD and not ex.fleet_holding:
+                why = "holds on its own failsafe"
+            elif phase == Phase.LAND and ex.mission_time < ex.table.duration - 1e-6:
+                why = "lands before its mission's end"
+            elif phase == Phase.ABORT:
+                why = "stopped its motors"
+            if why:
+                v.stopped = why
+                failsafes = [f"{e.failsafe.name.lower()}" for e in ex._failsafes][-3:]
+                self._event("stop", t, vehicle=v.spec.index, why=why, failsafes=failsafes)
+                self.say(f"fleet: vehicle {v.spec.index} {why} at {t:.2f} s")
+
+    def _fleet_rule(self, t: float, positions) -> None:
+        self._stops(t)
+        if self._interrupted() or self.landing_all:
+            return
+        stopped = [v for v in self.vehicles if v.stopped]
+        if not stopped:
+            return
+        for v in stopped:
+            if v.cleared is None and self._on_the_ground(v):
+                v.cleared = self._cleared(v, positions)
+                self._event("down", t, vehicle=v.spec.index, position=positions[v.pid], out_of_the_way=v.cleared)
+        uncleared = [v for v in stopped if not v.cleared]
+        if self.holding_since is None and uncleared:
+            self.holding_since = t
+            for v in self.vehicles:
+                if not v.stopped and not v.done and v.executor is not None:
+                    v.executor.request_hold(f"fleet hold: vehicle {uncleared[0].spec.index} {uncleared[0].stopped}")
+                    self._event("hold", t, vehicle=v.spec.index, because=uncleared[0].spec.index)
+            self.say(f"fleet: the others hold at {t:.2f} s")
+            return
+        if self.holding_since is None:
+            return
+        down_in_the_way = [v for v in uncleared if v.cleared is False]
+        if not uncleared:
+            held = t - self.holding_since
+            self.paused += held
+            self.holding_since = None
+            for v in self.vehicles:
+                if not v.stopped and not v.done and v.executor is not None:
+                    v.executor.request_resume()
+                    self._event("resume", t, vehicle=v.spec.index, held_s=held)
+            self.say(f"fleet: conflict cleared, the others resume at {t:.2f} s (held {held:.2f} s)")
+        elif down_in_the_way or t - self.holding_since > FLEET_HOLD_LIMIT:
+            why = (f"vehicle {down_in_the_way[0].spec.index} is down in the others' way" if down_in_the_way
+                   else f"the conflict was not cleared within {FLEET_HOLD_LIMIT:g} s")
+            self.landing_all = why
+            for v in self.vehicles:
+                if not v.stopped and not v.done and v.executor is not None:
+                    v.fleet_landing = True
+                    v.executor.request_land(f"fleet landing: {why}")
+                    self._event("land", t, vehicle=v.spec.index, why=why)
+            self.say(f"fleet: {why}: the others land at {t:.2f} s")
+
+    def _on_the_ground(self, v: _Vehicle) -> bool:
+        return v.done or (v.executor is not None and v.executor.phase in (Phase.DONE, Phase.ABORT))
+
+    def _cleared(self, v: _Vehicle, positions) -> bool:
+        """Whether stopped vehicle ``v``, on the ground, is out of the others' way (module docstring)."""
+        p = positions[v.pid]
+        if math.hypot(p[0] - v.spec.home[0], p[1] - v.spec.home[1]) <= AT_HOME:
+            return True
+        s, vs = self.manifest.separation, self.manifest.vertical_separation
+        for u in self.vehicles:
+            if u is v or u.stopped or u.done:
+                continue
+            track = [np.array([[u.spec.home[0], u.spec.home[1], z] for z in np.linspace(0.0, u.spec.home[2], 5)])]
+            done_sorties = len(u.reports)
+            for sortie in u.spec.sorties[done_sorties:]:
+                table = read_setpoints(sortie.setpoints) if (u.executor is None or sortie.index != done_sorties + 1) \
+                    else u.executor.table
+                start = u.executor.mission_time if sortie.index == done_sorties + 1 and u.executor is not None else 0.0
+                track.append(table.position[table.t >= start - 1e-9])
+            points = np.vstack(track)
+            horizontal = np.hypot(points[:, 0] - p[0], points[:, 1] - p[1])
+            if np.any((horizontal < s) & (np.abs(points[:, 2] - p[2]) < vs)):
+                return False
+        return True
+
+    def _event(self, kind: str, t: float, **fields) -> None:
+        record = {"kind": kind, "t": float(t), **fields}
+        self.events.append(record)
+        if self.log is not None:
+            self.log.write(kind, t, **fields)
+
+    # ---------------------------------------------------------------- the report
+
+    def _report(self) -> "FleetReport":
+        return FleetReport(self)
+
+
+def _plan_targets(manifest: FleetManifest) -> list[np.ndarray]:
+    """The plan's target points (NAME.plan.json beside the manifest), or none without it."""
+    plan = manifest.path.with_name(manifest.path.name.replace(".fleet.json", ".plan.json"))
+    try:
+        document = json.loads(plan.read_text())
+        return [np.array(t, dtype=float)[:3] for t in document["targets"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+
+
+class FleetReport:
+    """What a fleet flight did: per vehicle, per pair, the targets, the events, the outcome."""
+
+    def __init__(self, flight: FleetFlight):
+        self.flight = flight
+        m = flight.manifest
+        self.vehicles = []
+        outcomes = []
+        for v in flight.vehicles:
+            flown = len(v.reports)
+            completed = flown == len(v.spec.sorties) and all(r.outcome is Outcome.COMPLETED for r in v.reports)
+            outcome = (Outcome.COMPLETED if completed else
+                       Outcome.EMERGENCY_STOP if any(r.outcome is Outcome.EMERGENCY_STOP for r in v.reports) else
+                       Outcome.NOT_FLOWN if not any(r.phases and any(p == Phase.TAKEOFF.name for _, p in r.phases)
+                                                    for r in v.reports) else Outcome.LANDED_EARLY)
+            outcomes.append(outcome)
+            final = np.array(v.link.vehicle.state.position, dtype=float) if v.link is not None else None
+            timing = [r.timing.as_dict() if r.timing else None for r in v.reports]
+            self.vehicles.append({
+                "index": v.spec.index, "outcome": outcome.name.lower(), "outcome_text": outcome.value,
+                "sorties": len(v.spec.sorties), "sorties_flown": flown,
+                "start_offset_s": v.spec.offset, "flight_starts_s": v.run_starts, "mission_starts_s": v.mission_starts,
+                "stopped": v.stopped, "error": v.error,
+                "home": v.spec.home.tolist(), "final_position": None if final is None else final.tolist(),
+                "home_distance_m": None if final is None else float(math.hypot(final[0] - v.spec.home[0],
+                                                                               final[1] - v.spec.home[1])),
+                "loop": timing, "logs": v.log_paths, "flights": [r.as_dict() for r in v.reports]})
+        self.outcome = (Outcome.COMPLETED if all(o is Outcome.COMPLETED for o in outcomes) else
+                        Outcome.EMERGENCY_STOP if Outcome.EMERGENCY_STOP in outcomes else
+                        Outcome.NOT_FLOWN if all(o is Outcome.NOT_FLOWN for o in outcomes) else Outcome.LANDED_EARLY)
+        self.pairs = [{"vehicles": [a + 1, b + 1], **{k: (None if isinstance(x, float) and math.isinf(x) else x)
+                                                      for k, x in mm.items()}}
+                      for (a, b), mm in flight.pair_min.items()]
+        horizontals = [p["horizontal_m"] for p in self.pairs if p["horizontal_m"] is not None]
+        self.min_horizontal = min(horizontals) if horizontals else None
+        self.min_distance = min(p["distance_m"] for p in self.pairs)
+        self.targets = [{"target": k, "position": t.tolist(), "closest_m": d, "vehicle": who}
+                        for k, (t, (d, who)) in enumerate(zip(flight.targets, flight.target_best))]
+        self.separation = m.separation
+        self.vertical_separation = m.vertical_separation
+        self.planned_closest = m.planned_closest
+        self.log_dir = str(flight.log_dir) if flight.log_dir else None
+
+    def as_dict(self) -> dict:
+        return {"outcome": self.outcome.name.lower(), "outcome_text": self.outcome.value,
+                "exit_code": self.outcome.exit_code, "mission": self.flight.manifest.mission,
+                "fleet_time_s": self.flight.lockstep.now, "wall_time_s": self.flight.wall_s,
+                "separation": {"planned_bound_m": self.separation, "vertical_separation_m": self.vertical_separation,
+                               "planned_closest_horizontal_m": (self.planned_closest or {}).get("horizontal_m"),
+                               "flown_min_horizontal_m": self.min_horizontal, "flown_min_distance_m": self.min_distance,
+                               "pairs": self.pairs},
+                "targets": self.targets, "fleet_holds_s": self.flight.paused,
+                "events": self.flight.events, "vehicles": self.vehicles,
+                "log_dir": self.log_dir}
+
+    def summary_lines(self) -> list[str]:
+        d = self.as_dict()
+        lines = [f"fleet {d['mission']}: {self.outcome.value} (exit code {self.outcome.exit_code}); "
+                 f"{d['fleet_time_s']:.1f} s of fleet time in {d['wall_time_s']:.1f} s"]
+        for v in self.vehicles:
+            loops = [lp for lp in v["loop"] if lp]
+            rate = (f"; loop {loops[0]['achieved_rate_hz']:.1f} Hz, jitter p99 {loops[0]['jitter_p99_s'] * 1000:.2f} ms"
+                    if loops else "")
+            starts = ", ".join(f"{s:.2f}" for s in v["mission_starts_s"]) or "-"
+            lines.append(f"  vehicle {v['index']}: {v['outcome_text']}; {v['sorties_flown']} of {v['sorties']} "
+                         f"sorties; offset {v['start_offset_s']:g} s, setpoints began at {starts} s{rate}; "
+                         f"{v['home_distance_m']:.2f} m from home" + (f"; stopped: {v['stopped']}" if v["stopped"]
+                                                                       else ""))
+        planned = (self.planned_closest or {}).get("horizontal_m")
+        flown = "none" if self.min_horizontal is None else f"{self.min_horizontal:.3f} m"
+        lines.append(f"  separation flown (true positions, horizontal while within {self.vertical_separation:g} m "
+                     f"vertically): {flown}; planned bound {self.separation:.3f} m"
+                     + (f", plan's closest {planned:.3f} m" if planned is not None else "")
+                     + f"; least 3D distance {self.min_distance:.3f} m")
+        for p in self.pairs:
+            h = "-" if p["horizontal_m"] is None else f"{p['horizontal_m']:.3f} m at {p['horizontal_t']:.2f} s"
+            lines.append(f"    vehicles {p['vehicles'][0]}-{p['vehicles'][1]}: {h}; 3D {p['distance_m']:.3f} m "
+                         f"at {p['distance_t']:.2f} s")
+        if self.targets:
+            reached = sum(1 for t in self.targets if t["closest_m"] <= 0.1 + 0.05)
+            lines.append(f"  targets: {reached} of {len(self.targets)} reached within 0.15 m by some vehicle")
+        if self.log_dir:
+            lines.append(f"  logs: {self.log_dir} (fleet.jsonl and one MCAP per vehicle)")
+        return lines
