@@ -26,7 +26,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     parser.add_argument("setpoints", metavar="SETPOINTS.csv",
                         help="a setpoint file from flightops plan; a mission manifest NAME.mission.json (a "
                              "mission split into battery sorties: flown sortie after sortie, landing for a battery "
-                             "swap between them); or a QGroundControl NAME.plan (flightops plan --export qgc) to "
+                             "swap between them); a fleet manifest NAME.fleet.json (every vehicle at once in the simulator, --link sim, on one clock, with the fleet failsafe); or a QGroundControl NAME.plan (flightops plan --export qgc) to "
                              "fly in PX4's AUTO.MISSION over a px4:/mavlink: link")
     parser.add_argument("--link", default="sim",
                         help="sim (default), crazyflie:URI (radio://0/80/2M/E7E7E7E7E7, udp://127.0.0.1:19850), "
@@ -141,6 +141,8 @@ def run(args: argparse.Namespace, console: Console) -> int:
         return _run_mission(args, console)
     if args.setpoints.endswith(".mission.json"):
         return _run_sorties(args, console)
+    if args.setpoints.endswith(".fleet.json"):
+        return _run_fleet(args, console)
     session = prepare_flight(_request(args, args.setpoints))
     session.executor.announce = console.say
     _say_where_live(session, console)
@@ -203,6 +205,29 @@ def _run_sorties(args: argparse.Namespace, console: Console) -> int:
                 + (f", resume with --from-sortie {result.resume_from}" if result.resume_from else ""))
     console.result(result.as_dict())
     return result.outcome.exit_code
+
+
+def _run_fleet(args: argparse.Namespace, console: Console) -> int:
+    """A fleet manifest: every vehicle at once in the in-process simulator, on one clock (:mod:`flightops.fly.fleet`)."""
+    from flightops.errors import InputError
+    from flightops.fly.fleet import FleetFlight, FleetOptions, read_fleet_manifest
+
+    if args.link != "sim":
+        raise InputError("--link", "", "sim for a fleet manifest (flying several real vehicles over their links is "
+                         "not built yet)", args.link)
+    for name in ("duration", "live", "anchor"):
+        if getattr(args, name) is not None:
+            raise InputError(f"--{name}", "", "not given for a fleet manifest", getattr(args, name))
+    manifest = read_fleet_manifest(args.setpoints)
+    options = FleetOptions(link=args.link, log_dir=args.log, seed=args.seed, uncertainty=args.uncertainty,
+                           rate_hz=args.rate, control=args.control, controller=args.controller,
+                           limits=limits_from(args))
+    flight = FleetFlight(manifest, options, say=console.say)
+    report = _with_signals(flight, console, flight.run)
+    for line in report.summary_lines():
+        console.say(line)
+    console.result(report.as_dict())
+    return report.outcome.exit_code
 
 
 def _run_mission(args: argparse.Namespace, console: Console) -> int:

@@ -576,6 +576,7 @@ class FleetReport:
                 "start_offset_s": v.spec.offset, "flight_starts_s": v.run_starts, "mission_starts_s": v.mission_starts,
                 "stopped": v.stopped, "error": v.error,
                 "home": v.spec.home.tolist(), "final_position": None if final is None else final.tolist(),
+                "final_armed": None if v.link is None else bool(v.link.vehicle.state.armed),
                 "home_distance_m": None if final is None else float(math.hypot(final[0] - v.spec.home[0],
                                                                                final[1] - v.spec.home[1])),
                 "loop": timing, "logs": v.log_paths, "flights": [r.as_dict() for r in v.reports]})
