@@ -14,7 +14,7 @@ landing it stays on the ground at home. The take-off and landing are timed as th
 them by default (``flightops/fly/preflight.py``: up at 0.5 m/s, down at 0.3 m/s, at least 2 s
 each, and 1 s settling before the setpoints begin), written here from those figures because
 planning imports nothing from ``fly``. A vehicle's *start offset* delays all of that: it waits
-on the ground at home (fleet flying, not built yet, will hold its take-off until then).
+on the ground at home (flightops.fly.fleet holds its take-off until then).
 
 **The check** (:func:`closest_approach`) knows nothing of the planner: it takes the vehicles'
 positions sampled on one time grid and compares every pair at every sample (brute force, one
