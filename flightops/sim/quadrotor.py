@@ -130,6 +130,11 @@ class SimulatedQuadrotor:
         self._batch.motors_off()
         self._mode = "off"
 
+    def crash(self, reason: CrashReason = CrashReason.COLLISION) -> None:
+        """Mark it crashed by something found outside its physics (another vehicle): its motors stop."""
+        self._batch.crash(np.array([True]), reason)
+        self._mode = "off"
+
     def set_disturbance(self, force, torque=(0.0, 0.0, 0.0)) -> None:
         """An extra disturbance force (N, world, (3,)) and torque (N·m, body, (3,)) from now on."""
         self._batch.extra_force[0] = np.asarray(force, dtype=float)

@@ -37,6 +37,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                          help="size of the trajectory memory (default 4096, a Crazyflie 2.1's: 31 poly4d pieces)")
     vehicle.add_argument("--require-arming", action="store_true",
                          help="wait for an arming request (Crazyflie Brushless) instead of arming itself")
+    fleet = parser.add_argument_group("a fleet (N vehicles in one physics world: collisions and downwash)")
+    fleet.add_argument("--count", type=int, default=None, metavar="N",
+                       help="serve N simulated Crazyflies on --port, --port+1, ... (one physics world)")
+    fleet.add_argument("--homes", default=None, metavar="X,Y;X,Y;...",
+                       help="each vehicle's home with --count (default: 0.5 m apart along x)")
+    fleet.add_argument("--fleet", default=None, metavar="NAME.fleet.json",
+                       help="with --count: the homes of a fleet manifest's vehicles (flightops plan)")
     faults = add_fault_arguments(parser, "start")
     faults.add_argument("--silent-after", type=int, default=None, metavar="N",
                         help="stop answering after N replies (a vehicle that dies mid-connect)")
@@ -87,6 +94,11 @@ def serve_crazyflie(args: argparse.Namespace, console: Console | None = None) ->
         raise InputError("--trajectory-memory", "", "a size in bytes of at least one poly4d piece (132)",
                          args.trajectory_memory)
     plan = fault_plan_from_args(args)
+    if getattr(args, "count", None) is not None:
+        return serve_fleet(args, plan, duration, console)
+    for option in ("homes", "fleet"):
+        if getattr(args, option, None) is not None:
+            raise InputError(f"--{option}", "", "given with --count N", getattr(args, option))
     start = parse_xy(args.start) if args.start else (0.0, 0.0)
     peer = _build_peer(args, plan, start)
     try:
@@ -120,6 +132,86 @@ def serve_crazyflie(args: argparse.Namespace, console: Console | None = None) ->
                     "dropped_in": counters.dropped_in, "dropped_out": counters.dropped_out,
                     "physics_overruns": snapshot.overruns, "supervisor": state.value if state is not None else None,
                     "errors": peer.errors()})
+    return 0
+
+
+def fleet_homes(args: argparse.Namespace) -> list[tuple[float, float]]:
+    """The homes ``--count`` N vehicles rest at: ``--homes``, a fleet manifest's (``--fleet``) or the default row."""
+    from flightops.sim.crazyflie.fleet_server import default_homes
+
+    count = args.count
+    if not 1 <= count <= 10:
+        raise InputError("--count", "", "1 to 10 vehicles (cflib's scan range is 19850-19859)", count)
+    if args.homes is not None and args.fleet is not None:
+        raise InputError("--homes", "", "either --homes or --fleet", "both")
+    if args.start is not None:
+        raise InputError("--start", "", "not given with --count (use --homes)", args.start)
+    if args.homes is not None:
+        homes = [parse_xy(part, "--homes") for part in args.homes.split(";") if part.strip()]
+    elif args.fleet is not None:
+        import json
+
+        try:
+            document = json.loads(open(args.fleet).read())
+            homes = [(float(v["home"][0]), float(v["home"][1])) for v in document["vehicles"]]
+        except (OSError, ValueError, KeyError, TypeError, IndexError) as exc:
+            raise InputError(args.fleet, "vehicles[].home", "a fleet manifest with each vehicle's home",
+                             f"{type(exc).__name__}: {exc}") from None
+    else:
+        homes = default_homes(count)
+    if len(homes) != count:
+        raise InputError("--fleet" if args.fleet else "--homes", "", f"{count} homes (--count)", len(homes))
+    return homes
+
+
+def serve_fleet(args: argparse.Namespace, plan: FaultPlan, duration: float, console: Console) -> int:
+    """Serve ``--count`` simulated Crazyflies in one physics world until Ctrl-C, SIGTERM or ``--duration``."""
+    from flightops.sim.crazyflie.fleet_server import SimulatedCrazyflieFleet
+
+    if getattr(args, "firmware", None):
+        raise InputError("--firmware", "", "not given with --count (a fleet of the real firmware is not built)",
+                         args.firmware)
+    homes = fleet_homes(args)
+    if args.port != 0 and args.port + len(homes) - 1 > 65535:
+        raise InputError("--port", "", f"a first port with {len(homes)} ports above it", args.port)
+    fleet = SimulatedCrazyflieFleet(homes, port=args.port, host=args.host, physics_rate_hz=args.physics_rate,
+                                    seed=args.seed, uncertainty=args.uncertainty,
+                                    faults={k: plan for k in range(len(homes))},
+                                    heading=math.radians(args.heading),
+                                    trajectory_memory_bytes=args.trajectory_memory,
+                                    auto_arming=not args.require_arming)
+    try:
+        fleet.start()
+    except OSError as exc:
+        raise FlightopsError(f"cannot listen on udp://{args.host}:{args.port}..{args.port + len(homes) - 1}: "
+                             f"{exc}") from exc
+    stop = threading.Event()
+    previous = signal.getsignal(signal.SIGTERM) if threading.current_thread() is threading.main_thread() else None
+    if previous is not None:
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    started = time.monotonic()
+    uris = fleet.uris
+    for k, (uri, home) in enumerate(zip(uris, homes)):
+        console.say(f"simulated Crazyflie {k + 1} of {len(homes)} on {uri}, home ({home[0]:g}, {home[1]:g})")
+    console.say("one physics world (collisions, downwash); Ctrl-C to stop")
+    try:
+        stop.wait(None if math.isinf(duration) else duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        fleet.stop()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    collisions = [{"t": c.t, "vehicles": [c.vehicles[0] + 1, c.vehicles[1] + 1], "distance_m": c.distance}
+                  for c in fleet.world.collisions]
+    for c in collisions:
+        console.say(f"collision: vehicles {c['vehicles'][0]} and {c['vehicles'][1]} at {c['t']:.2f} s")
+    console.say(f"stopped after {time.monotonic() - started:.1f} s; {len(collisions)} collisions, "
+                f"{fleet.overruns} physics overruns")
+    console.result({"uris": uris, "homes": [list(h) for h in homes],
+                    "served_s": round(time.monotonic() - started, 3), "collisions": collisions,
+                    "physics_overruns": fleet.overruns,
+                    "errors": fleet.errors + [e for v in fleet.vehicles for e in v.errors()]})
     return 0
 
 

@@ -111,6 +111,10 @@ class SimulatedCrazyflie:
         (legacy and generic commanders), from the receive thread; for tests and latency benchmarks.
     max_catch_up
         Longest stretch (s) of physics integrated at once after a stall of the host.
+    stepped_externally
+        Start no physics thread: whoever owns the clock calls :meth:`step_once` (a fleet's one physics
+        world, :mod:`flightops.sim.crazyflie.fleet_server`); :attr:`external_force` (N, world) is added to
+        the fault plan's push at every step (the world's downwash).
     """
 
     def __init__(self, physics: SimulatedQuadrotor | None = None, *, port: int = DEFAULT_PORT,
@@ -118,7 +122,8 @@ class SimulatedCrazyflie:
                  seed: int = 0, uncertainty: str = "none", start=(0.0, 0.0), heading: float = 0.0,
                  auto_arming: bool = True,
                  thrust_map: ThrustMap | None = None, trajectory_memory_bytes: int = TRAJECTORY_MEMORY_BYTES,
-                 decode_observer: Callable[[float, Setpoint], None] | None = None, max_catch_up: float = 0.1):
+                 decode_observer: Callable[[float, Setpoint], None] | None = None, max_catch_up: float = 0.1,
+                 stepped_externally: bool = False):
         if not physics_rate_hz > 0:
             raise ValueError(f"physics_rate_hz must be > 0, got {physics_rate_hz}")
         if physics is None:
@@ -142,6 +147,8 @@ class SimulatedCrazyflie:
         self._steps = 0
         self.overruns = 0
         self._wall_origin = 0.0
+        self._stepped_externally = bool(stepped_externally)
+        self.external_force = np.zeros(3)  # N, world ENU: set by a fleet's world between steps
 
         # the firmware's subsystems, one per port
         self.memory = MemoryPort.with_trajectory_memory(trajectory_memory_bytes)
@@ -189,7 +196,8 @@ class SimulatedCrazyflie:
         self._wall_origin = time.monotonic() - self._steps * self._dt
         self._radio.open()
         self._running = True
-        self._threads = [threading.Thread(target=self._physics_loop, name="sim-crazyflie-physics", daemon=True)]
+        self._threads = [] if self._stepped_externally else [
+            threading.Thread(target=self._physics_loop, name="sim-crazyflie-physics", daemon=True)]
         for thread in self._threads:
             thread.start()
         return self
@@ -350,7 +358,7 @@ class SimulatedCrazyflie:
         setpoint = self.supervisor.override(self.arbiter.setpoint, estimate.position)
         self._last_setpoint = setpoint
         wall = time.monotonic()
-        self._physics.set_disturbance(self._faults.disturbance(wall))
+        self._physics.set_disturbance(self._faults.disturbance(wall) + self.external_force)
         self._physics.set_battery_sag(self._faults.battery_offset(wall))
         self.bridge.apply(setpoint, estimate.position, self.telemetry.quaternion, self._dt, now)
         self._physics.advance(self._dt)
@@ -371,16 +379,23 @@ class SimulatedCrazyflie:
                 self._wall_origin += skipped * self._dt
                 due = self._max_catch_up_steps
             for _ in range(due):  # one step per lock hold, so commands get in between steps
-                try:
-                    with self._lock:
-                        self._step()
-                        packets = self.log.due(self._steps * self._dt)
-                        client = self._radio.client
-                except Exception as exc:
-                    logger.exception("simulated Crazyflie: physics step failed")
-                    self._record_error(f"physics step failed: {type(exc).__name__}: {exc}")
+                if not self.step_once():
                     self._stopping.wait(0.1)
                     break
-                if client is not None and not (packets and self._faults.log_stalled(time.monotonic())):
-                    for packet in packets:
-                        self._emit(packet.encode(), client)
+
+    def step_once(self) -> bool:
+        """One physics step and the log blocks then due (the physics thread's step, or a fleet world's);
+        False if it failed (the error is recorded)."""
+        try:
+            with self._lock:
+                self._step()
+                packets = self.log.due(self._steps * self._dt)
+                client = self._radio.client
+        except Exception as exc:
+            logger.exception("simulated Crazyflie: physics step failed")
+            self._record_error(f"physics step failed: {type(exc).__name__}: {exc}")
+            return False
+        if client is not None and not (packets and self._faults.log_stalled(time.monotonic())):
+            for packet in packets:
+                self._emit(packet.encode(), client)
+        return True
