@@ -26,7 +26,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     parser.add_argument("setpoints", metavar="SETPOINTS.csv",
                         help="a setpoint file from flightops plan; a mission manifest NAME.mission.json (a "
                              "mission split into battery sorties: flown sortie after sortie, landing for a battery "
-                             "swap between them); a fleet manifest NAME.fleet.json (every vehicle at once in the simulator, --link sim, on one clock, with the fleet failsafe); or a QGroundControl NAME.plan (flightops plan --export qgc) to "
+                             "swap between them); a fleet manifest NAME.fleet.json (every vehicle at once with the fleet failsafe: --link sim on one simulated clock, or --link crazyflie:URI1,URI2,... / crazyflie:radio://0/80/2M/E7E7E7E7E{1..N}, one URI per vehicle, in real time); or a QGroundControl NAME.plan (flightops plan --export qgc) to "
                              "fly in PX4's AUTO.MISSION over a px4:/mavlink: link")
     parser.add_argument("--link", default="sim",
                         help="sim (default), crazyflie:URI (radio://0/80/2M/E7E7E7E7E7, udp://127.0.0.1:19850), "
@@ -82,6 +82,23 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                              "started here (no value, or 'spawn'), 'web' (the web viewer, for a browser), or the "
                              "address of one already open (HOST:PORT or rerun+http://HOST:PORT/proxy)")
     parser.set_defaults(func=run)
+
+
+def join_link_words(argv: list[str]) -> list[str]:
+    """``fly ... --link crazyflie:U1 crazyflie:U2 ...`` (the shell expanded a brace) -> one comma list."""
+    out, k = [], 0
+    while k < len(argv):
+        out.append(argv[k])
+        if argv[k] == "--link" and k + 1 < len(argv) and argv[k + 1].startswith("crazyflie:"):
+            words = [argv[k + 1]]
+            k += 2
+            while k < len(argv) and argv[k].startswith("crazyflie:"):
+                words.append(argv[k])
+                k += 1
+            out.append(",".join(words))
+            continue
+        k += 1
+    return out
 
 
 def limits_from(args: argparse.Namespace) -> FlightLimits:
@@ -208,20 +225,18 @@ def _run_sorties(args: argparse.Namespace, console: Console) -> int:
 
 
 def _run_fleet(args: argparse.Namespace, console: Console) -> int:
-    """A fleet manifest: every vehicle at once in the in-process simulator, on one clock (:mod:`flightops.fly.fleet`)."""
+    """A fleet manifest: every vehicle at once, in the in-process simulator on one clock or over one
+    Crazyflie link each in real time (:mod:`flightops.fly.fleet`)."""
     from flightops.errors import InputError
     from flightops.fly.fleet import FleetFlight, FleetOptions, read_fleet_manifest
 
-    if args.link != "sim":
-        raise InputError("--link", "", "sim for a fleet manifest (flying several real vehicles over their links is "
-                         "not built yet)", args.link)
     for name in ("duration", "live", "anchor"):
         if getattr(args, name) is not None:
             raise InputError(f"--{name}", "", "not given for a fleet manifest", getattr(args, name))
     manifest = read_fleet_manifest(args.setpoints)
     options = FleetOptions(link=args.link, log_dir=args.log, seed=args.seed, uncertainty=args.uncertainty,
                            rate_hz=args.rate, control=args.control, controller=args.controller,
-                           limits=limits_from(args))
+                           limits=limits_from(args), connect_timeout=args.connect_timeout)
     flight = FleetFlight(manifest, options, say=console.say)
     report = _with_signals(flight, console, flight.run)
     for line in report.summary_lines():

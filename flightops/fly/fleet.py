@@ -1,10 +1,15 @@
-"""Fly a fleet manifest (``NAME.fleet.json``) in the in-process simulator: every vehicle at once, on one clock.
+"""Fly a fleet manifest (``NAME.fleet.json``): every vehicle at once, on one clock (the simulator's or the host's).
 
 :func:`read_fleet_manifest` validates the whole manifest before anything is made (the format, every
 vehicle's fields, every sortie's setpoint file, that each belongs to the manifest's plan and starts
 over its vehicle's home); :class:`FleetFlight` flies it.
 
-**One clock** (:mod:`flightops.fly.lockstep`). Each vehicle is its own in-process simulated vehicle
+**The links** are built by the ``--link`` kind (:mod:`flightops.fly.fleet_links`): ``sim`` as below, or
+``crazyflie:URI1,URI2,...`` (a stock-cflib link per vehicle, each executor thread in real time on the
+host's clock, every vehicle starting at fleet time 0 connected and through preflight before any arms).
+The rest of this module (the fleet failsafe, the fleet log, the separation measured) is the same for both.
+
+**One clock** (:mod:`flightops.fly.lockstep`, ``--link sim``). Each vehicle is its own in-process simulated vehicle
 (:class:`~flightops.fly.links.sim_link.InProcessSimLink`, resting at its home, seeded ``seed + K - 1``)
 flown by its own :class:`~flightops.fly.executor.FlightExecutor` in its own thread at its own rate;
 one scheduler runs them on one simulated clock. Fleet time 0 is when the vehicles without a start
@@ -37,12 +42,13 @@ Ctrl-C (:meth:`FleetFlight.request_stop`) lands every vehicle in the air and sta
 stops the motors (each executor's own interrupt path). A vehicle that never took off (refused
 preflight) stands at its home: not a conflict.
 
-**Separation flown** is measured from the simulated vehicles' *true* positions (not their estimates),
+**Separation flown** is measured (``--link sim``) from the simulated vehicles' *true* positions (not their estimates;
+over real links from the links' state estimates, which is all the ground has),
 every pair at every sample of :data:`SAMPLE_PERIOD` on the one clock, by the plan's rule: the least
 horizontal distance while the two are vertically closer than ``vertical_separation_m``, and the least 3D
 distance.
 
-Not built: several real vehicles over their links, simulated fleets behind the real protocols.
+Not built: PX4 fleets (``--link px4:...``).
 """
 
 from __future__ import annotations
@@ -199,6 +205,7 @@ class FleetOptions:
     control: str = "nlhinf"
     controller: str = "nlhinf"
     limits: object = None  # FlightLimits; None: the defaults
+    connect_timeout: float = 10.0  # s, each vehicle's connect (real links)
     faults: dict = field(default_factory=dict)  # vehicle index (1-based) -> FaultPlan, for tests and studies
     on_sample: Callable | None = None  # called as on_sample(t, flight) at every sample (tests)
 
@@ -226,19 +233,22 @@ class FleetFlight:
     """One fleet flight (see the module docstring): ``FleetFlight(manifest, options).run()``."""
 
     def __init__(self, manifest: FleetManifest, options: FleetOptions | None = None, say=lambda text: None):
-        from flightops.fly.lockstep import Lockstep
+        from flightops.fly.fleet_links import PreflightGate, fleet_links_for
         from flightops.fly.preflight import FlightLimits
 
         self.manifest = manifest
         self.options = options or FleetOptions()
-        if self.options.link != "sim":
-            raise InputError("--link", "", "sim for a fleet manifest (flying several real vehicles over their "
-                             "links is not built yet)", self.options.link)
+        self.links = fleet_links_for(self, self.options.link)
         self.limits = self.options.limits or FlightLimits()
         self.say = say
-        self.lockstep = Lockstep()
+        self.lockstep = self.links.scheduler
         self.vehicles = [_Vehicle(v, pid) for pid, v in enumerate(manifest.vehicles)]
         self._interrupts = 0
+        # over real links: the vehicles starting at fleet time 0 arm only when all passed preflight
+        self.gate = (PreflightGate({v.pid: f"vehicle {v.spec.index} ({self.links.request_link(v).partition(':')[2]})"
+                                    for v in self.vehicles if v.spec.offset == 0.0},
+                                   timeout=self.options.connect_timeout + 60.0, interrupted=self._interrupted)
+                     if self.links.real_time else None)
         self._lock = threading.Lock()
         self.holding_since: float | None = None
         self.paused = 0.0  # s of fleet hold so far: the fleet's timeline moved by it
@@ -283,6 +293,14 @@ class FleetFlight:
             while thread.is_alive():  # a timeout, so that Ctrl-C reaches the handler at once
                 thread.join(0.1)
         self.wall_s = time.perf_counter() - wall
+        if self.gate is not None and self.gate.failure is not None and not any(
+                any(p == Phase.ARM.name for _, p in r.phases) for v in self.vehicles for r in v.reports):
+            from flightops.fly.fleet_links import FleetPreflightRefused
+
+            self._event("refused", self.lockstep.now, why=self.gate.failure)
+            if self.log is not None:
+                self.log.close()
+            raise FleetPreflightRefused(f"the fleet is not armed, nobody took off: {self.gate.failure}")
         report = self._report()
         for (a, b), m in self.pair_min.items():
             self._event("separation", self.lockstep.now, vehicles=[a + 1, b + 1], **m)
@@ -301,25 +319,10 @@ class FleetFlight:
             for sortie in v.spec.sorties:
                 self._prepare(v, sortie, 0.0, log=False)
         if self.options.log_dir is not None:
-            self.log_dir = log_path_for(self.options.log_dir, self.manifest.mission, "fleet-sim").with_suffix("")
+            self.log_dir = log_path_for(self.options.log_dir, self.manifest.mission, f"fleet-{self.links.kind}").with_suffix("")
             self.log = FleetLog(self.log_dir / "fleet.jsonl")
             self.log.write("manifest", 0.0, format=FLEET_LOG_FORMAT, manifest=str(self.manifest.path),
                            document=self.manifest.document)
-
-    def _link_for(self, v: _Vehicle, profile):
-        if v.link is None:
-            from flightops.fly.links.sim_link import InProcessSimLink
-            from flightops.fly.lockstep import LockstepSimClock
-            from flightops.sim.uncertainty import UncertaintyModel
-
-            uncertainty = (UncertaintyModel.named(self.options.uncertainty)
-                           if self.options.uncertainty != "none" else None)
-            home = v.spec.home
-            v.link = InProcessSimLink(profile, seed=self.options.seed + v.spec.index - 1,
-                                      start=(float(home[0]), float(home[1]), 0.0), uncertainty=uncertainty,
-                                      faults=self.options.faults.get(v.spec.index))
-            v.link.clock = LockstepSimClock(self.lockstep, v.pid, v.link)
-        return v.link
 
     def _prepare(self, v: _Vehicle, sortie: FleetSortie, now: float, log: bool):
         from flightops.fly.session import FlightRequest, prepare_flight
@@ -328,13 +331,15 @@ class FleetFlight:
         if log and self.log_dir is not None:
             log_dir = str(self.log_dir / (f"v{v.spec.index}" + (f".s{sortie.index:02d}" if len(v.spec.sorties) > 1
                                                                    else "")))
-        request = FlightRequest(setpoints=str(sortie.setpoints), link="sim", control=self.options.control,
+        request = FlightRequest(setpoints=str(sortie.setpoints), link=self.links.request_link(v),
+                                control=self.options.control, connect_timeout=self.options.connect_timeout,
                                 rate_hz=self.options.rate_hz, log_dir=log_dir, controller=self.options.controller,
                                 seed=self.options.seed + v.spec.index - 1, uncertainty=self.options.uncertainty,
                                 limits=self.limits, epoch_ns=self._epoch_ns + int(round(now * 1e9)))
         if not log:
             request = replace(request, log_dir=None)
-        return prepare_flight(request, link_factory=lambda scheme, rest, req, profile, table: self._link_for(v, profile))
+        return prepare_flight(request, link_factory=lambda scheme, rest, req, profile, table: self.links.link_for(
+            v, profile, fresh=log))
 
     # ---------------------------------------------------------------- the vehicles' threads
 
@@ -344,7 +349,7 @@ class FleetFlight:
 
     def _wait_for(self, v: _Vehicle, planned: float) -> bool:
         """Stand on the ground until fleet time ``planned`` (moved by the fleet's holds); False: do not fly."""
-        clock = v.link.clock
+        clock = self.links.clock(v)
         while True:
             if self._interrupted() or self.landing_all or v.stopped:
                 return False
@@ -362,9 +367,12 @@ class FleetFlight:
             for sortie in v.spec.sorties:
                 if not self._wait_for(v, planned):
                     break
-                now = v.link.clock.now()
+                now = self.links.clock(v).now()
                 v.session = self._prepare(v, sortie, now, log=True)  # its t = 0 is now
                 v.executor = v.session.executor
+                if self.gate is not None and sortie.index == 1:
+                    v.executor.on_phase = lambda phase, why, pid=v.pid: (
+                        self.gate.arrive(pid) if phase == Phase.ARM else None)
                 if self._interrupted():
                     v.executor.request_stop()
                 v.run_starts.append(now)
@@ -372,6 +380,10 @@ class FleetFlight:
                 v.flying = True
                 try:
                     report = run_flight(v.session)
+                except BaseException as exc:
+                    if self.gate is not None and sortie.index == 1:  # refused or unreachable: nobody arms
+                        self.gate.fail(v.pid, f"{type(exc).__name__}: {exc}")
+                    raise
                 finally:
                     v.flying = False
                     v.session = None
@@ -381,8 +393,8 @@ class FleetFlight:
                 ended = next((t for t, p in reversed(report.phases) if p == Phase.LAND.name), None)
                 if mission is not None:
                     v.mission_starts.append(now + mission)
-                self._event("landed", v.link.clock.now(), vehicle=v.spec.index, sortie=sortie.index,
-                            outcome=report.outcome.name.lower(), position=v.link.vehicle.state.position)
+                self._event("landed", self.links.clock(v).now(), vehicle=v.spec.index, sortie=sortie.index,
+                            outcome=report.outcome.name.lower(), position=self.links.position(v))
                 if report.outcome is not Outcome.COMPLETED:
                     if not v.stopped and not v.fleet_landing and report.outcome is not Outcome.NOT_FLOWN:
                         v.stopped = f"ended {report.outcome.value}"
@@ -395,7 +407,7 @@ class FleetFlight:
         except BaseException as exc:  # a bug in a vehicle's flight: it is stopped (its executor landed it)
             v.error = f"{type(exc).__name__}: {exc}"
             v.stopped = v.stopped or f"its flight failed ({v.error})"
-            self._event("error", v.link.clock.now() if v.link else 0.0, vehicle=v.spec.index, text=v.error)
+            self._event("error", self.lockstep.now, vehicle=v.spec.index, text=v.error)
         finally:
             if v.session is not None and v.session.recorder is not None:  # prepared, never flown
                 v.session.recorder.close()
@@ -414,9 +426,8 @@ class FleetFlight:
                 t = lockstep.now
                 positions = []
                 for v in self.vehicles:
-                    if v.flying:
-                        v.link.advance_to(t)
-                    positions.append(np.array(v.link.vehicle.state.position, dtype=float))
+                    self.links.advance(v, t)
+                    positions.append(self.links.position(v))
                 self._measure(t, positions)
                 self._fleet_rule(t, positions)
                 if self.options.on_sample is not None:
@@ -568,7 +579,7 @@ class FleetReport:
                        Outcome.NOT_FLOWN if not any(r.phases and any(p == Phase.TAKEOFF.name for _, p in r.phases)
                                                     for r in v.reports) else Outcome.LANDED_EARLY)
             outcomes.append(outcome)
-            final = np.array(v.link.vehicle.state.position, dtype=float) if v.link is not None else None
+            final = flight.links.position(v) if v.link is not None else None
             timing = [r.timing.as_dict() if r.timing else None for r in v.reports]
             self.vehicles.append({
                 "index": v.spec.index, "outcome": outcome.name.lower(), "outcome_text": outcome.value,
@@ -576,7 +587,7 @@ class FleetReport:
                 "start_offset_s": v.spec.offset, "flight_starts_s": v.run_starts, "mission_starts_s": v.mission_starts,
                 "stopped": v.stopped, "error": v.error,
                 "home": v.spec.home.tolist(), "final_position": None if final is None else final.tolist(),
-                "final_armed": None if v.link is None else bool(v.link.vehicle.state.armed),
+                "final_armed": flight.links.armed(v),
                 "home_distance_m": None if final is None else float(math.hypot(final[0] - v.spec.home[0],
                                                                                final[1] - v.spec.home[1])),
                 "loop": timing, "logs": v.log_paths, "flights": [r.as_dict() for r in v.reports]})
@@ -600,7 +611,8 @@ class FleetReport:
         return {"outcome": self.outcome.name.lower(), "outcome_text": self.outcome.value,
                 "exit_code": self.outcome.exit_code, "mission": self.flight.manifest.mission,
                 "fleet_time_s": self.flight.lockstep.now, "wall_time_s": self.flight.wall_s,
-                "separation": {"planned_bound_m": self.separation, "vertical_separation_m": self.vertical_separation,
+                "link": self.flight.links.kind,
+                "separation": {"measured_from": self.flight.links.truth, "planned_bound_m": self.separation, "vertical_separation_m": self.vertical_separation,
                                "planned_closest_horizontal_m": (self.planned_closest or {}).get("horizontal_m"),
                                "flown_min_horizontal_m": self.min_horizontal, "flown_min_distance_m": self.min_distance,
                                "pairs": self.pairs},
@@ -623,7 +635,7 @@ class FleetReport:
                                                                        else ""))
         planned = (self.planned_closest or {}).get("horizontal_m")
         flown = "none" if self.min_horizontal is None else f"{self.min_horizontal:.3f} m"
-        lines.append(f"  separation flown (true positions, horizontal while within {self.vertical_separation:g} m "
+        lines.append(f"  separation flown ({self.flight.links.truth}, horizontal while within {self.vertical_separation:g} m "
                      f"vertically): {flown}; planned bound {self.separation:.3f} m"
                      + (f", plan's closest {planned:.3f} m" if planned is not None else "")
                      + f"; least 3D distance {self.min_distance:.3f} m")
