@@ -1,0 +1,273 @@
+"""A Crazyflie fleet over the real protocol (issue 13): N simulated Crazyflies in one physics world.
+
+The world's couplings (collisions, downwash) are unit-tested on the physics cores alone (no cflib).
+The flights are the real chain: ``python -m flightops fly NAME.fleet.json --link crazyflie:udp://...``
+in a subprocess (stock cflib, one link and one executor thread per vehicle, in real time) against
+:class:`~flightops.sim.crazyflie.fleet_server.SimulatedCrazyflieFleet` in this process (one physics
+world, one thread stepping every vehicle), whose TRUE positions the test samples after every
+physics step. The real-time flights share an xdist group so they never run beside each other.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from crazyflie_flights import QUIET_FLIGHT, fly_command, run_fly
+from flightops.setpoints import Setpoint
+from flightops.sim.crazyflie.fleet_server import SimulatedCrazyflieFleet
+from flightops.sim.crazyflie.supervisor import SupervisorState
+from flightops.sim.faults import FaultPlan, Window
+from flightops.sim.fleet_world import Body, FleetWorld, collisions, downwash_forces
+from flightops.sim.quadrotor import build_quadrotor
+from flightops.sim.vehicles import CrashReason
+from flightops.vehicle.profiles import get_profile
+
+ROOT = Path(__file__).resolve().parent.parent
+RADIUS = get_profile("crazyflie21").body_radius
+#: m the true separation flown may fall below the planned bound: two vehicles' tracking error over a
+#: real-time link on a loaded machine (each tracks the lab mission within ~0.03 m quiet, 0.06 m loaded)
+SEPARATION_TOLERANCE = 0.08
+AT_HOME = 0.1  # m from home (horizontally) a landed vehicle may be
+
+realtime = pytest.mark.xdist_group("realtime_crazyflie_fleet")
+
+
+# --- the world, without cflib ------------------------------------------------------------------------
+def _hover(core, x, y, z):
+    core.command_position(Setpoint(0.0, np.array([x, y, z], float), np.zeros(3), np.zeros(3), 0.0, -1))
+
+
+def _run(world, seconds, dt=0.002):
+    steps = int(round(seconds / dt))
+    t0 = world.physics[0].t
+    for k in range(steps):
+        world.step(dt, t0 + k * dt)
+
+
+def test_two_vehicles_flown_into_each_other_both_crash_and_the_collision_is_logged():
+    a = build_quadrotor("crazyflie21", 0, 500.0, None, start=(-0.3, 0.0, 0.0))
+    b = build_quadrotor("crazyflie21", 1, 500.0, None, start=(0.3, 0.0, 0.0))
+    world = FleetWorld([a, b], [RADIUS, RADIUS])
+    _hover(a, -0.3, 0.0, 0.5)
+    _hover(b, 0.3, 0.0, 0.5)
+    _run(world, 2.0)
+    assert not world.collisions and not a.state.crashed and not b.state.crashed  # apart: no collision
+    _hover(a, 0.0, 0.0, 0.5)  # both to the same point
+    _hover(b, 0.0, 0.0, 0.5)
+    _run(world, 2.0)
+    assert len(world.collisions) == 1
+    hit = world.collisions[0]
+    assert hit.vehicles == (0, 1) and hit.distance < 2 * RADIUS
+    for core in (a, b):
+        assert core.state.crashed and core.state.crash_reason == CrashReason.COLLISION and not core.state.armed
+    _run(world, 1.5)  # motors off: they fall
+    assert a.state.position[2] < 0.05 and b.state.position[2] < 0.05
+
+
+def test_no_collision_between_vehicles_standing_on_the_ground_nor_between_distant_ones():
+    assert collisions([Body(np.zeros(3), 0.0, RADIUS), Body(np.array([0.05, 0, 0]), 0.0, RADIUS)]) == []
+    far = 2 * RADIUS + 0.01
+    assert collisions([Body(np.array([0, 0, 1.0]), 0.3, RADIUS), Body(np.array([far, 0, 1.0]), 0.3, RADIUS)]) == []
+    near = 2 * RADIUS - 0.01
+    assert len(collisions([Body(np.array([0, 0, 1.0]), 0.3, RADIUS),
+                           Body(np.array([near, 0, 1.0]), 0.3, RADIUS)])) == 1
+
+
+def test_downwash_force_is_below_the_upper_vehicle_only_and_decays():
+    upper = Body(np.array([0.0, 0.0, 1.0]), 0.3, RADIUS)
+
+    def on(position, thrust=0.3):
+        return downwash_forces([Body(np.array([0.0, 0.0, 1.0]), thrust, RADIUS),
+                                Body(np.array(position, float), 0.28, RADIUS)])
+
+    forces = on([0.0, 0.0, 0.7])
+    assert forces[1, 2] < 0 and np.all(forces[1, :2] == 0) and np.all(forces[0] == 0)  # the upper feels nothing
+    assert on([0.0, 0.0, 0.4])[1, 2] > forces[1, 2]  # further below: weaker
+    assert on([0.1, 0.0, 0.7])[1, 2] > forces[1, 2]  # off the axis: weaker
+    assert on([0.0, 0.0, 0.7], thrust=0.6)[1, 2] == pytest.approx(2 * forces[1, 2])  # scales with the thrust
+    assert on([2 * RADIUS + 0.01, 0.0, 0.7])[1, 2] == 0  # outside the cylinder
+    assert on([0.0, 0.0, -0.01])[1, 2] == 0  # more than 1 m below
+    assert on([0.0, 0.0, 0.7], thrust=0.0)[1, 2] == 0  # motors off
+    assert downwash_forces([upper])[0, 2] == 0
+
+
+def _lower_dip(with_upper_above: bool) -> tuple[float, float]:
+    lower = build_quadrotor("crazyflie21", 0, 500.0, None, start=(0.0, 0.0, 0.0))
+    upper = build_quadrotor("crazyflie21", 1, 500.0, None, start=(0.4, 0.0, 0.0))
+    world = FleetWorld([lower, upper], [RADIUS, RADIUS])
+    _hover(lower, 0.0, 0.0, 0.5)
+    _hover(upper, 0.4, 0.0, 0.9)
+    _run(world, 3.0)
+    if with_upper_above:
+        _hover(upper, 0.0, 0.0, 0.9)
+    heights, force = [], 0.0
+    for k in range(1000):
+        world.step(0.002, lower.t)
+        heights.append(lower.state.position[2])
+        force = min(force, world.forces[0, 2])
+    assert not world.collisions
+    return min(heights[250:]), force
+
+
+def test_downwash_pushes_the_lower_vehicle_down():
+    alone, no_force = _lower_dip(with_upper_above=False)
+    below, force = _lower_dip(with_upper_above=True)
+    assert no_force == 0 and force < -0.005  # N: ~4 % of a Crazyflie's weight 0.4 m below another
+    assert below < alone - 0.005, (below, alone)
+
+
+# --- the fleet over cflib ----------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cffleet")
+    spec = yaml.safe_load((ROOT / "missions" / "crazyflie_lab.yaml").read_text())
+    spec["vehicles"] = 3
+    (out / "lab3.yaml").write_text(yaml.safe_dump(spec))
+    done = subprocess.run([sys.executable, "-m", "flightops", "plan", str(out / "lab3.yaml"), "-o", str(out)],
+                          capture_output=True, text=True, cwd=out)
+    assert done.returncode == 0, done.stderr
+    return out / "crazyflie_lab.fleet.json"
+
+
+class FleetTruth:
+    """The fleet's TRUE positions after every physics step (pairwise separation by the plan's rule)."""
+
+    def __init__(self, fleet: SimulatedCrazyflieFleet, vertical: float):
+        self.vertical = vertical
+        self.min_horizontal = math.inf
+        self.max_heights = [0.0] * len(fleet.vehicles)
+        self._lock = threading.Lock()
+        self.up_callbacks: dict[int, tuple[float, object]] = {}  # vehicle -> (height, callback), run once
+        fleet.add_observer(self._observe)
+
+    def _observe(self, t, fleet) -> None:
+        positions = [np.asarray(v.physics.state.position) for v in fleet.vehicles]
+        for k, p in enumerate(positions):
+            self.max_heights[k] = max(self.max_heights[k], float(p[2]))
+            armed = self.up_callbacks.get(k)
+            if armed is not None and p[2] > armed[0]:
+                del self.up_callbacks[k]
+                armed[1]()
+        for a in range(len(positions)):
+            for b in range(a + 1, len(positions)):
+                d = positions[a] - positions[b]
+                if abs(d[2]) < self.vertical:
+                    self.min_horizontal = min(self.min_horizontal, float(math.hypot(d[0], d[1])))
+
+
+def _homes(manifest: Path):
+    return [tuple(v["home"][:2]) for v in json.loads(manifest.read_text())["vehicles"]]
+
+
+def _link(fleet) -> str:
+    ports = [int(u.rsplit(":", 1)[1]) for u in fleet.uris]
+    return "crazyflie:" + ",".join(f"udp://127.0.0.1:{p}" for p in ports)
+
+
+def _fly(planned, fleet, tmp_path, *options):
+    return run_fly(fly_command(planned, _link(fleet), tmp_path / "logs", *QUIET_FLIGHT, *options), timeout=110.0)
+
+
+@realtime
+def test_three_crazyflies_fly_the_lab_fleet_end_to_end_over_cflib(planned, tmp_path):
+    manifest = json.loads(planned.read_text())
+    with SimulatedCrazyflieFleet(_homes(planned), port=0) as fleet:
+        truth = FleetTruth(fleet, manifest["vertical_separation_m"])
+        result = _fly(planned, fleet, tmp_path)
+        assert result.returncode == 0, result.stderr[-3000:]
+        finals = [np.asarray(v.physics.state.position) for v in fleet.vehicles]
+        assert not fleet.world.collisions and not fleet.errors
+        assert all(not v.physics.state.crashed and not v.supervisor.armed for v in fleet.vehicles)
+    report = result.report
+    assert report["outcome"] == "completed" and report["link"] == "crazyflie"
+    for v, final, home in zip(report["vehicles"], finals, _homes(planned)):
+        assert v["outcome"] == "completed"
+        assert math.hypot(final[0] - home[0], final[1] - home[1]) < AT_HOME and final[2] < 0.03
+        assert v["loop"][0]["cycles"] > 1000
+    assert all(t["closest_m"] <= 0.15 for t in report["targets"])
+    assert min(truth.max_heights) > 1.0  # every one flew its route
+    bound = manifest["separation_m"]
+    assert truth.min_horizontal >= bound - SEPARATION_TOLERANCE, (truth.min_horizontal, bound)
+    print(f"separation flown (true) {truth.min_horizontal:.3f} m, planned bound {bound:.3f} m; loops "
+          + "; ".join(f"{v['loop'][0]['achieved_rate_hz']:.1f} Hz p99 {v['loop'][0]['jitter_p99_s'] * 1e3:.1f} ms "
+                      f"late {v['loop'][0]['late_cycles']}" for v in report["vehicles"]))
+    log_dir = Path(report["log_dir"])
+    kinds = [json.loads(line)["kind"] for line in (log_dir / "fleet.jsonl").read_text().splitlines()]
+    assert kinds[0] == "manifest" and kinds[-1] == "end" and kinds.count("landed") == 3
+
+
+@realtime
+def test_a_link_cut_on_one_crazyflie_holds_the_others(planned, tmp_path):
+    with SimulatedCrazyflieFleet(_homes(planned), port=0) as fleet:
+        truth = FleetTruth(fleet, 0.5)
+        # vehicle 2's link is cut for good once it is up and flying its route: it lands on its own
+        truth.up_callbacks[1] = (0.6, lambda: fleet.vehicles[1].set_faults(FaultPlan(cuts=(Window(0.0, 60.0),))))
+        result = _fly(planned, fleet, tmp_path)
+        stopped = fleet.vehicles[1].physics.state
+        others = [fleet.vehicles[k].physics.state for k in (0, 2)]
+    report = result.report
+    assert report is not None, result.stderr[-3000:]
+    kinds = {e["kind"] for e in report["events"]}
+    stop = next(e for e in report["events"] if e["kind"] == "stop")
+    assert stop["vehicle"] == 2
+    holds = [e for e in report["events"] if e["kind"] == "hold"]
+    assert sorted(e["vehicle"] for e in holds) == [1, 3] and all(e["t"] >= stop["t"] for e in holds)
+    assert "hold" in kinds
+    assert result.returncode != 0 and report["vehicles"][1]["outcome"] != "completed"
+    assert stopped.position[2] < 0.05 and all(o.position[2] < 0.05 and not o.crashed for o in others)
+
+
+@realtime
+def test_one_crazyflie_that_does_not_answer_means_nobody_arms(planned, tmp_path):
+    with SimulatedCrazyflieFleet(_homes(planned)[:2], port=0) as fleet:
+        import socket
+
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as silent:  # a port where nothing answers
+            silent.bind(("127.0.0.1", 0))
+            port = silent.getsockname()[1]
+            link = _link(fleet) + f",udp://127.0.0.1:{port}"
+            result = run_fly(fly_command(planned, link, tmp_path / "logs", *QUIET_FLIGHT, "--connect-timeout", "3"),
+                             timeout=110.0)
+        assert result.returncode == 2, result.stderr[-2000:]
+        assert f"vehicle 3 (udp://127.0.0.1:{port})" in result.stderr and "nobody" in result.stderr
+        assert "Traceback" not in result.stderr
+        for v in fleet.vehicles:  # the two that answered were never armed, never left the ground
+            assert SupervisorState.FLYING not in [state for _, state in v.supervisor.transitions]
+            assert v.physics.state.position[2] < 0.01 and not v.bridge.motors_running
+
+
+def test_fleet_link_uris_brace_ranges_comma_lists_and_shell_expanded_words():
+    from flightops.commands.fly import join_link_words
+    from flightops.fly.fleet_links import expand_link_uris
+
+    assert expand_link_uris("radio://0/80/2M/E7E7E7E7E{1..3}") == [f"radio://0/80/2M/E7E7E7E7E{k}" for k in (1, 2, 3)]
+    assert expand_link_uris("udp://127.0.0.1:{19850..19851}") == ["udp://127.0.0.1:19850", "udp://127.0.0.1:19851"]
+    assert expand_link_uris("udp://a:1,udp://b:2") == ["udp://a:1", "udp://b:2"]
+    assert expand_link_uris("radio://0/80/2M/E7E7E7E7{E1,E2}") == ["radio://0/80/2M/E7E7E7E7E1",
+                                                                     "radio://0/80/2M/E7E7E7E7E2"]
+    words = ["fly", "x.fleet.json", "--link", "crazyflie:udp://a:1", "crazyflie:udp://a:2", "--json"]
+    assert join_link_words(words) == ["fly", "x.fleet.json", "--link", "crazyflie:udp://a:1,crazyflie:udp://a:2",
+                                      "--json"]
+    assert expand_link_uris("udp://a:1,crazyflie:udp://a:2") == ["udp://a:1", "udp://a:2"]
+
+
+def test_the_fleet_command_line_serves_n_vehicles_at_their_homes(planned, tmp_path):
+    done = subprocess.run([sys.executable, "-m", "flightops", "sim", "crazyflie", "--count", "3", "--port", "0",
+                           "--fleet", str(planned), "--duration", "0.5", "--json"],
+                          capture_output=True, text=True, cwd=tmp_path, timeout=60)
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert out["homes"] == [list(h) for h in _homes(planned)] and len(set(out["uris"])) == 3
+    assert out["collisions"] == [] and out["errors"] == []
+    bad = subprocess.run([sys.executable, "-m", "flightops", "sim", "crazyflie", "--count", "2", "--homes", "0,0",
+                          "--duration", "0"], capture_output=True, text=True, cwd=tmp_path, timeout=60)
+    assert bad.returncode == 2 and "--homes" in bad.stderr and "Traceback" not in bad.stderr
