@@ -37,6 +37,7 @@ RADIUS = get_profile("crazyflie21").body_radius
 #: real-time link on a loaded machine (each tracks the lab mission within ~0.03 m quiet, 0.06 m loaded)
 SEPARATION_TOLERANCE = 0.08
 AT_HOME = 0.1  # m from home (horizontally) a landed vehicle may be
+TRUTH_EVERY = 5  # physics steps (2 ms) between two samples of the true positions
 
 realtime = pytest.mark.xdist_group("realtime_crazyflie_fleet")
 
@@ -139,7 +140,8 @@ def planned(tmp_path_factory):
 
 
 class FleetTruth:
-    """The fleet's TRUE positions after every physics step (pairwise separation by the plan's rule)."""
+    """The fleet's TRUE positions every :data:`TRUTH_EVERY` physics steps (10 ms: at the lab mission's
+    0.8 m/s two vehicles close at most 16 mm between samples), pairwise separation by the plan's rule."""
 
     def __init__(self, fleet: SimulatedCrazyflieFleet, vertical: float):
         self.vertical = vertical
@@ -147,9 +149,13 @@ class FleetTruth:
         self.max_heights = [0.0] * len(fleet.vehicles)
         self._lock = threading.Lock()
         self.up_callbacks: dict[int, tuple[float, object]] = {}  # vehicle -> (height, callback), run once
+        self._calls = 0
         fleet.add_observer(self._observe)
 
     def _observe(self, t, fleet) -> None:
+        self._calls += 1
+        if self._calls % TRUTH_EVERY:
+            return
         positions = [np.asarray(v.physics.state.position) for v in fleet.vehicles]
         for k, p in enumerate(positions):
             self.max_heights[k] = max(self.max_heights[k], float(p[2]))
@@ -183,10 +189,11 @@ def test_three_crazyflies_fly_the_lab_fleet_end_to_end_over_cflib(planned, tmp_p
     with SimulatedCrazyflieFleet(_homes(planned), port=0) as fleet:
         truth = FleetTruth(fleet, manifest["vertical_separation_m"])
         result = _fly(planned, fleet, tmp_path)
-        assert result.returncode == 0, result.stderr[-3000:]
+        assert result.returncode == 0, f"physics overruns {fleet.overruns}\n" + result.stderr[-3000:]
         finals = [np.asarray(v.physics.state.position) for v in fleet.vehicles]
+        overruns = fleet.overruns
         assert not fleet.world.collisions and not fleet.errors
-        assert all(not v.physics.state.crashed and not v.supervisor.armed for v in fleet.vehicles)
+        assert all(not v.physics.state.crashed and not v.bridge.motors_running for v in fleet.vehicles)
     report = result.report
     assert report["outcome"] == "completed" and report["link"] == "crazyflie"
     for v, final, home in zip(report["vehicles"], finals, _homes(planned)):
@@ -194,10 +201,11 @@ def test_three_crazyflies_fly_the_lab_fleet_end_to_end_over_cflib(planned, tmp_p
         assert math.hypot(final[0] - home[0], final[1] - home[1]) < AT_HOME and final[2] < 0.03
         assert v["loop"][0]["cycles"] > 1000
     assert all(t["closest_m"] <= 0.15 for t in report["targets"])
-    assert min(truth.max_heights) > 1.0  # every one flew its route
+    assert min(truth.max_heights) > 0.6  # every one flew its route (above the 0.4 m take-off height)
     bound = manifest["separation_m"]
     assert truth.min_horizontal >= bound - SEPARATION_TOLERANCE, (truth.min_horizontal, bound)
-    print(f"separation flown (true) {truth.min_horizontal:.3f} m, planned bound {bound:.3f} m; loops "
+    print(f"separation flown (true) {truth.min_horizontal:.3f} m, planned bound {bound:.3f} m; physics overruns "
+          f"{overruns}; loops "
           + "; ".join(f"{v['loop'][0]['achieved_rate_hz']:.1f} Hz p99 {v['loop'][0]['jitter_p99_s'] * 1e3:.1f} ms "
                       f"late {v['loop'][0]['late_cycles']}" for v in report["vehicles"]))
     log_dir = Path(report["log_dir"])

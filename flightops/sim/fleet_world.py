@@ -106,17 +106,19 @@ class FleetWorld:
         self.collisions: list[Collision] = []
         self.forces = np.zeros((len(physics), 3))
 
-    def bodies(self) -> list[Body]:
+    def bodies(self, states=None) -> list[Body]:
+        """Every vehicle as a :class:`Body`, from ``states`` (each core's state, already taken) or the cores."""
         out = []
-        for core, radius in zip(self.physics, self.radii):
-            s = core.state
+        states = states if states is not None else [core.state for core in self.physics]
+        for s, radius in zip(states, self.radii):
             out.append(Body(np.array(s.position, float), float(np.sum(s.motor_thrusts)) if s.armed else 0.0,
                             radius, bool(s.crashed)))
         return out
 
-    def interact(self, t: float) -> np.ndarray:
-        """Find the collisions now (crash both, record them) and return the downwash forces (N, 3)."""
-        bodies = self.bodies()
+    def interact(self, t: float, states=None) -> np.ndarray:
+        """Find the collisions now (crash both, record them) and return the downwash forces (N, 3);
+        ``states``: every core's state now, if the caller has them (saves taking them again)."""
+        bodies = self.bodies(states)
         for i, j, distance in collisions(bodies):
             for k in (i, j):
                 self.physics[k].crash()

@@ -103,7 +103,7 @@ class SimulatedCrazyflieFleet:
     def step(self) -> None:
         """One step of the world: interactions, then every vehicle's stabilizer and physics step."""
         t = self.time
-        forces = self.world.interact(t)
+        forces = self.world.interact(t, [v.last_state for v in self.vehicles])
         for v, force in zip(self.vehicles, forces):
             v.external_force = force
             v.step_once()

@@ -259,6 +259,11 @@ class SimulatedCrazyflie:
     def physics(self) -> SimulatedQuadrotor:
         return self._physics
 
+    @property
+    def last_state(self):
+        """The physics core's true state after the last step (no copy made: for a fleet's world, between steps)."""
+        return self._truth
+
     # --- hooks the subsystems call -----------------------------------------------------------------
     def _observe(self, setpoint: Setpoint) -> None:
         if self._observer is not None:
