@@ -52,6 +52,24 @@ def load_flights(paths) -> list:
     return [aligned(log, ground) if is_ulog(p) else log for p, log in zip(paths, logs)]
 
 
+def write_rrd_atomically(rrd, write):
+    """Call ``write(path)`` with a temporary file beside ``rrd`` (or None without ``rrd``), then rename it
+    to ``rrd``: a crash never leaves a half-written recording. Returns ``rrd`` as a Path (or None)."""
+    rrd_path = Path(rrd) if rrd is not None else None
+    tmp = None
+    if rrd_path is not None:
+        rrd_path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = rrd_path.with_name(f".{rrd_path.name}.{os.getpid()}.tmp")
+    try:
+        write(tmp)
+        if tmp is not None:
+            os.replace(tmp, rrd_path)
+    finally:
+        if tmp is not None and tmp.exists():
+            tmp.unlink()
+    return rrd_path
+
+
 def review_logs(paths, rrd=None, *, spawn: bool = False, report_dir=None, viewer: str | None = None,
                 html=None) -> ReviewResult:
     """Review one or more flight logs (overlaid in one recording and one metrics table).
@@ -86,18 +104,7 @@ def review_logs(paths, rrd=None, *, spawn: bool = False, report_dir=None, viewer
     if rrd is not None or spawn or viewer is not None:
         from flightops.review.recording import write_recording
 
-        rrd_path = Path(rrd) if rrd is not None else None
-        tmp = None
-        if rrd_path is not None:
-            rrd_path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = rrd_path.with_name(f".{rrd_path.name}.{os.getpid()}.tmp")
-        try:
-            write_recording(flights, tmp, spawn=spawn, viewer=viewer)
-            if tmp is not None:
-                os.replace(tmp, rrd_path)
-        finally:
-            if tmp is not None and tmp.exists():
-                tmp.unlink()
+        rrd_path = write_rrd_atomically(rrd, lambda tmp: write_recording(flights, tmp, spawn=spawn, viewer=viewer))
     files: list[Path] = []
     table = [f.metrics for f in flights]
     pngs = None
