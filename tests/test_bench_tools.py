@@ -26,3 +26,21 @@ def test_command_latencies_survive_drops_among_identical_commands():
     kept = np.array([delay[k] for k in range(n) if k not in dropped])
     assert len(measured) == n - len(dropped)
     assert np.allclose(measured, kept)  # a forward scan gave the duplicates after a drop 10 ms too much
+
+
+def test_bench_fleet_runs_in_a_tiny_configuration():
+    import json
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run([sys.executable, str(root / "tools" / "bench_fleet.py"), "--vehicles", "1", "2",
+                           "--tiles", "1", "--repeats", "1", "--fly", "2", "--fly-seconds", "2", "--json"],
+                          capture_output=True, text=True, cwd=root)
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)
+    one, two = result["planning"]
+    assert one["ratio_to_one_vehicle"] == 1.0 and one["fleet_s"] == 0.0
+    assert two["ratio_to_one_vehicle"] > 1.0 and two["makespan_s"] > 0
+    (flying,) = result["flying"]
+    assert flying["vehicles"] == 2 and flying["vehicle_cycles"] > 2 * 100 * 2  # both loops ran past the 2 s
+    assert flying["loop_rate_hz"] == [100.0, 100.0] or all(abs(r - 100.0) < 0.5 for r in flying["loop_rate_hz"])
