@@ -34,11 +34,11 @@ from flightops.planning.scenes import tiled_document  # noqa: E402
 from flightops.world import load_mission  # noqa: E402
 
 
-def _spec(document: dict, vehicles: int, folder: Path):
+def _spec(document: dict, vehicles: int, folder: Path, label: str = "scene"):
     document = json.loads(json.dumps(document))
     if vehicles > 1:
         document["vehicles"] = vehicles
-    path = folder / f"scene-{vehicles}.yaml"
+    path = folder / f"{label}-{vehicles}.yaml"
     path.write_text(yaml.safe_dump(document))
     return load_mission(path)
 
@@ -70,7 +70,7 @@ def flying_row(spec_path: Path, vehicles: int, seconds: float, folder: Path) -> 
     from flightops.fly.fleet import FleetFlight, FleetOptions, read_fleet_manifest
     from flightops.planning.fleet import fleet_files, plan_fleet
 
-    spec = _spec(load_mission(spec_path).document, vehicles, folder)
+    spec = _spec(load_mission(spec_path).document, vehicles, folder, "fly")
     fp = plan_fleet(spec, seed=0)
     out = folder / f"fly-{vehicles}"
     out.mkdir(exist_ok=True)

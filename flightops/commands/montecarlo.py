@@ -33,7 +33,8 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
         description="Run one of the paper's Monte Carlo studies (Section V-A) on a mission: risk (Fig. 3, fits "
                     "lambda and P_adm), robustness (Figs. 4-7), success (Fig. 8), coverage (Fig. 9), controllers "
                     "(NLH-inf vs PID). Locally on all cores, or on a Dask cluster with --cluster.")
-    parser.add_argument("study", choices=STUDY_NAMES, help="which study")
+    parser.add_argument("study", choices=(*STUDY_NAMES, "fleet"),
+                        help="which study (fleet: N vehicles sharing the spec's targets, issue 13)")
     parser.add_argument("spec", metavar="SPEC.yaml", help="the mission spec ('default' for the embedded one)")
     parser.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
     parser.add_argument("--runs", type=int, default=None, metavar="N",
@@ -48,6 +49,8 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     parser.add_argument("--live", nargs="?", const="spawn", default=None, metavar="WHERE",
                         help="with --replay: show the replayed flight in a rerun viewer, with the review's layout: "
                              "one started here (no value) or one already open (HOST:PORT or a rerun+http URL)")
+    parser.add_argument("--vehicles", default=None, metavar="N1,N2,...",
+                        help="fleet study: the fleet sizes compared (default 1,2,3,4)")
     parser.add_argument("--controller", choices=("nlhinf", "pid"), default="nlhinf",
                         help="outer loop (default nlhinf; the controllers study flies both)")
     parser.add_argument("--risks", default=None, metavar="P1,P2,...",
@@ -129,6 +132,8 @@ def run(args: argparse.Namespace, console: Console) -> int:
         if args.replay is None:
             raise InputError("--live", "", "--replay K (a study's runs are not flown one by one in a viewer)", args.live)
         check_live(args.live, True)
+    if args.study == "fleet":
+        return _run_fleet(args, console)
     options = _options(args)
     spec = load_mission(args.spec)
     context = studies.make_context(args.study, spec, options)
@@ -168,6 +173,68 @@ def run(args: argparse.Namespace, console: Console) -> int:
         console.say(line)
     console.result(result["summary"] | {"files": result["files"], "output": str(out)})
     return 0
+
+
+def _run_fleet(args: argparse.Namespace, console: Console) -> int:
+    """``montecarlo fleet SPEC``: every N's runs in this process (one batch per N), then the summary, the
+    figure, runs.csv and summary.json in DIR (see :mod:`flightops.montecarlo.fleet`)."""
+    import csv
+    import io
+
+    from flightops.atomic import AtomicOutputs
+    from flightops.montecarlo import fleet
+    from flightops.montecarlo.runner import ProgressBar
+    from flightops.world import load_mission
+
+    check_loop_rates(args.physics_rate, args.control_rate, "--control-rate")
+    counts = _number_list(args.vehicles, "--vehicles", "1,2,3,4", lambda v: v == int(v) and 1 <= v <= 16,
+                          "whole numbers of vehicles from 1 to 16")
+    counts = tuple(sorted({int(v) for v in counts})) if counts else fleet.DEFAULT_VEHICLES
+    if args.runs is not None and args.runs < 1:
+        raise InputError("--runs", "", "an integer >= 1", args.runs)
+    for option, value in (("--resume", args.resume), ("--replay", args.replay), ("--cluster", args.cluster)):
+        if value not in (None, False):
+            raise InputError(option, "", "not with the fleet study (its runs are flown here, in one go)", value)
+    spec = load_mission(args.spec)
+    runs = args.runs or fleet.DEFAULT_RUNS
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise InputError(str(out), "", "a folder (or a path where one can be made)", "a file")
+    console.say(f"fleet: {runs} runs for each of {', '.join(map(str, counts))} vehicles of {spec.name}, seed "
+                f"{args.seed} -> {out} (inter-vehicle physics not modelled)")
+    bar = ProgressBar(f"fleet on {spec.name}")
+    start = time.perf_counter()
+    try:
+        rows = fleet.run_fleet_study(spec, counts, runs, args.seed, physics_rate_hz=args.physics_rate,
+                                     control_rate_hz=args.control_rate, progress=lambda done, total: bar(done, total))
+    finally:
+        bar.close()
+    summary = fleet.summarize(rows)
+    summary["meta"] = {"seed": args.seed, "runs": runs, "vehicles": list(counts), "spec": spec.name,
+                       "elapsed_s": time.perf_counter() - start, "physics_rate_hz": args.physics_rate,
+                       "control_rate_hz": args.control_rate}
+    table = io.StringIO()
+    writer = csv.DictWriter(table, fieldnames=fleet.COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    staged = AtomicOutputs()
+    staged.add(out / "runs.csv", table.getvalue())
+    staged.add(out / "summary.json", to_json(summary) + "\n")
+    staged.add(out / "fleet.png", fleet.figure(summary))
+    out.mkdir(parents=True, exist_ok=True)
+    staged.commit()
+    for n, s in summary["by_vehicles"].items():
+        ms, sep = s["makespan_s"], s["min_separation_m"]
+        console.say(f"N={n}: success {s['success']['successes'] if s['success']['n'] else 0}/{s['runs']} "
+                    f"[{_fmt(s['success']['ci_low'])}, {_fmt(s['success']['ci_high'])}], makespan flown "
+                    f"{_fmt(ms['mean'])} s [{_fmt(ms['ci_low'])}, {_fmt(ms['ci_high'])}], least separation flown "
+                    f"{_fmt(sep['mean'])} m (min {_fmt(sep.get('min'))}) vs bound {_fmt(s['separation_bound_m'])} m")
+    console.result(summary | {"files": ["runs.csv", "summary.json", "fleet.png"], "output": str(out)})
+    return 0
+
+
+def _fmt(value) -> str:
+    return "-" if value is None or (isinstance(value, float) and not math.isfinite(value)) else f"{value:.3g}"
 
 
 def finish(name: str, spec, context, rows: list[dict], out: Path, meta: dict) -> dict:
