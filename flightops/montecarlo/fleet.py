@@ -140,6 +140,9 @@ def run_fleet_study(spec, counts, runs: int, seed: int, physics_rate_hz: float =
             r, planner_seed, sorties = e[0], e[1], e[2]
             row = dict.fromkeys(COLUMNS, "")
             row.update(vehicles=count, run=r, planner_seed=planner_seed)
+            done += 1
+            if progress is not None:
+                progress(done, total)
             if isinstance(sorties, str):
                 row.update(planned=False, plan_error=sorties.replace("\n", " "), success=False)
                 rows.append(row)
@@ -173,9 +176,6 @@ def run_fleet_study(spec, counts, runs: int, seed: int, physics_rate_hz: float =
                        min_distance_m=dist if math.isfinite(dist) else "",
                        separation_bound_m=bound if math.isfinite(bound) else "")
             rows.append(row)
-            done += 1
-            if progress is not None:
-                progress(done, total)
     return rows
 
 
