@@ -42,5 +42,7 @@ def test_bench_fleet_runs_in_a_tiny_configuration():
     assert one["ratio_to_one_vehicle"] == 1.0 and one["fleet_s"] == 0.0
     assert two["ratio_to_one_vehicle"] > 1.0 and two["makespan_s"] > 0
     (flying,) = result["flying"]
-    assert flying["vehicles"] == 2 and flying["vehicle_cycles"] > 2 * 100 * 2  # both loops ran past the 2 s
+    # each executor's loop runs from arming (1 s of preflight on the fleet clock) past the 2 s, then lands
+    assert flying["vehicles"] == 2 and flying["vehicle_cycles"] > 2 * 100 * (2.0 - 1.01)
+    assert flying["host_ms_per_vehicle_cycle"] == 1e3 * flying["wall_s"] / flying["vehicle_cycles"]
     assert flying["loop_rate_hz"] == [100.0, 100.0] or all(abs(r - 100.0) < 0.5 for r in flying["loop_rate_hz"])

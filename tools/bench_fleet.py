@@ -10,8 +10,9 @@ one-vehicle plan's, both measured in the same run.
 **Flying.** ``flightops.fly.fleet.FleetFlight`` (every vehicle in the in-process simulator, one lock-step
 clock) with 3 and 8 vehicles of ``--fly-spec`` (default paper_sil), for ``--fly-seconds`` of fleet time
 (then every vehicle is told to land: Ctrl-C's path), the host's wall time over the vehicle cycles run
-(the executors' own cycle counts): host ms per vehicle cycle, physics and logging included, and the loop
-rate each vehicle kept on the fleet clock. Run with ``nice``::
+(the executors' own cycle counts, from arming to the end: the 1 s of preflight before it is in the wall
+time, so short runs overstate the cost a little): host ms per vehicle cycle, physics and logging
+included, and the loop rate each vehicle kept on the fleet clock. Run with ``nice``::
 
     nice .venv/bin/python tools/bench_fleet.py [--vehicles 1 2 4 8] [--fly 3 8] [--json]
 """
