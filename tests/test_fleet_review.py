@@ -122,7 +122,7 @@ def test_a_pair_closer_than_the_bound_is_a_near_miss_with_its_time_and_pair():
     # the second crosses 0.2 m from the first at t = 5 s, at the same height: closer than 0.5 m for |x| < 0.458
     two = np.column_stack([t - 5.0, np.full_like(t, 0.2), np.ones_like(t)])
     three = np.column_stack([t - 5.0, np.full_like(t, 0.2), np.full_like(t, 2.0)])  # 1 m above: no conflict
-    metrics, _, _ = fleet_metrics([_fake(t, one), _fake(t, two), _fake(t, three)], [1, 2, 3],
+    metrics, _, _, _ = fleet_metrics([_fake(t, one), _fake(t, two), _fake(t, three)], [1, 2, 3],
                                   {"separation_m": 0.5, "vertical_separation_m": 0.5})
     misses = metrics["separation"]["near_misses"]
     assert [m["vehicles"] for m in misses] == [[1, 2]]
@@ -134,3 +134,17 @@ def test_a_pair_closer_than_the_bound_is_a_near_miss_with_its_time_and_pair():
     assert pairs[(1, 3)]["horizontal_m"] is None  # always vertically apart
     assert metrics["separation"]["min_horizontal_m"] == pytest.approx(0.2)
     assert metrics["makespan_s"] == pytest.approx(t[-1])
+
+
+def test_a_vehicle_without_states_is_left_out_and_the_pairs_keep_the_vehicles_indices():
+    from flightops.review.fleet import fleet_metrics
+
+    t = np.arange(0.0, 4.0, 0.01)
+    near = np.column_stack([np.zeros_like(t), np.zeros_like(t), np.ones_like(t)])
+    far = near + [0.3, 0.0, 0.0]
+    empty = _fake(np.zeros(0), np.zeros((0, 3)))
+    metrics, _, positions, labels = fleet_metrics([_fake(t, near), empty, _fake(t, far)], [1, 2, 3],
+                                                  {"separation_m": 0.5, "vertical_separation_m": 0.5})
+    assert labels == (1, 3) and positions.shape[0] == 2 and metrics["vehicles"] == 3
+    assert [p["vehicles"] for p in metrics["separation"]["pairs"]] == [[1, 3]]
+    assert [m["vehicles"] for m in metrics["separation"]["near_misses"]] == [[1, 3]]

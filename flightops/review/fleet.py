@@ -114,18 +114,20 @@ def positions_on_grid(tracks, grid: np.ndarray) -> np.ndarray:
     return out
 
 
-def separation_flown(grid: np.ndarray, positions: np.ndarray, separation: float, vertical_separation: float) -> dict:
-    """Per pair (1-based indices) and overall: the least horizontal distance while vertically within
+def separation_flown(grid: np.ndarray, positions: np.ndarray, separation: float, vertical_separation: float,
+                     labels=None) -> dict:
+    """Per pair (``labels``, the vehicles' indices; default 1, 2, ...) and overall: the least horizontal distance while vertically within
     ``vertical_separation`` (and when), the least 3D distance, and the near misses (intervals breaking the rule)."""
     pairs, misses = [], []
     count = positions.shape[0]
+    labels = list(labels) if labels is not None else list(range(1, count + 1))
     for a in range(count):
         for b in range(a + 1, count):
             d = positions[a] - positions[b]
             horizontal = np.hypot(d[:, 0], d[:, 1])
             close = np.abs(d[:, 2]) < vertical_separation
             distance = np.linalg.norm(d, axis=1)
-            entry = {"vehicles": [a + 1, b + 1], "horizontal_m": None, "horizontal_t": None,
+            entry = {"vehicles": [labels[a], labels[b]], "horizontal_m": None, "horizontal_t": None,
                      "distance_m": float(distance.min()), "distance_t": float(grid[int(distance.argmin())])}
             if close.any():
                 masked = np.where(close, horizontal, np.inf)
@@ -136,7 +138,7 @@ def separation_flown(grid: np.ndarray, positions: np.ndarray, separation: float,
             edges = np.diff(np.concatenate([[0], breaking.astype(np.int8), [0]]))
             for start, stop in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
                 k = start + int(horizontal[start:stop].argmin())
-                misses.append({"vehicles": [a + 1, b + 1], "start_s": float(grid[start]),
+                misses.append({"vehicles": [labels[a], labels[b]], "start_s": float(grid[start]),
                                "end_s": float(grid[stop - 1]), "min_horizontal_m": float(horizontal[k]),
                                "at_s": float(grid[k])})
     horizontals = [p["horizontal_m"] for p in pairs if p["horizontal_m"] is not None]
@@ -146,13 +148,14 @@ def separation_flown(grid: np.ndarray, positions: np.ndarray, separation: float,
             "near_misses": sorted(misses, key=lambda x: x["start_s"])}
 
 
-def separation_series(grid: np.ndarray, positions: np.ndarray, vertical_separation: float) -> dict:
+def separation_series(grid: np.ndarray, positions: np.ndarray, vertical_separation: float, labels=None) -> dict:
     """(A, B) -> horizontal distance over ``grid``, NaN where the pair is vertically apart by the rule."""
     out = {}
+    labels = list(labels) if labels is not None else list(range(1, positions.shape[0] + 1))
     for a in range(positions.shape[0]):
         for b in range(a + 1, positions.shape[0]):
             d = positions[a] - positions[b]
-            out[(a + 1, b + 1)] = np.where(np.abs(d[:, 2]) < vertical_separation, np.hypot(d[:, 0], d[:, 1]), np.nan)
+            out[(labels[a], labels[b])] = np.where(np.abs(d[:, 2]) < vertical_separation, np.hypot(d[:, 0], d[:, 1]), np.nan)
     return out
 
 
@@ -162,36 +165,43 @@ class FleetReview:
     flights: list  # FlightAnalysis per log
     vehicles: list  # vehicle index per flight
     grid: np.ndarray
-    positions: np.ndarray  # (V, T, 3)
+    positions: np.ndarray  # (V, T, 3), the vehicles of ``labels``
     logs: FleetLogs
+    labels: tuple = ()  # the vehicles with logged states, in the order of ``positions``
 
 
 def _tracks(flights, vehicles):
-    """Per vehicle (in index order): its logs' states joined in time."""
+    """Per vehicle with logged states (in index order): its index and its logs' states joined in time."""
     out = []
     for index in sorted(set(vehicles)):
         parts = [f.log.state for f, v in zip(flights, vehicles) if v == index and len(f.log.state)]
+        if not parts:
+            continue
         t = np.concatenate([s.t for s in parts])
         p = np.concatenate([s.position for s in parts])
         order = np.argsort(t, kind="stable")
-        out.append((t[order], p[order]))
+        out.append((index, t[order], p[order]))
     return out
 
 
 def fleet_metrics(flights, vehicles, manifest: dict, grid_step: float = GRID):
     """The fleet's metrics from its vehicles' analysed flights (see the module docstring); returns
-    (metrics, grid, positions)."""
+    (metrics, grid, positions, labels)."""
     tracks = _tracks(flights, vehicles)
-    start = min(t[0] for t, _ in tracks)
-    end = max(t[-1] for t, _ in tracks)
+    if not tracks:
+        raise InputError("fleet", "vK/*.mcap", "at least one vehicle log with states", "none")
+    labels = tuple(index for index, _, _ in tracks)
+    start = min(t[0] for _, t, _ in tracks)
+    end = max(t[-1] for _, t, _ in tracks)
     grid = np.arange(start, end + grid_step / 2, grid_step)
-    positions = positions_on_grid(tracks, grid)
+    positions = positions_on_grid([(t, p) for _, t, p in tracks], grid)
     separation = float(manifest.get("separation_m") or 0.0)
     vertical = float(manifest.get("vertical_separation_m") or 0.0)
     takeoffs = [float(f.log.mode.t[list(f.log.mode.mode).index("TAKEOFF")]) for f in flights
                 if "TAKEOFF" in list(f.log.mode.mode)]
     landings = [float(f.log.state.t[-1]) for f in flights if len(f.log.state)]
-    metrics: dict = {"mission": manifest.get("mission", ""), "vehicles": len(tracks),
+    metrics: dict = {"mission": manifest.get("mission", ""), "vehicles": len(set(vehicles)),
+                     "vehicles_with_states": list(labels),
                      "makespan_s": (max(landings) - min(takeoffs)) if takeoffs and landings else None,
                      "first_takeoff_s": min(takeoffs) if takeoffs else None,
                      "last_landing_s": max(landings) if landings else None,
@@ -203,8 +213,8 @@ def fleet_metrics(flights, vehicles, manifest: dict, grid_step: float = GRID):
             "reached_indices", [])}) for k in reached}
         metrics["coverage"] = {"targets": totals[0], "reached": len(reached), "fraction": len(reached) / totals[0],
                                "reached_indices": reached, "reached_by": {str(k): v for k, v in by.items()}}
-    metrics["separation"] = separation_flown(grid, positions, separation, vertical)
-    return metrics, grid, positions
+    metrics["separation"] = separation_flown(grid, positions, separation, vertical, labels)
+    return metrics, grid, positions, labels
 
 
 def analyse_fleet(path) -> FleetReview:
@@ -222,10 +232,10 @@ def analyse_fleet(path) -> FleetReview:
             else f"v{index}.s{sortie:02d}"
         flights.append(analyse(log, name))
         vehicles.append(index)
-    metrics, grid, positions = fleet_metrics(flights, vehicles, logs.manifest)
+    metrics, grid, positions, labels = fleet_metrics(flights, vehicles, logs.manifest)
     metrics["log_dir"] = str(logs.folder)
     metrics["flights"] = [f.metrics for f in flights]
-    return FleetReview(metrics, flights, vehicles, grid, positions, logs)
+    return FleetReview(metrics, flights, vehicles, grid, positions, logs, labels)
 
 
 def write_fleet_recording(review: FleetReview, rrd_path=None, *, spawn: bool = False) -> None:
@@ -233,7 +243,7 @@ def write_fleet_recording(review: FleetReview, rrd_path=None, *, spawn: bool = F
     import rerun as rr
 
     from flightops.review.blueprint import build_blueprint
-    from flightops.review.recording import FLIGHT_COLORS, TIMELINE, log_flight, log_plan
+    from flightops.review.recording import FLIGHT_COLORS, TIMELINE, entity_name, log_flight, log_plan
 
     rec = rr.RecordingStream("flightops_review", send_properties=False)
     sinks = []
@@ -259,7 +269,7 @@ def write_fleet_recording(review: FleetReview, rrd_path=None, *, spawn: bool = F
                                                                  labels=[f"home v{index}"]), static=True)
     for flight, index in zip(review.flights, review.vehicles):
         if len(flight.log.setpoint) > 1:
-            rec.log(f"world/vehicles/{flight.name}/planned",
+            rec.log(f"world/vehicles/{entity_name(flight.name)}/planned",
                     rr.LineStrips3D([flight.log.setpoint.position], colors=[color(index)], radii=0.006), static=True)
         log_flight(rec, flight, color(index))
     events = [r for r in review.logs.records[1:] if "t" in r]
@@ -270,7 +280,8 @@ def write_fleet_recording(review: FleetReview, rrd_path=None, *, spawn: bool = F
                          columns=rr.TextLog.columns(text=texts, level=["INFO"] * len(texts)))
     sep = review.metrics["separation"]
     time = [rr.TimeColumn(TIMELINE, duration=review.grid)]
-    for (a, b), series in separation_series(review.grid, review.positions, sep["vertical_separation_m"]).items():
+    for (a, b), series in separation_series(review.grid, review.positions, sep["vertical_separation_m"],
+                                                review.labels).items():
         path = f"plots/separation/{a}-{b}"
         rec.log(path, rr.SeriesLines(names=f"v{a}-v{b} horizontal (m)"), static=True)
         rec.send_columns(path, indexes=time, columns=rr.Scalars.columns(scalars=series))
@@ -292,7 +303,8 @@ def separation_png(review: FleetReview) -> bytes:
 
     sep = review.metrics["separation"]
     fig, ax = plt.subplots(figsize=(9, 4.5))
-    for (a, b), series in separation_series(review.grid, review.positions, sep["vertical_separation_m"]).items():
+    for (a, b), series in separation_series(review.grid, review.positions, sep["vertical_separation_m"],
+                                                review.labels).items():
         ax.plot(review.grid, series, lw=1.2, label=f"v{a}-v{b}")
     ax.axhline(sep["planned_bound_m"], color="tab:red", ls="--", label=f"bound {sep['planned_bound_m']:.3f} m")
     for miss in sep["near_misses"]:
