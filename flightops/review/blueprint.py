@@ -8,8 +8,9 @@ import rerun.blueprint as rrb
 from flightops.review.recording import TIMELINE
 
 
-def build_blueprint(has_link: bool = True) -> rrb.Blueprint:
-    """The review's default blueprint (it refers to the entity layout of :mod:`.recording`)."""
+def build_blueprint(has_link: bool = True, has_separation: bool = False) -> rrb.Blueprint:
+    """The review's default blueprint (it refers to the entity layout of :mod:`.recording`); a fleet's review
+    (:mod:`.fleet`) adds a first tab with each pair's separation against the bound."""
 
     def series(origin: str, name: str) -> rrb.TimeSeriesView:
         return rrb.TimeSeriesView(origin=origin, name=name)
@@ -20,7 +21,9 @@ def build_blueprint(has_link: bool = True) -> rrb.Blueprint:
     attitude = rrb.Vertical(series("plots/thrust", "thrust (N): commanded vs measured"),
                             series("plots/roll", "roll (rad): commanded vs measured"),
                             series("plots/pitch", "pitch (rad): commanded vs measured"), name="thrust, attitude")
-    tabs = [position, velocity, rrb.Vertical(series("plots/error", "tracking error (m)"), name="error"), attitude]
+    tabs = [rrb.Vertical(series("plots/separation", "separation (m): each pair, horizontal while vertically close, "
+                                                     "and the bound"), name="separation")] if has_separation else []
+    tabs += [position, velocity, rrb.Vertical(series("plots/error", "tracking error (m)"), name="error"), attitude]
     if has_link:
         tabs.append(rrb.Vertical(series("plots/link/rate", "link rate (Hz)"),
                                  series("plots/link/latency", "link latency (s)"),

@@ -252,7 +252,7 @@ def write_fleet_recording(review: FleetReview, rrd_path=None, *, spawn: bool = F
         sinks.append(rr.GrpcSink())
     if rrd_path is not None:
         sinks.append(rr.FileSink(str(rrd_path)))
-    rec.set_sinks(*sinks, default_blueprint=build_blueprint(has_link=False))
+    rec.set_sinks(*sinks, default_blueprint=build_blueprint(has_link=False, has_separation=True))
     rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     geometry = next((f.geometry for f in review.flights if f.geometry is not None), None)
     if geometry is not None:
