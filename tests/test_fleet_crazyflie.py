@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
+from fleet_plans import plan_lab_fleet
 from crazyflie_flights import QUIET_FLIGHT, fly_command, run_fly
 from flightops.setpoints import Setpoint
 from flightops.sim.crazyflie.fleet_server import SimulatedCrazyflieFleet
@@ -131,14 +131,7 @@ def test_downwash_pushes_the_lower_vehicle_down():
 # --- the fleet over cflib ----------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def planned(tmp_path_factory):
-    out = tmp_path_factory.mktemp("cffleet")
-    spec = yaml.safe_load((ROOT / "missions" / "crazyflie_lab.yaml").read_text())
-    spec["vehicles"] = 3
-    (out / "lab3.yaml").write_text(yaml.safe_dump(spec))
-    done = subprocess.run([sys.executable, "-m", "flightops", "plan", str(out / "lab3.yaml"), "-o", str(out)],
-                          capture_output=True, text=True, cwd=out)
-    assert done.returncode == 0, done.stderr
-    return out / "crazyflie_lab.fleet.json"
+    return plan_lab_fleet(tmp_path_factory.mktemp("cffleet"))
 
 
 class FleetTruth:

@@ -7,8 +7,8 @@ import sys
 from pathlib import Path
 
 import pytest
-import yaml
 
+from fleet_plans import plan_lab_fleet
 from flightops.fly import fleet as fleet_module
 from flightops.fly.fleet import FleetFlight, FleetOptions, read_fleet_manifest
 from flightops.fly.fleet_log import read_fleet_log
@@ -24,14 +24,7 @@ ARRIVAL = 0.1  # the lab mission's arrival.distance
 
 @pytest.fixture(scope="module")
 def planned(tmp_path_factory):
-    out = tmp_path_factory.mktemp("fleet")
-    spec = yaml.safe_load((ROOT / "missions" / "crazyflie_lab.yaml").read_text())
-    spec["vehicles"] = 3
-    (out / "lab3.yaml").write_text(yaml.safe_dump(spec))
-    done = subprocess.run([sys.executable, "-m", "flightops", "plan", str(out / "lab3.yaml"), "-o", str(out)],
-                          capture_output=True, text=True, cwd=out)
-    assert done.returncode == 0, done.stderr
-    return out / "crazyflie_lab.fleet.json"
+    return plan_lab_fleet(tmp_path_factory.mktemp("fleet"))
 
 
 def _with_offset(manifest_path: Path, tmp_path: Path, vehicle: int, offset: float) -> Path:

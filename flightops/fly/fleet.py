@@ -64,6 +64,7 @@ from typing import Callable
 import numpy as np
 
 from flightops.errors import InputError
+from flightops.fly.manifest_file import load_manifest
 from flightops.fly.phases import Outcome, Phase
 from flightops.setpoints import read_setpoints
 
@@ -125,15 +126,7 @@ def read_fleet_manifest(path: str | Path) -> FleetManifest:
     """
     path = Path(path)
     source = str(path)
-    try:
-        document = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(source, "", "an existing fleet manifest", "no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(source, "", "a fleet manifest (JSON)", str(exc)) from None
-    if not isinstance(document, dict) or document.get("format") != FLEET_FORMAT:
-        got = document.get("format") if isinstance(document, dict) else type(document).__name__
-        raise InputError(source, "format", f"'{FLEET_FORMAT}'", got)
+    document = load_manifest(path, "fleet manifest", FLEET_FORMAT)
     separation = _number(source, "separation_m", document.get("separation_m"), strict=True)
     vertical = _number(source, "vertical_separation_m", document.get("vertical_separation_m"))
     swap = _number(source, "swap_time_s", document.get("swap_time_s", 0.0))

@@ -13,12 +13,12 @@ mission there; the report says which sortie to resume from (``--from-sortie``).
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 from flightops.errors import InputError
+from flightops.fly.manifest_file import load_manifest
 from flightops.fly.phases import Outcome
 from flightops.setpoints import MANIFEST_FORMAT, read_setpoints
 
@@ -48,15 +48,7 @@ def read_manifest(path: str | Path) -> Manifest:
     """
     path = Path(path)
     source = str(path)
-    try:
-        document = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(source, "", "an existing mission manifest", "no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(source, "", "a mission manifest (JSON)", str(exc)) from None
-    if not isinstance(document, dict) or document.get("format") != MANIFEST_FORMAT:
-        got = document.get("format") if isinstance(document, dict) else type(document).__name__
-        raise InputError(source, "format", f"'{MANIFEST_FORMAT}'", got)
+    document = load_manifest(path, "mission manifest", MANIFEST_FORMAT)
     entries = document.get("sorties")
     if not isinstance(entries, list) or not entries:
         raise InputError(source, "sorties", "a non-empty list of sorties", entries)
