@@ -106,21 +106,10 @@ def serve_crazyflie(args: argparse.Namespace, console: Console | None = None) ->
     except OSError as exc:
         raise FlightopsError(f"cannot listen on udp://{args.host}:{args.port}: {exc}") from exc
     what = f"the Crazyflie firmware {peer.binary}" if getattr(args, "firmware", None) else "simulated Crazyflie"
-    stop = threading.Event()
-    previous = signal.getsignal(signal.SIGTERM) if threading.current_thread() is threading.main_thread() else None
-    if previous is not None:
-        signal.signal(signal.SIGTERM, lambda *_: stop.set())
     started = time.monotonic()
     uri = peer.uri
     console.say(f"{what} on {uri} (connect with cflib; Ctrl-C to stop)")
-    try:
-        stop.wait(None if math.isinf(duration) else duration)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        peer.stop()
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+    _serve_until_stopped(peer, duration)
     counters = peer.link_counters()
     snapshot = peer.snapshot()
     state = getattr(snapshot, "supervisor_state", None)
@@ -185,23 +174,12 @@ def serve_fleet(args: argparse.Namespace, plan: FaultPlan, duration: float, cons
     except OSError as exc:
         raise FlightopsError(f"cannot listen on udp://{args.host}:{args.port}..{args.port + len(homes) - 1}: "
                              f"{exc}") from exc
-    stop = threading.Event()
-    previous = signal.getsignal(signal.SIGTERM) if threading.current_thread() is threading.main_thread() else None
-    if previous is not None:
-        signal.signal(signal.SIGTERM, lambda *_: stop.set())
     started = time.monotonic()
     uris = fleet.uris
     for k, (uri, home) in enumerate(zip(uris, homes)):
         console.say(f"simulated Crazyflie {k + 1} of {len(homes)} on {uri}, home ({home[0]:g}, {home[1]:g})")
     console.say("one physics world (collisions, downwash); Ctrl-C to stop")
-    try:
-        stop.wait(None if math.isinf(duration) else duration)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        fleet.stop()
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+    _serve_until_stopped(fleet, duration)
     collisions = [{"t": c.t, "vehicles": [c.vehicles[0] + 1, c.vehicles[1] + 1], "distance_m": c.distance}
                   for c in fleet.world.collisions]
     for c in collisions:
@@ -228,3 +206,19 @@ def main(argv: list[str] | None = None) -> int:
     except FlightopsError as exc:
         print(f"flightops sim crazyflie: {exc}", file=sys.stderr, flush=True)
         return exc.exit_code
+
+
+def _serve_until_stopped(served, duration: float) -> None:
+    """Serve until Ctrl-C, SIGTERM (from the main thread) or ``duration`` s (inf: no end), then stop ``served``."""
+    stop = threading.Event()
+    previous = signal.getsignal(signal.SIGTERM) if threading.current_thread() is threading.main_thread() else None
+    if previous is not None:
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        stop.wait(None if math.isinf(duration) else duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        served.stop()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
