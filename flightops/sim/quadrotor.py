@@ -178,9 +178,11 @@ class SimulatedQuadrotor:
     def state(self) -> VehicleState:
         b = self._batch
         x = b.x[0]
+        thrusts = dyn.rotor_thrusts(b.x, b.params)
+        total = thrusts.sum(axis=1)
         return VehicleState(t=b.t, position=x[0:3].copy(), velocity=x[3:6].copy(), quaternion=x[6:10].copy(),
-                            body_rates=x[10:13].copy(), motor_thrusts=dyn.rotor_thrusts(b.x, b.params)[0].copy(),
-                            battery_voltage=float(b.battery_voltage()[0]), landed=bool(b.landed()[0]),
+                            body_rates=x[10:13].copy(), motor_thrusts=thrusts[0].copy(),
+                            battery_voltage=float(b.battery_voltage(total)[0]), landed=bool(b.landed(total)[0]),
                             crashed=bool(b.crashed[0]), crash_reason=CrashReason(int(b.crash_reason[0])),
                             armed=bool(b.motors_on[0] and not b.crashed[0]))
 

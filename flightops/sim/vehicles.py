@@ -277,11 +277,13 @@ class VehicleBatch:
         """Noisy, delayed position (N, 3) m and velocity (N, 3) m/s."""
         return measure(self.delay.delayed(), self.sensor, self.measurement_noise.next())
 
-    def landed(self) -> np.ndarray:
-        """On the ground with a collective thrust below the weight (N,) bool."""
-        total = dyn.rotor_thrusts(self.x, self.params).sum(axis=1)
+    def landed(self, total_thrust: np.ndarray | None = None) -> np.ndarray:
+        """On the ground with a collective thrust below the weight (N,) bool; ``total_thrust`` (N,) N if
+        the caller has it (the rotor thrusts summed), else computed."""
+        total = dyn.rotor_thrusts(self.x, self.params).sum(axis=1) if total_thrust is None else total_thrust
         return self.on_ground & (total < self.params.mass * dyn.GRAVITY)
 
-    def battery_voltage(self) -> np.ndarray:
-        total = dyn.rotor_thrusts(self.x, self.params).sum(axis=1)
+    def battery_voltage(self, total_thrust: np.ndarray | None = None) -> np.ndarray:
+        """Terminal voltage (N,) V under the present load; ``total_thrust`` as for :meth:`landed`."""
+        total = dyn.rotor_thrusts(self.x, self.params).sum(axis=1) if total_thrust is None else total_thrust
         return self.profile.battery.voltage(self.charge_used, total, self.voltage_sag)

@@ -18,6 +18,8 @@ no published rotor data), the value is marked ASSUMED with the reasoning.
 
 from __future__ import annotations
 
+import functools
+
 import math
 import os
 from dataclasses import dataclass, field
@@ -189,8 +191,15 @@ class BatteryModel:
     def voltage(self, charge_used_ah, thrust_n, sag_v=0.0):
         """Terminal voltage (V) after ``charge_used_ah`` at the load of ``thrust_n`` newtons."""
         soc = np.clip(1.0 - np.asarray(charge_used_ah, dtype=float) / self.capacity_ah, 0.0, 1.0)
-        ocv = self.cells * np.interp(soc, np.linspace(0.0, 1.0, len(self.cell_ocv)), self.cell_ocv)
+        grid, ocv_table = self._ocv_table
+        ocv = self.cells * np.interp(soc, grid, ocv_table)
         return ocv - self.current(thrust_n) * self.internal_resistance - sag_v
+
+    @functools.cached_property
+    def _ocv_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """(state-of-charge grid, per-cell OCV) as arrays, made once: a simulated vehicle asks for its
+        voltage every physics step."""
+        return np.linspace(0.0, 1.0, len(self.cell_ocv)), np.asarray(self.cell_ocv, dtype=float)
 
 
 @dataclass(frozen=True)

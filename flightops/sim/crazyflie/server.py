@@ -184,7 +184,7 @@ class SimulatedCrazyflie:
             Port.LOCALIZATION: LocalizationPort(self.supervisor.emergency_stop,
                                                 self.supervisor.feed_emergency_stop_watchdog),
         }
-        self._refresh_telemetry()
+        self._refresh_telemetry(self._physics.state)
 
     # --- lifecycle ---------------------------------------------------------------------------------
     def start(self) -> "SimulatedCrazyflie":
@@ -320,8 +320,8 @@ class SimulatedCrazyflie:
             self._emit(reply.encode(), address)
 
     # --- the physics -------------------------------------------------------------------------------
-    def _refresh_telemetry(self) -> None:
-        truth = self._physics.state
+    def _refresh_telemetry(self, truth) -> None:
+        """The firmware's telemetry after a step, from the true state ``truth`` then."""
         t = self.telemetry
         t.time = self._steps * self._dt
         t.position = self.estimator.position.copy()
@@ -340,9 +340,9 @@ class SimulatedCrazyflie:
         t.is_tumbled = self.supervisor.tumbled
         self._truth = truth
 
-    def _estimate_step(self) -> None:
-        """The IMU's reading of the step just taken and the positioning system's reading, to the filter."""
-        truth = self._physics.state
+    def _estimate_step(self, truth) -> None:
+        """The IMU's reading of the step just taken (``truth``: the true state after it) and the
+        positioning system's reading, to the filter."""
         velocity = np.array(truth.velocity, dtype=float)
         acceleration = (velocity - self._previous_velocity) / self._dt
         self._previous_velocity = velocity
@@ -368,8 +368,9 @@ class SimulatedCrazyflie:
         self.bridge.apply(setpoint, estimate.position, self.telemetry.quaternion, self._dt, now)
         self._physics.advance(self._dt)
         self._steps += 1
-        self._estimate_step()
-        self._refresh_telemetry()
+        after = self._physics.state
+        self._estimate_step(after)
+        self._refresh_telemetry(after)
 
     def _physics_loop(self) -> None:
         while not self._stopping.is_set():
