@@ -154,17 +154,29 @@ class TrajectoryParams:
 
 @dataclass(frozen=True)
 class FleetParams:
-    """The ``fleet`` section: how far apart the vehicles of a fleet stay, and where each one starts.
+    """The ``fleet`` section and the fleet's vehicles: how far apart they stay, where each one starts, what each is.
 
     separation: m, the least horizontal distance between two vehicles' centres (unless vertically
-    apart); vertical_separation: m, how far below another a vehicle must be to pass under it
-    horizontally closer than ``separation`` (a Crazyflie's downwash); homes: m, shape (N, 2), each
+    apart): ``fleet.separation`` when given (every pair), else the largest pair's default;
+    vertical_separation: m, how far below another a vehicle must be to pass under it
+    horizontally closer than its pair's separation (a Crazyflie's downwash); homes: m, shape (N, 2), each
     vehicle's home (x, y) on the ground; it takes off to the spec's start height above it.
+    members: each vehicle's profile and limits (``vehicles: N``: N times the spec's ``vehicle``; a list of
+    vehicles: each entry's, its defaults the spec's ``vehicle``). separations: m, shape (N, N), each pair's
+    separation (0 on the diagonal): ``fleet.separation``, or the sum of the two profiles' body radii plus
+    :data:`SEPARATION_MARGIN`. listed: the spec gave a list of vehicles (not a count).
     """
 
     separation: float
     vertical_separation: float
     homes: np.ndarray
+    members: tuple = ()
+    separations: np.ndarray | None = None
+    listed: bool = False
+
+    def pair_separation(self, a: int, b: int) -> float:
+        """m, the separation of vehicles ``a`` and ``b`` (0-based)."""
+        return float(self.separations[a, b]) if self.separations is not None else float(self.separation)
 
 
 #: the most vehicles a spec may plan for
@@ -316,7 +328,7 @@ def parse_mission(document: Any, source: str = "<mission>") -> MissionSpec:
             altitude=geo.number("altitude", 0.0, low=-500.0, high=9000.0),
         )
 
-    vehicles, fleet = _parse_fleet(top, workspace, start, profile_params.body_radius)
+    vehicles, fleet = _parse_fleet(top, workspace, start, vehicle, profile_params.body_radius)
 
     return MissionSpec(
         name=name, workspace=workspace, start=start, obstacles=obstacles, sensor_radius=sensor_radius,
@@ -326,13 +338,16 @@ def parse_mission(document: Any, source: str = "<mission>") -> MissionSpec:
     )
 
 
-def _parse_fleet(top: _Reader, workspace: Workspace, start: np.ndarray, body_radius: float):
+def _parse_fleet(top: _Reader, workspace: Workspace, start: np.ndarray, vehicle: VehicleLimits, body_radius: float):
     """``vehicles`` and ``fleet`` -> (N, FleetParams or None).
 
-    A spec without them (or with ``vehicles: 1``) echoes neither, so its plan (and plan hash) is
-    what it was before fleets existed.
+    ``vehicles`` is a count (every vehicle the spec's ``vehicle``) or a list of vehicles, each with its
+    home, profile and limits (:func:`_fleet_members`). A spec without them (or with ``vehicles: 1``) echoes
+    neither, so its plan (and plan hash) is what it was before fleets existed.
     """
     source = top.source
+    if isinstance(top.mapping.get("vehicles"), list):
+        return _listed_fleet(top, workspace, start, vehicle)
     vehicles = top.integer("vehicles", 1, low=1, high=MAX_VEHICLES)
     if vehicles == 1:
         top.document.pop("vehicles", None)
@@ -342,25 +357,109 @@ def _parse_fleet(top: _Reader, workspace: Workspace, start: np.ndarray, body_rad
     fl = top.child("fleet", ("separation", "vertical_separation", "homes"), required=False)
     separation = fl.number("separation", 2.0 * body_radius + SEPARATION_MARGIN, low=0.0, low_open=True, high=100.0,
                            what="a horizontal separation > 0 and <= 100 m")
-    vertical = fl.number("vertical_separation", DEFAULT_VERTICAL_SEPARATION, low=0.0, high=100.0,
-                         what="a vertical separation >= 0 and <= 100 m")
+    vertical = _vertical_separation(fl)
     raw = fl.mapping.get("homes")
     if raw is None:
         homes = default_homes(workspace, start, vehicles, separation, source)
     else:
         expectation = f"a list of {vehicles} homes [x, y] in metres (one per vehicle), inside the workspace"
-        if not isinstance(raw, list) or len(raw) != vehicles or not all(
-                isinstance(h, (list, tuple)) and len(h) == 2 and all(
-                    not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) for v in h)
-                for h in raw):
+        if not isinstance(raw, list) or len(raw) != vehicles or not all(_is_point(h) for h in raw):
             raise InputError(source, "fleet.homes", expectation, raw)
         homes = np.array(raw, dtype=float)
         for k, home in enumerate(homes):
-            if not workspace.contains(np.array([home[0], home[1], start[2]])):
-                raise InputError(source, f"fleet.homes[{k}]", "a home inside the workspace's x-y extents",
-                                 [float(v) for v in home])
+            _home_inside(source, f"fleet.homes[{k}]", home, workspace, start)
     fl.document["homes"] = homes.tolist()
-    return vehicles, FleetParams(separation=separation, vertical_separation=vertical, homes=_frozen(homes))
+    pairs = np.full((vehicles, vehicles), separation)
+    np.fill_diagonal(pairs, 0.0)
+    return vehicles, FleetParams(separation=separation, vertical_separation=vertical, homes=_frozen(homes),
+                                 members=(vehicle,) * vehicles, separations=_frozen(pairs))
+
+
+#: the fields of one entry of a list of vehicles
+VEHICLE_ENTRY_KEYS = ("home", "profile", "max_speed", "max_acceleration", "max_tilt_deg", "radius", "endurance",
+                      "reserve", "swap_time")
+
+
+def _is_point(value) -> bool:
+    return isinstance(value, (list, tuple)) and len(value) == 2 and all(
+        not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) for v in value)
+
+
+def _home_inside(source: str, field_name: str, home, workspace: Workspace, start: np.ndarray) -> None:
+    if not workspace.contains(np.array([home[0], home[1], start[2]])):
+        raise InputError(source, field_name, "a home inside the workspace's x-y extents", [float(v) for v in home])
+
+
+def _vertical_separation(fl: _Reader) -> float:
+    return fl.number("vertical_separation", DEFAULT_VERTICAL_SEPARATION, low=0.0, high=100.0,
+                     what="a vertical separation >= 0 and <= 100 m")
+
+
+def _listed_fleet(top: _Reader, workspace: Workspace, start: np.ndarray, vehicle: VehicleLimits):
+    """``vehicles: [{home, profile, ...}, ...]``: each vehicle its own home, profile and limits -> (N, FleetParams)."""
+    source = top.source
+    raw = top.mapping["vehicles"]
+    if not 2 <= len(raw) <= MAX_VEHICLES:
+        raise InputError(source, "vehicles", f"a list of 2-{MAX_VEHICLES} vehicles (or a number of vehicles)",
+                         f"{len(raw)} vehicles")
+    members, radii, homes, documents = [], [], [], []
+    for k, entry in enumerate(raw):
+        limits, body_radius, home, document = _fleet_member(source, entry, f"vehicles[{k}]", vehicle, workspace, start)
+        members.append(limits)
+        radii.append(body_radius)
+        homes.append(home)
+        documents.append(document)
+    top.document["vehicles"] = documents
+    fl = top.child("fleet", ("separation", "vertical_separation", "homes"), required=False)
+    if fl.mapping.get("homes") is not None:
+        raise InputError(source, "fleet.homes", "no fleet.homes with a list of vehicles (each vehicle's home is "
+                         "vehicles[k].home)", fl.mapping["homes"])
+    radii = np.array(radii)
+    pairs = radii[:, None] + radii[None, :] + SEPARATION_MARGIN
+    if fl.mapping.get("separation") is not None:
+        pairs[:] = fl.number("separation", _REQUIRED, low=0.0, low_open=True, high=100.0,
+                             what="a horizontal separation > 0 and <= 100 m")
+    np.fill_diagonal(pairs, 0.0)
+    vertical = _vertical_separation(fl)
+    return len(members), FleetParams(separation=float(pairs.max()), vertical_separation=vertical,
+                                     homes=_frozen(homes), members=tuple(members), separations=_frozen(pairs),
+                                     listed=True)
+
+
+def _fleet_member(source: str, entry, path: str, vehicle: VehicleLimits, workspace: Workspace, start: np.ndarray):
+    """One entry of a list of vehicles -> (its VehicleLimits, its profile's body radius, home (x, y), its document).
+
+    Every field but ``home`` defaults to the spec's ``vehicle`` (its ``radius`` only when the entry flies the
+    spec's profile; another profile's default radius is that profile's ``body_radius``).
+    """
+    reader = _Reader(source, entry, path, VEHICLE_ENTRY_KEYS)
+    home = entry.get("home")
+    if not _is_point(home):
+        raise InputError(source, f"{path}.home", "the vehicle's home [x, y] in metres, on the ground below its "
+                         "take-off point", home)
+    _home_inside(source, f"{path}.home", home, workspace, start)
+    reader.document["home"] = [float(v) for v in home]
+    profile, params = _vehicle_profile(source, reader, default=vehicle.profile)
+    same = profile == vehicle.profile
+    endurance = None
+    if entry.get("endurance") is not None or vehicle.endurance is not None:
+        endurance = reader.number("endurance", vehicle.endurance, low=10.0, high=36000.0,
+                                  what="a flight time on one battery of 10 s to 10 h")
+    limits = VehicleLimits(
+        profile=profile,
+        max_speed=reader.number("max_speed", vehicle.max_speed, low=0.0, low_open=True, high=30.0),
+        max_acceleration=reader.number("max_acceleration", vehicle.max_acceleration, low=0.0, low_open=True,
+                                       high=30.0),
+        max_tilt=math.radians(reader.number("max_tilt_deg", math.degrees(vehicle.max_tilt), low=0.0, low_open=True,
+                                            high=80.0)),
+        radius=reader.number("radius", vehicle.radius if same else params.body_radius, low=0.0, high=MAX_CLEARANCE,
+                             what=f"a body radius >= 0 and <= {MAX_CLEARANCE:g} m"),
+        endurance=endurance,
+        reserve=reader.number("reserve", vehicle.reserve, low=0.0, high=0.9, what="a share of the endurance of 0-0.9"),
+        swap_time=reader.number("swap_time", vehicle.swap_time, low=0.0, high=36000.0,
+                                what="a time between sorties of 0 s to 10 h"),
+    )
+    return limits, float(params.body_radius), (float(home[0]), float(home[1])), reader.document
 
 
 def default_homes(workspace: Workspace, start: np.ndarray, count: int, separation: float,
@@ -389,23 +488,25 @@ def default_homes(workspace: Workspace, start: np.ndarray, count: int, separatio
     return np.array(homes, dtype=float)
 
 
-def _vehicle_profile(source: str, veh: _Reader):
-    """``vehicle.profile``: a shipped profile's name, or a profile file (``*.yaml``) relative to the spec's
-    folder, which is loaded (and so validated) here; the name to record (a file's absolute path) and the profile."""
+def _vehicle_profile(source: str, veh: _Reader, default=_REQUIRED):
+    """``vehicle.profile`` (or ``vehicles[k].profile``): a shipped profile's name, or a profile file (``*.yaml``)
+    relative to the spec's folder, which is loaded (and so validated) here; the name to record (a file's
+    absolute path) and the profile."""
     from flightops.vehicle.profiles import get_profile, is_profile_file
 
-    name = veh.text("profile", _REQUIRED, what=f"a vehicle profile ({', '.join(PROFILE_NAMES)}) or a profile "
+    field_name = veh._name("profile")
+    name = veh.text("profile", default, what=f"a vehicle profile ({', '.join(PROFILE_NAMES)}) or a profile "
                     "file (.yaml, relative to the spec)")
     if name in PROFILES:
         return name, PROFILES[name]
     if not is_profile_file(name):
-        raise InputError(source, "vehicle.profile", f"a vehicle profile ({', '.join(PROFILE_NAMES)}) or a profile "
+        raise InputError(source, field_name, f"a vehicle profile ({', '.join(PROFILE_NAMES)}) or a profile "
                          "file (.yaml, relative to the spec)", name)
     spec_file = Path(source)
     folder = spec_file.parent if spec_file.is_file() else Path.cwd()
     path = (folder / name).resolve()
     if not path.is_file():
-        raise InputError(source, "vehicle.profile", "a vehicle profile file that exists (relative to the spec's "
+        raise InputError(source, field_name, "a vehicle profile file that exists (relative to the spec's "
                          f"folder: {path})", name)
     resolved = str(path)
     veh.document["profile"] = resolved
