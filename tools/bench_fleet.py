@@ -69,14 +69,15 @@ def planning_rows(document: dict, counts, repeats: int, folder: Path) -> list[di
 
 def flying_row(spec_path: Path, vehicles: int, seconds: float, folder: Path) -> dict:
     from flightops.fly.fleet import FleetFlight, FleetOptions, read_fleet_manifest
-    from flightops.planning.fleet import fleet_files, plan_fleet
+    from flightops.planning.fleet import plan_fleet
+    from flightops.planning.fleet_outputs import fleet_files
 
     spec = _spec(load_mission(spec_path).document, vehicles, folder, "fly")
     fp = plan_fleet(spec, seed=0)
     out = folder / f"fly-{vehicles}"
     out.mkdir(exist_ok=True)
     manifest_path = None
-    for kind, (path, data) in fleet_files(fp, out).items():
+    for kind, (path, data) in fleet_files(fp, out)[0].items():
         path.write_bytes(data)
         if kind == "fleet":
             manifest_path = path

@@ -2,7 +2,9 @@
 
 The rule (``fleet.separation`` s, ``fleet.vertical_separation`` v): two vehicles conflict at a
 time when their centres are closer than ``s`` horizontally *and* less than ``v`` apart
-vertically. A vehicle may pass closer than ``s`` only at least ``v`` below or above the other
+vertically. Each pair may have its own ``s`` (a fleet of different vehicles: the sum of the two
+bodies' radii plus a margin); every function here takes ``separation`` as one number or as a
+symmetric (V, V) matrix of the pairs' separations. A vehicle may pass closer than ``s`` only at least ``v`` below or above the other
 (below a Crazyflie the downwash reaches about 0.5 m). The rule is the same for both, so it is
 symmetric: "a vehicle below another must be at least v below".
 
@@ -116,13 +118,15 @@ def vehicle_track(flight: Flight, offset: float, times: np.ndarray) -> np.ndarra
 
 @dataclass(frozen=True)
 class Approach:
-    """The closest approach of a fleet (:func:`closest_approach`).
+    """The closest approach of a fleet (:func:`closest_approach`): the pair nearest to breaking its rule.
 
     pair: the two vehicles (0-based); time: s on the fleet clock; positions: m, shape (2, 3);
     horizontal, vertical: m, their distances there. ``horizontal`` is the smallest horizontal
     distance among the samples where the two are vertically closer than ``vertical_separation``
-    (inf if there is none: then ``pair`` is the pair closest in 3D). min_distance: m, the smallest 3D
-    distance of any pair at any sample. conflicts: samples (pair x time) that break the rule.
+    (inf if there is none: then ``pair`` is the pair closest in 3D). required: m, that pair's
+    separation; with pairs of different separations the pair reported is the one with the least
+    ``horizontal - required``. min_distance: m, the smallest 3D distance of any pair at any sample.
+    conflicts: samples (pair x time) that break the rule.
     """
 
     pair: tuple[int, int]
@@ -132,9 +136,11 @@ class Approach:
     vertical: float
     min_distance: float
     conflicts: int
+    required: float = 0.0
 
-    def ok(self, separation: float) -> bool:
-        return not self.horizontal < separation
+    def ok(self, separation: float | None = None) -> bool:
+        """Whether the closest pair keeps ``separation`` (default: its own separation, ``required``)."""
+        return not self.horizontal < (self.required if separation is None else separation)
 
     def describe(self) -> str:
         a, b = self.pair
@@ -146,35 +152,47 @@ class Approach:
         a, b = self.pair
         return {"vehicles": [a + 1, b + 1], "time_s": float(self.time), "positions": self.positions.tolist(),
                 "horizontal_m": None if math.isinf(self.horizontal) else float(self.horizontal),
-                "vertical_m": float(self.vertical), "min_distance_3d_m": float(self.min_distance),
-                "conflicting_samples": int(self.conflicts)}
+                "vertical_m": float(self.vertical), "separation_m": float(self.required),
+                "min_distance_3d_m": float(self.min_distance), "conflicting_samples": int(self.conflicts)}
 
 
-def closest_approach(times: np.ndarray, tracks: np.ndarray, separation: float,
-                     vertical_separation: float) -> Approach:
+def pair_separations(separation, count: int) -> np.ndarray:
+    """``separation`` (m: one number, or a (count, count) matrix) as the (count, count) matrix of the pairs'."""
+    matrix = np.asarray(separation, dtype=float)
+    if matrix.ndim == 0:
+        return np.full((count, count), float(matrix))
+    if matrix.shape != (count, count):
+        raise ValueError(f"separation: expected a number or a ({count}, {count}) matrix, got shape {matrix.shape}")
+    return matrix
+
+
+def closest_approach(times: np.ndarray, tracks: np.ndarray, separation, vertical_separation: float) -> Approach:
     """The check: every pair of vehicles at every sample, brute force.
 
-    times: s, shape (S,); tracks: m, shape (V, S, 3), every vehicle's position at each time (V >= 2).
+    times: s, shape (S,); tracks: m, shape (V, S, 3), every vehicle's position at each time (V >= 2);
+    separation: m, one number or a (V, V) matrix of the pairs' separations.
     """
     tracks = np.asarray(tracks, dtype=float)
     count = tracks.shape[0]
     if count < 2:
         raise ValueError("closest_approach needs at least two vehicles")
-    best = None  # (horizontal, -vertical..., pair, k)
+    pairs = pair_separations(separation, count)
+    best = None  # (slack or inf, 3D distance), pair, sample
     nearest = math.inf
     conflicts = 0
     for a in range(count):
         for b in range(a + 1, count):
+            need = float(pairs[a, b])
             d = tracks[a] - tracks[b]
             horizontal = np.hypot(d[:, 0], d[:, 1])
             vertical = np.abs(d[:, 2])
             nearest = min(nearest, float(np.min(np.sqrt(horizontal ** 2 + vertical ** 2))))
             close = vertical < vertical_separation
-            conflicts += int(np.count_nonzero(close & (horizontal < separation)))
+            conflicts += int(np.count_nonzero(close & (horizontal < need)))
             if close.any():
                 masked = np.where(close, horizontal, np.inf)
                 k = int(np.argmin(masked))
-                key = (float(masked[k]), 0.0)
+                key = (float(masked[k]) - need, 0.0)
             else:
                 k = int(np.argmin(horizontal ** 2 + vertical ** 2))
                 key = (math.inf, float(np.hypot(horizontal[k], vertical[k])))
@@ -189,7 +207,8 @@ def closest_approach(times: np.ndarray, tracks: np.ndarray, separation: float,
     else:
         horizontal_report = horizontal
     return Approach(pair=(a, b), time=float(times[k]), positions=np.array([tracks[a, k], tracks[b, k]]),
-                    horizontal=horizontal_report, vertical=vertical, min_distance=nearest, conflicts=conflicts)
+                    horizontal=horizontal_report, vertical=vertical, min_distance=nearest, conflicts=conflicts,
+                    required=float(pairs[a, b]))
 
 
 def fleet_clock(flights, offsets, rate_hz: float) -> np.ndarray:
@@ -200,22 +219,25 @@ def fleet_clock(flights, offsets, rate_hz: float) -> np.ndarray:
     return first + np.arange(int(math.ceil((last - first) / step)) + 1) * step
 
 
-def check_fleet(flights, offsets, separation: float, vertical_separation: float, rate_hz: float) -> Approach:
-    """The check over the whole fleet with these start offsets, on a clock at ``rate_hz``."""
+def check_fleet(flights, offsets, separation, vertical_separation: float, rate_hz: float) -> Approach:
+    """The check over the whole fleet with these start offsets, on a clock at ``rate_hz`` (``separation``: m,
+    one number or the pairs' matrix)."""
     times = fleet_clock(flights, offsets, rate_hz)
     tracks = np.stack([vehicle_track(f, o, times) for f, o in zip(flights, offsets)])
     return closest_approach(times, tracks, separation, vertical_separation)
 
 
-def deconflict(flights, separation: float, vertical_separation: float, rate_hz: float, max_speed: float,
+def deconflict(flights, separation, vertical_separation: float, rate_hz: float, max_speed: float,
                step: float = 0.5, source: str = "<mission>") -> tuple[list[float], Approach]:
     """Start offsets (s) that keep the rule, in priority order, and the check's closest approach.
 
+    separation: m, one number or the pairs' (V, V) matrix; max_speed: m/s, the fastest vehicle's limit.
     Raises PlanningError naming the pair, the time and the place when a vehicle fits no offset.
     """
-    margin = max_speed * (1.0 / rate_hz)  # 2 v_max dt / 2: what the distance may lose between samples
-    need_h, need_v = separation + margin, vertical_separation + margin
     count = len(flights)
+    pairs = pair_separations(separation, count)
+    margin = max_speed * (1.0 / rate_hz)  # 2 v_max dt / 2: what the distance may lose between samples
+    need_h, need_v = pairs + margin, vertical_separation + margin
     horizon = sum(f.span() + takeoff_time(f.first_height()) + landing_time(f.first_height()) + f.gap
                   for f in flights) + step
     longest = [0.0] + [horizon] * (count - 1)
@@ -226,21 +248,94 @@ def deconflict(flights, separation: float, vertical_separation: float, rate_hz: 
         chosen, least_bad = None, None
         for offset in np.arange(0.0, horizon + step, step):
             candidate = vehicle_track(flights[k], float(offset), times)
-            approach = closest_approach(times, np.stack(tracks + [candidate]), need_h, need_v)
-            if approach.ok(need_h):
+            approach = closest_approach(times, np.stack(tracks + [candidate]), need_h[:k + 1, :k + 1], need_v)
+            if approach.ok():
                 chosen = float(offset)
                 break
-            if least_bad is None or approach.horizontal > least_bad.horizontal:
+            if least_bad is None or approach.horizontal - approach.required > least_bad.horizontal - least_bad.required:
                 least_bad = approach
         if chosen is None:
+            a, b = least_bad.pair
             raise PlanningError(
                 f"{source}: the fleet cannot be deconflicted by delaying vehicle {k + 1}'s start: closest, "
-                f"{least_bad.describe()} (fleet.separation {separation:g} m, fleet.vertical_separation "
-                f"{vertical_separation:g} m); move their homes apart (fleet.homes) or lower the separations")
+                f"{least_bad.describe()} (their separation {pairs[a, b]:g} m, fleet.vertical_separation "
+                f"{vertical_separation:g} m); move their homes apart (fleet.homes, or vehicles[k].home) or lower the "
+                "separations")
         offsets.append(chosen)
         tracks.append(vehicle_track(flights[k], chosen, times))
-    final = check_fleet(flights, offsets, separation, vertical_separation, rate_hz)
-    if not final.ok(separation):  # cannot happen unless the search above is wrong: never hand it out
+    final = check_fleet(flights, offsets, pairs, vertical_separation, rate_hz)
+    if not final.ok():  # cannot happen unless the search above is wrong: never hand it out
         raise PlanningError(f"{source}: the deconflicted fleet fails its check ({final.describe()}); "
                             "report this as a bug")
     return offsets, final
+
+
+@dataclass(frozen=True)
+class PathApproach:
+    """Where two vehicles' *paths* come nearest to breaking the rule, whatever the time (:func:`paths_apart`).
+
+    pair: 0-based; positions: m, shape (2, 3), a point of each path; horizontal, vertical: m, their
+    distances; required: m, the pair's separation.
+    """
+
+    pair: tuple[int, int]
+    positions: np.ndarray
+    horizontal: float
+    vertical: float
+    required: float
+
+    def describe(self) -> str:
+        a, b = self.pair
+        pa, pb = (", ".join(f"{v:.2f}" for v in p) for p in self.positions)
+        return (f"vehicles {a + 1} and {b + 1}'s paths come {self.horizontal:.3f} m apart horizontally and "
+                f"{self.vertical:.3f} m vertically, at ({pa}) and ({pb}) (their separation {self.required:g} m)")
+
+
+def path_points(home, routes, height: float, step: float) -> np.ndarray:
+    """Every point (m, shape (n, 3)) of a vehicle's flown path, ``step`` m apart at most: the column from the
+    ground at ``home`` (x, y) to ``height``, and each route's polyline (``routes``: each (M, 3) waypoints)."""
+    column = np.linspace(0.0, float(height), max(2, int(math.ceil(float(height) / step)) + 1))
+    parts = [np.column_stack([np.full_like(column, home[0]), np.full_like(column, home[1]), column])]
+    for waypoints in routes:
+        waypoints = np.asarray(waypoints, dtype=float)
+        for p0, p1 in zip(waypoints[:-1], waypoints[1:]):
+            pieces = max(1, int(math.ceil(np.linalg.norm(p1 - p0) / step)))
+            parts.append(p0 + np.linspace(0.0, 1.0, pieces + 1)[:, None] * (p1 - p0))
+        parts.append(waypoints[-1:])
+    return np.vstack(parts)
+
+
+def paths_apart(points, separation, vertical_separation: float, step: float) -> PathApproach | None:
+    """The timing-free check: whether every pair of vehicles' paths keeps the rule at *any* two times.
+
+    points: per vehicle, its path's points (m, (n, 3), ``step`` m apart at most: :func:`path_points`);
+    separation: m, one number or the pairs' matrix. A point of a path lies within ``step / 2`` of a
+    sample, so the samples are asked for the separations plus ``step``. Returns None when every pair
+    keeps them, else the pair nearest to breaking its rule (the least horizontal distance less its
+    separation, among points vertically closer than ``vertical_separation + step``). A k-d tree per
+    pair (scipy) finds the horizontally close points.
+    """
+    from scipy.spatial import cKDTree
+
+    count = len(points)
+    pairs = pair_separations(separation, count)
+    worst = None
+    for a in range(count):
+        for b in range(a + 1, count):
+            pa, pb = np.asarray(points[a], dtype=float), np.asarray(points[b], dtype=float)
+            near = cKDTree(pa[:, :2]).sparse_distance_matrix(cKDTree(pb[:, :2]), float(pairs[a, b]) + step,
+                                                             output_type="ndarray")
+            if not len(near):
+                continue
+            i, j, horizontal = near["i"], near["j"], near["v"]
+            vertical = np.abs(pa[i, 2] - pb[j, 2])
+            close = vertical < vertical_separation + step
+            if not close.any():
+                continue
+            k = int(np.argmin(np.where(close, horizontal, np.inf)))
+            slack = float(horizontal[k]) - float(pairs[a, b])
+            if worst is None or slack < worst[0]:
+                worst = (slack, PathApproach(pair=(a, b), positions=np.array([pa[i[k]], pb[j[k]]]),
+                                             horizontal=float(horizontal[k]), vertical=float(vertical[k]),
+                                             required=float(pairs[a, b])))
+    return None if worst is None else worst[1]

@@ -21,11 +21,24 @@ is *route first, cut second*, as the battery sorties (:mod:`.sorties`):
 5. the vehicles are deconflicted by start offsets and checked (:func:`.deconfliction.deconflict`).
    The makespan reported includes the offsets.
 
+**Vehicles of their own.** With a list of vehicles (``vehicles: [{home, profile, ...}]``) each vehicle has
+its own profile, speed and acceleration limits, endurance, reserve and swap time
+(``spec.fleet.members``). The shared one-vehicle plan (:func:`shared_spec`) is vehicle 1's -- its
+profile and limits, from the spec's start -- planned for the fleet's largest body radius, so that the
+roadmap, the targets and every route on it keep each vehicle's body clear; it is also the
+comparison (``one_vehicle``). Every time the allocation uses is the vehicle's own: the legs between
+targets are read off the tour's trajectory planned with *that vehicle's* limits (one trajectory per
+distinct pair of limits), the legs from and to its home are planned with them, its chunk is split
+by its own endurance and swap time, and its route is re-planned with them. Each pair's separation is
+its own (``spec.fleet.separations``).
+
 **What is not.** This is not a multi-vehicle TSP (nor a min-max vehicle routing problem): the
 targets stay in the one-vehicle tour's order and each vehicle gets a consecutive run of it, so a
-partition that interleaves the tour is never tried, and the deconfliction's offsets are added
-after the cut rather than planned with it. Every vehicle returns to its home (it lands there),
-whatever ``planner.return_home`` says, and all vehicles fly the spec's one profile.
+partition that interleaves the tour is never tried, the chunks go to the vehicles in their order
+or its reverse only (a fast vehicle is not moved to the longest stretch of the tour; the cut gives
+it a longer chunk instead), and the deconfliction's offsets are added after the cut rather than
+planned with it. Every vehicle returns to its home (it lands there), whatever
+``planner.return_home`` says.
 """
 
 from __future__ import annotations
@@ -43,12 +56,15 @@ from flightops.planning.sorties import budget as sortie_budget
 from flightops.planning.sorties import split_order
 from flightops.planning.targets import _augmented
 from flightops.planning.tour import TourPlan, shortest_paths, solve_order
+from flightops.planning.trajectory import plan_trajectory
 
 
 @dataclass(frozen=True)
 class VehiclePlan:
     """One vehicle of a fleet: index (1-based), home (x, y, z) m at its start height, targets (in
-    visiting order), its sorties' trajectories and setpoint tables, and its start offset (s)."""
+    visiting order), its sorties' trajectories and setpoint tables, its start offset (s), the time
+    between its sorties (s), its profile and limits (``world.VehicleLimits``) and its sorties' routes
+    (each ``(waypoints (M, 3) m, waypoint_targets (M,))``, the waypoint path its trajectory flies)."""
 
     index: int
     home: np.ndarray
@@ -57,6 +73,14 @@ class VehiclePlan:
     setpoints: tuple
     offset: float
     gap: float
+    vehicle: object = None
+    routes: tuple = ()
+
+    @property
+    def budget(self) -> float | None:
+        """s, the longest sortie its battery allows (endurance less the reserve), or None without an endurance."""
+        v = self.vehicle
+        return None if v is None or v.endurance is None else sortie_budget(v.endurance, v.reserve)
 
     @property
     def flight_time(self) -> float:
@@ -89,7 +113,10 @@ def _path_length(position: np.ndarray) -> float:
 
 
 def one_vehicle_figures(p) -> dict:
-    """Makespan (s) and distance (m) of the one-vehicle plan ``p``: its sorties and swaps, or its one flight."""
+    """Makespan (s) and distance (m) of the one-vehicle plan ``p``: its sorties and swaps, or its one flight.
+
+    With a list of vehicles ``p`` is vehicle 1's (:func:`shared_spec`): ``profile`` says which flew it.
+    """
     if p.sorties:
         gap = dc.gap_between(p.spec.vehicle.swap_time, float(p.spec.start[2]))
         span = sum(s.duration for s in p.sorties) + gap * (len(p.sorties) - 1)
@@ -97,7 +124,22 @@ def one_vehicle_figures(p) -> dict:
     else:
         span, distance = p.trajectory.duration, _path_length(p.setpoints.position)
     return {"makespan_s": float(span), "distance_m": float(distance),
-            "sorties": max(1, len(p.sorties))}
+            "sorties": max(1, len(p.sorties)), "profile": p.spec.vehicle.profile,
+            "flown_by": "vehicle 1's profile and limits, from the spec's start, on the same targets"}
+
+
+def shared_spec(spec):
+    """The spec of the one-vehicle plan a fleet shares (roadmap, targets, tour; and the comparison).
+
+    ``vehicles: N``: the spec itself. A list of vehicles: vehicle 1's profile and limits, planned for the
+    largest body radius of the fleet (``vehicle.radius`` grows the obstacles), so that the shared roadmap
+    keeps every vehicle's body clear.
+    """
+    if spec.fleet is None or not spec.fleet.members:
+        return spec
+    members = spec.fleet.members
+    vehicle = replace(members[0], radius=max(float(m.radius) for m in members))
+    return spec if vehicle == spec.vehicle else replace(spec, vehicle=vehicle)
 
 
 def _home_points(spec) -> np.ndarray:
@@ -147,47 +189,57 @@ def _vehicle_tour(p, targets, home_node: int) -> TourPlan:
 def plan_fleet(spec, seed: int | None = None, progress=None, base=None) -> FleetPlan:
     """Plan ``spec`` for its ``vehicles`` (>= 2): allocation, each vehicle's route, deconfliction.
 
-    ``base``: the one-vehicle plan of the same spec and seed, if already made.
+    ``base``: the one-vehicle plan of ``shared_spec(spec)`` with the same seed, if already made.
     Raises InputError / PlanningError before anything is written.
     """
     clock = time.perf_counter()
-    p = base if base is not None else pl.plan(spec, seed=seed, progress=progress)
-    spec = replace(p.spec, vehicles=spec.vehicles, fleet=spec.fleet)  # the plan's seed, this spec's fleet
-    started = time.perf_counter()
+    p = base if base is not None else pl.plan(shared_spec(spec), seed=seed, progress=progress)
     fleet = spec.fleet
+    members = fleet.members or (spec.vehicle,) * spec.vehicles
+    if p.spec.vehicle.radius < max(m.radius for m in members) - 1e-12:
+        raise ValueError("plan_fleet: the shared plan was made for a smaller body than the fleet's largest; "
+                         "plan shared_spec(spec)")
+    spec = replace(p.spec, vehicles=spec.vehicles, fleet=fleet)  # the plan's seed, this spec's fleet
+    started = time.perf_counter()
     count = spec.vehicles
-    # every vehicle lands at its home: its flights are round trips
-    vspec = replace(spec, planner=replace(spec.planner, return_home=True))
+    height = float(spec.start[2])
+    # every vehicle lands at its home: its flights are round trips; each flies its own limits
+    vspecs = [replace(spec, vehicle=m, planner=replace(spec.planner, return_home=True)) for m in members]
+    gaps = [dc.gap_between(m.swap_time, height) for m in members]
+    limits = [sortie_budget(m.endurance, m.reserve) if m.endurance is not None else None for m in members]
     config = pl.roadmap_config(spec, p.inflated)
     targets, home_nodes = _join_homes(spec, p, config)
     nodes = np.asarray(targets.roadmap.nodes)
     tours = [_vehicle_tour(p, targets, h) for h in home_nodes]
     order = [int(k) + 1 for k in p.tour.result.order]
-    vehicle = spec.vehicle
-    gap = dc.gap_between(vehicle.swap_time, float(spec.start[2]))
-    limit = sortie_budget(vehicle.endurance, vehicle.reserve) if vehicle.endurance is not None else None
-
-    arrival = {int(t): float(at) for t, at in zip(p.tour.waypoint_targets, p.trajectory.waypoint_times) if t >= 0}
-    between = np.array([arrival[b - 1] - arrival[a - 1] for a, b in zip(order[:-1], order[1:])])
+    between = _between_times(spec, p, members, order)
     legs: dict = {}
 
     def leg(v: int, a: int, b: int) -> float:
-        key = (home_nodes[v], a, b)
+        key = (home_nodes[v], _limits_key(members[v]), a, b)
         if key not in legs:
-            legs[key] = pl.route_plan(vspec, tours[v], nodes, [a, b], config, p.inflated)[1].duration
+            legs[key] = pl.route_plan(vspecs[v], tours[v], nodes, [a, b], config, p.inflated)[1].duration
         return legs[key]
 
     out = [np.array([leg(v, 0, k) for k in order]) for v in range(count)]
     back = [np.array([leg(v, k, 0) for k in order]) for v in range(count)]
+    chunks: dict = {}
 
-    def chunk_time(v: int, i: int, j: int) -> float:  # order positions i..j-1
+    def chunk_time(v: int, i: int, j: int) -> float:  # order positions i..j-1, flown by vehicle v
         if i == j:
             return 0.0
-        if limit is None:
-            return float(out[v][i] + np.sum(between[i:j - 1]) + back[v][j - 1])
-        cuts = split_order(out[v][i:j], between[i:j - 1], back[v][i:j], limit, spec.source, gap)
-        flown = sum(out[v][i + a] + np.sum(between[i + a:i + b]) + back[v][i + b] for a, b in cuts)
-        return float(flown + gap * (len(cuts) - 1))
+        if (v, i, j) not in chunks:
+            inner = between[v]
+            if limits[v] is None:
+                chunks[v, i, j] = float(out[v][i] + np.sum(inner[i:j - 1]) + back[v][j - 1])
+            elif np.any(out[v][i:j] + back[v][i:j] > limits[v]):  # a target beyond this vehicle's battery
+                chunks[v, i, j] = math.inf
+            else:
+                cuts = split_order(out[v][i:j], inner[i:j - 1], back[v][i:j], limits[v],
+                                   f"{spec.source}: vehicle {v + 1}", gaps[v])
+                flown = sum(out[v][i + a] + np.sum(inner[i + a:i + b]) + back[v][i + b] for a, b in cuts)
+                chunks[v, i, j] = float(flown + gaps[v] * (len(cuts) - 1))
+        return chunks[v, i, j]
 
     best = None
     for assignment in (list(range(count)), list(range(count))[::-1]):
@@ -195,23 +247,26 @@ def plan_fleet(spec, seed: int | None = None, progress=None, base=None) -> Fleet
         if best is None or worst < best[1] - 1e-9:
             best = (assignment, worst, cuts)
     assignment, estimate, cuts = best
+    if not math.isfinite(estimate):
+        _unreachable(spec, p, order, out, back, limits)
 
     rng_streams = [np.random.default_rng(s) for s in np.random.SeedSequence([p.seed, 13]).spawn(count)]
     chunk_of = {v: chunk for v, chunk in zip(assignment, cuts)}
     plans = []
     tp = spec.planner.tour
+    homes = _home_points(spec)
     for v in range(count):
         i, j = chunk_of[v]
-        chunk = order[i:j]
-        trajectories, tables, visited = _vehicle_route(vspec, p, tours[v], targets, nodes, config, chunk,
-                                                      rng_streams[v], tp, v, count)
-        plans.append(VehiclePlan(index=v + 1, home=_home_points(spec)[v], targets=visited,
-                                 trajectories=trajectories, setpoints=tables, offset=0.0, gap=gap))
+        trajectories, tables, visited, routes = _vehicle_route(vspecs[v], p, tours[v], targets, nodes, config,
+                                                               order[i:j], rng_streams[v], tp, v, count)
+        plans.append(VehiclePlan(index=v + 1, home=homes[v], targets=visited, trajectories=trajectories,
+                                 setpoints=tables, offset=0.0, gap=gaps[v], vehicle=members[v], routes=routes))
 
-    flights = [dc.Flight(home=fleet.homes[v], sorties=tuple((s.t, s.position) for s in plans[v].setpoints), gap=gap)
-               for v in range(count)]
-    offsets, approach = dc.deconflict(flights, fleet.separation, fleet.vertical_separation, spec.setpoint_rate,
-                                      vehicle.max_speed, source=spec.source)
+    flights = [dc.Flight(home=fleet.homes[v], sorties=tuple((s.t, s.position) for s in plans[v].setpoints),
+                         gap=gaps[v]) for v in range(count)]
+    separations = fleet.separations if fleet.separations is not None else fleet.separation
+    offsets, approach = dc.deconflict(flights, separations, fleet.vertical_separation, spec.setpoint_rate,
+                                      max(m.max_speed for m in members), source=spec.source)
     plans = [replace(vp, offset=float(o)) for vp, o in zip(plans, offsets)]
     makespan = max(vp.offset + vp.span for vp in plans)
     single = one_vehicle_figures(p)
@@ -222,16 +277,69 @@ def plan_fleet(spec, seed: int | None = None, progress=None, base=None) -> Fleet
         "total_distance_m": float(sum(vp.distance for vp in plans)),
         "one_vehicle": single,
         "speedup": float(single["makespan_s"] / makespan) if makespan > 0 else None,
+        "profiles": [vp.vehicle.profile for vp in plans],
         "start_offsets_s": [vp.offset for vp in plans],
         "targets_per_vehicle": [int(len(vp.targets)) for vp in plans],
         "sorties_per_vehicle": [len(vp.trajectories) for vp in plans],
+        "sortie_durations_s": [[float(t.duration) for t in vp.trajectories] for vp in plans],
+        "sortie_budgets_s": [vp.budget for vp in plans],
+        "distance_per_vehicle_m": [vp.distance for vp in plans],
         "separation_m": float(fleet.separation),
+        "pair_separations_m": _pair_matrix(fleet, count),
         "vertical_separation_m": float(fleet.vertical_separation),
         "closest_approach": approach.document(),
         "fleet_planning_s": float(time.perf_counter() - started),
         "planning_s": float(time.perf_counter() - clock),
     }
     return FleetPlan(base=p, vehicles=tuple(plans), approach=approach, summary=summary)
+
+
+def _unreachable(spec, p, order, out, back, limits) -> None:
+    """Raise the PlanningError of a fleet whose batteries cannot share the targets: the target no vehicle
+    reaches on one battery, if there is one, else the cut's own limit."""
+    for position, k in enumerate(order):
+        alone = [out[v][position] + back[v][position] for v in range(len(limits))]
+        if all(lim is not None and a > lim for a, lim in zip(alone, limits)):
+            v = int(np.argmin(np.array(alone) - np.array(limits)))
+            point = ", ".join(f"{c:.2f}" for c in np.asarray(p.targets.points)[k - 1])
+            raise PlanningError(f"{spec.source}: target {k - 1} ({point}) is beyond every vehicle's battery: the "
+                                f"nearest round trip, vehicle {v + 1}'s, needs {alone[v]:.1f} s, more than its "
+                                f"{limits[v]:.1f} s (endurance less reserve); raise an endurance or move a home closer")
+    raise PlanningError(f"{spec.source}: the vehicles' batteries cannot share the targets in the tour's order (each "
+                        "vehicle a consecutive run of it): a target only a short-endurance vehicle's home is near "
+                        "lies between targets only another vehicle reaches; raise the endurances or move the homes")
+
+
+def _limits_key(vehicle) -> tuple:
+    """What a leg's trajectory depends on beyond the route: the speed and acceleration limits."""
+    return float(vehicle.max_speed), float(vehicle.max_acceleration)
+
+
+def _between_times(spec, p, members, order) -> list[np.ndarray]:
+    """Per vehicle, s from each target of the tour's ``order`` to the next one (its hold at the next included),
+    read off the whole tour's trajectory planned with that vehicle's limits.
+
+    Every target is a stop, so each target-to-target piece of the trajectory is what a route through
+    those two targets flies; one trajectory per distinct pair of limits (the shared plan's own for its
+    vehicle's).
+    """
+    clear = pl.clearance_check(spec, p.inflated)
+    by_limits: dict = {_limits_key(p.spec.vehicle): p.trajectory}
+    out = []
+    for m in members:
+        key = _limits_key(m)
+        if key not in by_limits:
+            by_limits[key] = plan_trajectory(p.tour.waypoints, p.tour.waypoint_targets >= 0, spec.hold_time,
+                                             spec.trajectory.effort_weight, m.max_speed, m.max_acceleration, clear,
+                                             p.tour.waypoint_targets)
+        flown = by_limits[key]
+        arrival = {int(t): float(at) for t, at in zip(p.tour.waypoint_targets, flown.waypoint_times) if t >= 0}
+        out.append(np.array([arrival[b - 1] - arrival[a - 1] for a, b in zip(order[:-1], order[1:])]))
+    return out
+
+
+def _pair_matrix(fleet, count: int) -> list[list[float]]:
+    return [[0.0 if a == b else fleet.pair_separation(a, b) for b in range(count)] for a in range(count)]
 
 
 def _min_max_partition(count: int, assignment: list[int], chunk_time) -> tuple[list[tuple[int, int]], float]:
@@ -264,7 +372,7 @@ def _min_max_partition(count: int, assignment: list[int], chunk_time) -> tuple[l
 def _vehicle_route(vspec, p, tour, targets, nodes, config, chunk, rng, tp, v, count):
     """One vehicle's trajectories and setpoint tables over ``chunk`` (source indices), from its home."""
     if not chunk:
-        return (), (), np.zeros(0, dtype=int)
+        return (), (), np.zeros(0, dtype=int), ()
     candidates = [list(chunk)]
     if len(chunk) > 2:
         sub = [0] + list(chunk)
@@ -287,73 +395,10 @@ def _vehicle_route(vspec, p, tour, targets, nodes, config, chunk, rng, tp, v, co
     split = pl.plan_sorties(vspec, whole, flown, targets, config, p.inflated) \
         if vspec.vehicle.endurance is not None else ()
     if not split:
-        return (flown,), (pl._table(vspec, pl._samples(flown, vspec.setpoint_rate), tag),), visited
+        return ((flown,), (pl._table(vspec, pl._samples(flown, vspec.setpoint_rate), tag),), visited,
+                ((leg_plan.waypoints, leg_plan.waypoint_targets),))
     trajectories = tuple(s.trajectory for s in split)
     tables = tuple(pl._table(vspec, pl._samples(s.trajectory, vspec.setpoint_rate),
                              {**tag, "sortie": f"{s.index}/{len(split)}"}) for s in split)
-    return trajectories, tables, np.concatenate([s.targets for s in split])
-
-
-#: the fleet manifest's format (``NAME.fleet.json``)
-FLEET_FORMAT = "flightops-fleet-manifest/1"
-
-
-def vehicle_file_name(name: str, vehicle: int, sortie: int | None = None) -> str:
-    """``NAME.vK.setpoints.csv`` (one flight) or ``NAME.vK.sNN.setpoints.csv`` (sortie NN), 1-based."""
-    if sortie is None:
-        return f"{name}.v{vehicle}.setpoints.csv"
-    return f"{name}.v{vehicle}.s{sortie:02d}.setpoints.csv"
-
-
-def _file_names(name: str, vp: VehiclePlan) -> list[str]:
-    if len(vp.setpoints) == 1:
-        return [vehicle_file_name(name, vp.index)]
-    return [vehicle_file_name(name, vp.index, k) for k in range(1, len(vp.setpoints) + 1)]
-
-
-def fleet_document(fp: FleetPlan) -> dict:
-    """The fleet manifest (``NAME.fleet.json``, format ``FLEET_FORMAT``).
-
-    Keys: format, mission, plan_hash, clock (what fleet time 0 is), separation_m,
-    vertical_separation_m, swap_time_s, vehicles (each: index, home [x, y, z] -- z the take-off
-    height --, profile, start_offset_s, targets, sorties: setpoints file, targets, duration_s),
-    makespan_s, total_distance_m, one_vehicle {makespan_s, distance_m}, closest_approach (the
-    check's pair, time, positions and distances).
-    """
-    p = fp.base
-    spec = p.spec
-    vehicles = []
-    for vp in fp.vehicles:
-        names = _file_names(spec.name, vp)
-        sorties = [{"index": k + 1, "setpoints": file, "duration_s": float(traj.duration),
-                    "targets": sorted(set(int(t) for t in table.target[table.target >= 0]),
-                                      key=list(table.target).index)}
-                   for k, (file, traj, table) in enumerate(zip(names, vp.trajectories, vp.setpoints))]
-        vehicles.append({"index": vp.index, "home": [float(v) for v in vp.home], "profile": spec.vehicle.profile,
-                         "start_offset_s": vp.offset, "targets": [int(t) for t in vp.targets],
-                         "sorties": sorties})
-    s = fp.summary
-    return {"format": FLEET_FORMAT, "mission": spec.name, "plan_hash": p.plan_hash,
-            "clock": "fleet time 0 is when the vehicles with start_offset_s 0 begin their setpoints; a vehicle "
-                     "waits on the ground at home for its offset, then takes off",
-            "separation_m": s["separation_m"], "vertical_separation_m": s["vertical_separation_m"],
-            "swap_time_s": float(spec.vehicle.swap_time), "vehicles": vehicles, "makespan_s": s["makespan_s"],
-            "total_distance_m": s["total_distance_m"], "one_vehicle": s["one_vehicle"],
-            "closest_approach": s["closest_approach"]}
-
-
-def fleet_files(fp: FleetPlan, out_dir) -> dict:
-    """{kind: (path, bytes)}: every vehicle's setpoint files and the fleet manifest, in memory."""
-    from pathlib import Path
-
-    from flightops.console import to_json
-    from flightops.setpoints import format_setpoints
-
-    out_dir = Path(out_dir)
-    name = fp.base.spec.name
-    files = {}
-    for vp in fp.vehicles:
-        for k, (file, table) in enumerate(zip(_file_names(name, vp), vp.setpoints), start=1):
-            files[f"vehicle{vp.index}.sortie{k}"] = (out_dir / file, format_setpoints(table).encode())
-    files["fleet"] = (out_dir / f"{name}.fleet.json", (to_json(fleet_document(fp), indent=1) + "\n").encode())
-    return files
+    routes = tuple((s.tour.waypoints, s.tour.waypoint_targets) for s in split)
+    return trajectories, tables, np.concatenate([s.targets for s in split]), routes

@@ -9,8 +9,10 @@ Files, in ``out_dir``: ``NAME.plan.json`` (the plan), ``NAME.setpoints.csv`` (th
 file) -- or, for a mission split into battery sorties (``vehicle.endurance``), one
 ``NAME.sNN.setpoints.csv`` per sortie and the manifest ``NAME.mission.json`` that
 ``flightops fly`` takes --, and on request ``NAME.poly7.csv`` (Crazyflie), ``NAME.plan`` (QGroundControl),
-``NAME.png`` (the picture). Everything but the plan JSON's ``timings`` is the same, byte for
-byte, for the same spec and seed.
+``NAME.png`` (the picture). A fleet (``vehicles``) writes, instead of the setpoint files and
+exports, one setpoint file per vehicle and sortie, their exports under the same names, and the fleet
+manifest ``NAME.fleet.json`` (:mod:`~flightops.planning.fleet_outputs`). Everything but the plan
+JSON's ``timings`` is the same, byte for byte, for the same spec and seed.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from flightops.console import Console, to_json
 from flightops.errors import InputError
 from flightops.export.crazyflie import poly7_csv
 from flightops.export.qgc import parse_home, qgc_plan
+from flightops.planning.fleet import plan_fleet, shared_spec
 from flightops.planning.planner import STAGES, Plan, plan, plan_document
 from flightops.setpoints import MANIFEST_FORMAT, format_setpoints
 from flightops.world import load_mission
@@ -68,17 +71,20 @@ def render_files(p: Plan, out_dir: Path, exports: tuple[str, ...] = (), home: tu
                  plot: bool = False, fleet=None) -> tuple[dict[str, tuple[Path, bytes]], list[str]]:
     """Every file of a plan in memory -> ({kind: (path, bytes)}, warnings).
 
-    ``fleet``: a :class:`~flightops.planning.fleet.FleetPlan` of ``p``: its vehicles' setpoint files
-    and ``NAME.fleet.json`` replace the one vehicle's setpoint files.
+    ``fleet``: a :class:`~flightops.planning.fleet.FleetPlan` of ``p``: its vehicles' setpoint files, their
+    exports (one per vehicle and sortie, :mod:`~flightops.planning.fleet_outputs`) and ``NAME.fleet.json``
+    replace the one vehicle's setpoint files and exports.
     """
     name = p.spec.name
     files: dict[str, tuple[Path, bytes]] = {}
     warnings: list[str] = []
     files["plan"] = (out_dir / f"{name}.plan.json", (to_json(plan_document(p), indent=1) + "\n").encode())
     if fleet is not None:
-        from flightops.planning.fleet import fleet_files
+        from flightops.planning.fleet_outputs import fleet_files
 
-        files.update(fleet_files(fleet, out_dir))
+        more, warnings = fleet_files(fleet, out_dir, exports, home)
+        files.update(more)
+        exports = ()  # the fleet's are per vehicle and sortie
     elif p.sorties:  # one file per battery, and the manifest that flies them in turn; no whole-mission file
         for sortie in p.sorties:
             files[f"sortie{sortie.index}"] = (out_dir / sortie_file_name(name, sortie.index),
@@ -160,20 +166,13 @@ def plan_to_files(spec_path, out_dir, seed: int | None = None, exports: tuple[st
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError("command line", "--output", "a folder for the plan's files", f"{out_dir} is a file")
     spec = load_mission(spec_path)
-    if spec.vehicles > 1 and exports:
-        raise InputError("command line", "--export", f"no export for a fleet (vehicles: {spec.vehicles}) yet",
-                         exports[0])
     home_geo = _home_for(spec, home) if "qgc" in exports else None
     bar = _StageBar(spec.name)
     try:
-        p = plan(spec, seed=seed, progress=bar)
+        p = plan(shared_spec(spec), seed=seed, progress=bar)  # a fleet's: the one-vehicle plan it shares
     finally:
         bar.close()
-    fleet = None
-    if spec.vehicles > 1:
-        from flightops.planning.fleet import plan_fleet
-
-        fleet = plan_fleet(spec, base=p)
+    fleet = plan_fleet(spec, base=p) if spec.vehicles > 1 else None
     files, warnings = render_files(p, out_dir, tuple(exports), home_geo, plot, fleet=fleet)
     outputs = AtomicOutputs()
     for path, data in files.values():
@@ -220,9 +219,11 @@ def format_summary(summary: dict) -> str:
         f = summary["fleet"]
         one = f["one_vehicle"]
         near = f["closest_approach"]
-        lines.insert(2, f"  fleet of {f['vehicles']}: makespan {f['makespan_s']:.1f} s (one vehicle "
-                        f"{one['makespan_s']:.1f} s), distance {f['total_distance_m']:.1f} m (one vehicle "
-                        f"{one['distance_m']:.1f} m), start offsets "
+        profiles = [Path(name).name for name in f["profiles"]]
+        mixed = f" ({', '.join(profiles)})" if len(set(profiles)) > 1 else f" of {profiles[0]}"
+        lines.insert(2, f"  fleet of {f['vehicles']}{mixed}: makespan {f['makespan_s']:.1f} s (one vehicle, "
+                        f"{Path(one['profile']).name} as vehicle 1, {one['makespan_s']:.1f} s), distance "
+                        f"{f['total_distance_m']:.1f} m (one vehicle {one['distance_m']:.1f} m), start offsets "
                         + ", ".join(f"{o:g}" for o in f["start_offsets_s"]) + " s")
         horizontal = "n/a" if near["horizontal_m"] is None else f"{near['horizontal_m']:.2f} m"
         lines.insert(3, f"  closest approach {horizontal} horizontally ({near['vertical_m']:.2f} m vertically) of "
