@@ -196,6 +196,9 @@ def _run_fleet(args: argparse.Namespace, console: Console) -> int:
         if value not in (None, False):
             raise InputError(option, "", "not with the fleet study (its runs are flown here, in one go)", value)
     spec = load_mission(args.spec)
+    if spec.fleet is not None and spec.fleet.listed:  # the study sizes the fleet itself, N copies of `vehicle`
+        raise InputError(spec.source, "vehicles", "a number of vehicles (or none) for the fleet study, which flies "
+                         "N copies of the spec's vehicle; a list of vehicles is not studied yet", "a list")
     runs = args.runs or fleet.DEFAULT_RUNS
     out = Path(args.output)
     if out.exists() and not out.is_dir():

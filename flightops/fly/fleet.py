@@ -17,8 +17,12 @@ offset begin their flights (connect, preflight, take-off); a vehicle with ``star
 the ground at its home, unarmed, until fleet time d, so its setpoints begin d s after theirs, as the
 plan's deconfliction has it. A vehicle with several sorties flies them in turn (as
 :mod:`flightops.fly.sorties` does, no operator waits), each sortie's setpoints beginning the plan's
-gap (``vehicle.swap_time``, at least a landing and a take-off) after the previous one's ended: the same
-simulated vehicle lands at home, waits and flies again (its battery is not swapped in the simulator).
+gap (its ``swap_time_s``, else the manifest's; at least a landing and a take-off) after the previous one's
+ended: the same simulated vehicle lands at home, waits and flies again (its battery is not swapped in the
+simulator). Each vehicle flies its own profile (its setpoint files', which must be the manifest's
+``vehicles[k].profile``: the simulated vehicle's physics, the controller's design, the envelope checked);
+the fleet rule and the report use each pair's own separation (``pair_separations_m``, else
+``separation_m`` for every pair).
 
 **The fleet failsafe.** Each vehicle's own failsafes are its executor's. A vehicle *stops* when it
 holds or lands on its own (a failsafe, a crash, a tracking error, an error in its loop) before its
@@ -93,6 +97,7 @@ class FleetVehicle:
     profile: str
     offset: float
     sorties: tuple[FleetSortie, ...]
+    swap_time: float | None = None  # s between its sorties; None: the manifest's swap_time_s
 
 
 @dataclass(frozen=True)
@@ -106,6 +111,11 @@ class FleetManifest:
     vehicles: tuple[FleetVehicle, ...]
     document: dict
     planned_closest: dict | None
+    pair_separations: np.ndarray | None = None  # m, (V, V): each pair's (a fleet of different vehicles)
+
+    def pair_separation(self, a: int, b: int) -> float:
+        """m, the planned separation of vehicles ``a`` and ``b`` (0-based)."""
+        return float(self.pair_separations[a, b]) if self.pair_separations is not None else self.separation
 
 
 def _number(source, name, value, low=0.0, strict=False):
@@ -174,10 +184,31 @@ def read_fleet_manifest(path: str | Path) -> FleetManifest:
                 raise InputError(source, f"{where}.home", f"the point below {file.name}'s first setpoint "
                                  f"({first[0]:.2f}, {first[1]:.2f})", f"{home} ({off:.2f} m away)")
             sorties.append(FleetSortie(j + 1, file, float(table.duration), first))
-        vehicles.append(FleetVehicle(k + 1, np.array(home, dtype=float), profile, offset, tuple(sorties)))
+        own_swap = (_number(source, f"{where}.swap_time_s", entry["swap_time_s"])
+                    if entry.get("swap_time_s") is not None else None)
+        vehicles.append(FleetVehicle(k + 1, np.array(home, dtype=float), profile, offset, tuple(sorties), own_swap))
     closest = document.get("closest_approach") if isinstance(document.get("closest_approach"), dict) else None
+    pairs = _pair_separations(source, document.get("pair_separations_m"), len(vehicles))
     return FleetManifest(path, str(document.get("mission", "")), plan_hash, separation, vertical, swap,
-                         tuple(vehicles), document, closest)
+                         tuple(vehicles), document, closest, pairs)
+
+
+def _pair_separations(source: str, value, count: int) -> np.ndarray | None:
+    """``pair_separations_m``: absent (every pair ``separation_m``), or a symmetric count x count matrix, > 0 off
+    the diagonal."""
+    if value is None:
+        return None
+    expectation = f"a symmetric {count} x {count} matrix of separations in m (> 0 off the diagonal)"
+    if not (isinstance(value, list) and len(value) == count and all(
+            isinstance(row, list) and len(row) == count and all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in row)
+            for row in value)):
+        raise InputError(source, "pair_separations_m", expectation, value)
+    matrix = np.array(value, dtype=float)
+    off = ~np.eye(count, dtype=bool)
+    if not np.allclose(matrix, matrix.T) or np.any(matrix[off] <= 0):
+        raise InputError(source, "pair_separations_m", expectation, value)
+    return matrix
 
 
 def _gap(swap_time: float, height: float) -> float:
@@ -396,7 +427,8 @@ class FleetFlight:
                 # time this one took from its start to its setpoints earlier
                 pre = mission if mission is not None else 0.0
                 end = now + (ended if ended is not None else mission + sortie.duration)
-                planned = end + _gap(self.manifest.swap_time, float(v.spec.home[2])) - pre - self.paused
+                swap = v.spec.swap_time if v.spec.swap_time is not None else self.manifest.swap_time
+                planned = end + _gap(swap, float(v.spec.home[2])) - pre - self.paused
         except BaseException as exc:  # a bug in a vehicle's flight: it is stopped (its executor landed it)
             v.error = f"{type(exc).__name__}: {exc}"
             v.stopped = v.stopped or f"its flight failed ({v.error})"
@@ -517,10 +549,11 @@ class FleetFlight:
         p = positions[v.pid]
         if math.hypot(p[0] - v.spec.home[0], p[1] - v.spec.home[1]) <= AT_HOME:
             return True
-        s, vs = self.manifest.separation, self.manifest.vertical_separation
+        vs = self.manifest.vertical_separation
         for u in self.vehicles:
             if u is v or u.stopped or u.done:
                 continue
+            s = self.manifest.pair_separation(v.pid, u.pid)
             track = [np.array([[u.spec.home[0], u.spec.home[1], z] for z in np.linspace(0.0, u.spec.home[2], 5)])]
             done_sorties = len(u.reports)
             for sortie in u.spec.sorties[done_sorties:]:
@@ -587,8 +620,8 @@ class FleetReport:
         self.outcome = (Outcome.COMPLETED if all(o is Outcome.COMPLETED for o in outcomes) else
                         Outcome.EMERGENCY_STOP if Outcome.EMERGENCY_STOP in outcomes else
                         Outcome.NOT_FLOWN if all(o is Outcome.NOT_FLOWN for o in outcomes) else Outcome.LANDED_EARLY)
-        self.pairs = [{"vehicles": [a + 1, b + 1], **{k: (None if isinstance(x, float) and math.isinf(x) else x)
-                                                      for k, x in mm.items()}}
+        self.pairs = [{"vehicles": [a + 1, b + 1], "planned_bound_m": m.pair_separation(a, b),
+                       **{k: (None if isinstance(x, float) and math.isinf(x) else x) for k, x in mm.items()}}
                       for (a, b), mm in flight.pair_min.items()]
         horizontals = [p["horizontal_m"] for p in self.pairs if p["horizontal_m"] is not None]
         self.min_horizontal = min(horizontals) if horizontals else None
@@ -634,8 +667,8 @@ class FleetReport:
                      + f"; least 3D distance {self.min_distance:.3f} m")
         for p in self.pairs:
             h = "-" if p["horizontal_m"] is None else f"{p['horizontal_m']:.3f} m at {p['horizontal_t']:.2f} s"
-            lines.append(f"    vehicles {p['vehicles'][0]}-{p['vehicles'][1]}: {h}; 3D {p['distance_m']:.3f} m "
-                         f"at {p['distance_t']:.2f} s")
+            lines.append(f"    vehicles {p['vehicles'][0]}-{p['vehicles'][1]}: {h} (bound {p['planned_bound_m']:.3f} m); "
+                         f"3D {p['distance_m']:.3f} m at {p['distance_t']:.2f} s")
         if self.targets:
             reached = sum(1 for t in self.targets if t["closest_m"] <= 0.1 + 0.05)
             lines.append(f"  targets: {reached} of {len(self.targets)} reached within 0.15 m by some vehicle")

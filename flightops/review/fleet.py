@@ -115,26 +115,31 @@ def positions_on_grid(tracks, grid: np.ndarray) -> np.ndarray:
 
 
 def separation_flown(grid: np.ndarray, positions: np.ndarray, separation: float, vertical_separation: float,
-                     labels=None) -> dict:
+                     labels=None, pair_bounds=None) -> dict:
     """Per pair (``labels``, the vehicles' indices; default 1, 2, ...) and overall: the least horizontal distance while vertically within
-    ``vertical_separation`` (and when), the least 3D distance, and the near misses (intervals breaking the rule)."""
+    ``vertical_separation`` (and when), the least 3D distance, and the near misses (intervals breaking the rule).
+
+    pair_bounds: m, a V x V matrix by vehicle index - 1 (the manifest's ``pair_separations_m``, a fleet of
+    different vehicles), each pair's bound; else ``separation`` for every pair."""
     pairs, misses = [], []
     count = positions.shape[0]
     labels = list(labels) if labels is not None else list(range(1, count + 1))
     for a in range(count):
         for b in range(a + 1, count):
+            bound = float(pair_bounds[labels[a] - 1][labels[b] - 1]) if pair_bounds is not None else separation
             d = positions[a] - positions[b]
             horizontal = np.hypot(d[:, 0], d[:, 1])
             close = np.abs(d[:, 2]) < vertical_separation
             distance = np.linalg.norm(d, axis=1)
-            entry = {"vehicles": [labels[a], labels[b]], "horizontal_m": None, "horizontal_t": None,
-                     "distance_m": float(distance.min()), "distance_t": float(grid[int(distance.argmin())])}
+            entry = {"vehicles": [labels[a], labels[b]], "planned_bound_m": bound, "horizontal_m": None,
+                     "horizontal_t": None, "distance_m": float(distance.min()),
+                     "distance_t": float(grid[int(distance.argmin())])}
             if close.any():
                 masked = np.where(close, horizontal, np.inf)
                 k = int(masked.argmin())
                 entry["horizontal_m"], entry["horizontal_t"] = float(masked[k]), float(grid[k])
             pairs.append(entry)
-            breaking = close & (horizontal < separation)
+            breaking = close & (horizontal < bound)
             edges = np.diff(np.concatenate([[0], breaking.astype(np.int8), [0]]))
             for start, stop in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
                 k = start + int(horizontal[start:stop].argmin())
@@ -213,7 +218,11 @@ def fleet_metrics(flights, vehicles, manifest: dict, grid_step: float = GRID):
             "reached_indices", [])}) for k in reached}
         metrics["coverage"] = {"targets": totals[0], "reached": len(reached), "fraction": len(reached) / totals[0],
                                "reached_indices": reached, "reached_by": {str(k): v for k, v in by.items()}}
-    metrics["separation"] = separation_flown(grid, positions, separation, vertical, labels)
+    bounds = manifest.get("pair_separations_m")
+    count = max(labels)
+    bounds = bounds if isinstance(bounds, list) and len(bounds) >= count and all(
+        isinstance(row, list) and len(row) >= count for row in bounds) else None
+    metrics["separation"] = separation_flown(grid, positions, separation, vertical, labels, bounds)
     return metrics, grid, positions, labels
 
 
