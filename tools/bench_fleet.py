@@ -5,7 +5,11 @@
 vehicles, in this process (the numba cache warmed first): the one-vehicle plan (``planner.plan``) and
 the fleet's share (``planning.fleet.plan_fleet`` on that plan: allocation, routes, deconfliction), each
 the best of ``--repeats``; the ratio is the fleet's whole planning time (one-vehicle plan + fleet) over the
-one-vehicle plan's, both measured in the same run.
+one-vehicle plan's, both measured in the same run. With ``--mixed`` each N > 1 is also planned as a fleet of
+vehicles of their own (a list of vehicles: ``paper`` and ``px4_x500`` at 3 m/s and 2.5 m/s^2 in turn, at the
+default homes), its fleet share beside the same N's ``vehicles: N`` (``mixed_fleet_s``, ``mixed_ratio``):
+what the per-vehicle limits cost (one tour trajectory per distinct pair of limits, every leg planned per
+vehicle's limits).
 
 **Flying.** ``flightops.fly.fleet.FleetFlight`` (every vehicle in the in-process simulator, one lock-step
 clock) with 3 and 8 vehicles of ``--fly-spec`` (default paper_sil), for ``--fly-seconds`` of fleet time
@@ -35,17 +39,32 @@ from flightops.planning.scenes import tiled_document  # noqa: E402
 from flightops.world import load_mission  # noqa: E402
 
 
-def _spec(document: dict, vehicles: int, folder: Path, label: str = "scene"):
+#: the vehicles of a mixed fleet, in turn (``--mixed``)
+MIXED = ({"profile": "paper"}, {"profile": "px4_x500", "max_speed": 3.0, "max_acceleration": 2.5})
+
+
+def _mixed(document: dict, vehicles: int) -> list[dict]:
+    """A list of ``vehicles`` vehicles of :data:`MIXED` in turn, at the default homes of their largest separation."""
+    from flightops.vehicle.profiles import PROFILES
+    from flightops.world import SEPARATION_MARGIN, default_homes, parse_mission
+
+    spec = parse_mission(document, "bench")
+    separation = 2 * max(PROFILES[m["profile"]].body_radius for m in MIXED) + SEPARATION_MARGIN
+    homes = default_homes(spec.workspace, spec.start, vehicles, separation)
+    return [{**MIXED[k % len(MIXED)], "home": [float(x) for x in home]} for k, home in enumerate(homes)]
+
+
+def _spec(document: dict, vehicles: int, folder: Path, label: str = "scene", mixed: bool = False):
     document = json.loads(json.dumps(document))
     if vehicles > 1:
-        document["vehicles"] = vehicles
+        document["vehicles"] = _mixed(document, vehicles) if mixed else vehicles
     path = folder / f"{label}-{vehicles}.yaml"
     path.write_text(yaml.safe_dump(document))
     return load_mission(path)
 
 
-def planning_rows(document: dict, counts, repeats: int, folder: Path) -> list[dict]:
-    from flightops.planning.fleet import plan_fleet
+def planning_rows(document: dict, counts, repeats: int, folder: Path, mixed: bool = False) -> list[dict]:
+    from flightops.planning.fleet import plan_fleet, shared_spec
     from flightops.planning.planner import plan
 
     rows = []
@@ -61,9 +80,20 @@ def planning_rows(document: dict, counts, repeats: int, folder: Path) -> list[di
                 fp = plan_fleet(spec, seed=0, base=p)
                 fleet_s.append(time.perf_counter() - start)
         base, share = min(base_s), (min(fleet_s) if fleet_s else 0.0)
-        rows.append({"vehicles": n, "one_vehicle_plan_s": base, "fleet_s": share, "total_s": base + share,
-                     "ratio_to_one_vehicle": (base + share) / base,
-                     "makespan_s": fp.summary.get("makespan_s") if fp is not None else None})
+        row = {"vehicles": n, "one_vehicle_plan_s": base, "fleet_s": share, "total_s": base + share,
+               "ratio_to_one_vehicle": (base + share) / base,
+               "makespan_s": fp.summary.get("makespan_s") if fp is not None else None}
+        if mixed and n > 1:
+            spec = _spec(document, n, folder, "mixed", mixed=True)
+            p = plan(shared_spec(spec), seed=0)
+            mixed_s = []
+            for _ in range(repeats):
+                start = time.perf_counter()
+                mp = plan_fleet(spec, seed=0, base=p)
+                mixed_s.append(time.perf_counter() - start)
+            row.update({"mixed_fleet_s": min(mixed_s), "mixed_ratio": min(mixed_s) / share,
+                        "mixed_makespan_s": mp.summary["makespan_s"]})
+        rows.append(row)
     return rows
 
 
@@ -107,6 +137,7 @@ def main() -> int:
     parser.add_argument("--fly", type=int, nargs="*", default=[3, 8], help="vehicles of the flying rows")
     parser.add_argument("--fly-spec", default=str(ROOT / "missions" / "paper_sil.yaml"))
     parser.add_argument("--fly-seconds", type=float, default=20.0, help="fleet time flown before landing all")
+    parser.add_argument("--mixed", action="store_true", help="also plan each N as paper and px4_x500 in turn")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
 
@@ -116,7 +147,7 @@ def main() -> int:
         from flightops.planning.planner import plan
 
         plan(load_mission(ROOT / "missions" / "paper_sil.yaml"), seed=0)  # the numba cache, compiled once
-        rows = planning_rows(tiled_document(base, args.tiles), args.vehicles, args.repeats, folder)
+        rows = planning_rows(tiled_document(base, args.tiles), args.vehicles, args.repeats, folder, args.mixed)
         flying = [flying_row(Path(args.fly_spec), n, args.fly_seconds, folder) for n in args.fly]
     if args.json:
         print(json.dumps({"scene": f"paper_sil {args.tiles}x", "planning": rows, "flying": flying}))
@@ -128,6 +159,12 @@ def main() -> int:
     for r in rows:
         print(f"| {r['vehicles']} | {r['one_vehicle_plan_s']:.2f} | {r['fleet_s']:.2f} | {r['total_s']:.2f} | "
               f"{r['ratio_to_one_vehicle']:.2f} |")
+    if args.mixed:
+        print("mixed fleets (paper and px4_x500 in turn): fleet share s, its ratio to vehicles: N's, makespan s")
+        for r in rows:
+            if "mixed_fleet_s" in r:
+                print(f"| {r['vehicles']} | {r['mixed_fleet_s']:.2f} | {r['mixed_ratio']:.2f} | "
+                      f"{r['mixed_makespan_s']:.1f} |")
     print("in-process fleet flight (lock-step clock): host cost per vehicle cycle")
     print("| vehicles | fleet time s | wall s | vehicle cycles | host ms / vehicle cycle | x real time | loop Hz |")
     print("|---|---|---|---|---|---|---|")
