@@ -350,3 +350,55 @@ def test_flown_in_the_simulator_each_vehicle_flies_its_own_profile_and_lands_at_
     assert pair["planned_bound_m"] == pytest.approx(0.069 + 0.09 + SEPARATION_MARGIN)
     assert pair["horizontal_m"] >= pair["planned_bound_m"] - 0.08  # the tracking tolerance of test_fleet_fly
     assert all(t["closest_m"] <= 0.1 for t in d["targets"])
+
+
+def test_a_vehicle_left_without_a_target_is_refused_by_name_and_nothing_is_written(tmp_path):
+    vehicles = [{"home": [-4, -4]}, {"home": [4, -4], "endurance": 10}]  # an 8 s battery, far from most targets
+    fp = plan_fleet(_spec("paper_sil", vehicles))
+    assert fp.summary["idle_vehicles"] == [{"vehicle": 2, "why": "the fleet ends soonest without it"}]
+    assert len(fp.vehicles[1].targets) == 0 and fp.summary["targets_per_vehicle"][0] == len(fp.base.targets)
+    spec_path = tmp_path / "sil.yaml"
+    spec_path.write_text(yaml.safe_dump(_document("paper_sil", vehicles)))
+    run = _plan_cli(spec_path, tmp_path / "out")
+    assert run.returncode == 2 and "sil.yaml: vehicle 2 would fly no target" in run.stderr
+    assert "Traceback" not in run.stderr and not (tmp_path / "out").exists()
+
+
+def test_the_fleet_study_refuses_a_list_of_vehicles(tmp_path):
+    spec_path = tmp_path / "lab.yaml"
+    spec_path.write_text(yaml.safe_dump(_document("crazyflie_lab", [{"home": [-0.8, -0.8]}, {"home": [0.8, -0.8]}])))
+    run = subprocess.run([sys.executable, "-m", "flightops", "montecarlo", "fleet", str(spec_path), "-o",
+                          str(tmp_path / "mc"), "--runs", "1"], capture_output=True, text=True, cwd=ROOT)
+    assert run.returncode == 2 and "lab.yaml: vehicles: expected a number of vehicles" in run.stderr
+    assert not (tmp_path / "mc").exists()
+
+
+def test_a_manifests_pair_separations_are_read_and_checked(tmp_path):
+    from flightops.fly.fleet import read_fleet_manifest
+
+    spec_path = _lab_mixed(tmp_path)
+    assert _plan_cli(spec_path, tmp_path / "out").returncode == 0
+    path = tmp_path / "out" / "crazyflie_lab.fleet.json"
+    manifest = read_fleet_manifest(path)
+    assert manifest.pair_separation(0, 1) == pytest.approx(0.069 + 0.09 + SEPARATION_MARGIN)
+    document = json.loads(path.read_text())
+    for bad in ([[0, 0.5], [0.4, 0]], [[0, 0], [0, 0]], [[0, 0.5]], "far"):
+        document["pair_separations_m"] = bad
+        path.write_text(json.dumps(document))
+        with pytest.raises(InputError) as caught:
+            read_fleet_manifest(path)
+        assert "crazyflie_lab.fleet.json: pair_separations_m: expected a symmetric 2 x 2 matrix" in str(caught.value)
+
+
+def test_the_review_counts_near_misses_by_each_pairs_own_bound():
+    from flightops.review.fleet import separation_flown
+
+    grid = np.arange(5) * 0.1
+    positions = np.stack([np.tile([0.0, 0.0, 1.0], (5, 1)), np.tile([0.6, 0.0, 1.0], (5, 1)),
+                          np.tile([0.0, 0.6, 1.0], (5, 1))])
+    bounds = [[0, 0.5, 0.8], [0.5, 0, 0.5], [0.8, 0.5, 0]]  # 1-3 two large bodies: 0.6 m is a near miss
+    flown = separation_flown(grid, positions, 0.8, 0.5, pair_bounds=bounds)
+    assert [m["vehicles"] for m in flown["near_misses"]] == [[1, 3]]
+    assert [p["planned_bound_m"] for p in flown["pairs"]] == [0.5, 0.8, 0.5]
+    one_bound = separation_flown(grid, positions, 0.8, 0.5)  # one bound for every pair: 1-2 (0.6 m) misses too
+    assert [m["vehicles"] for m in one_bound["near_misses"]] == [[1, 2], [1, 3]]

@@ -249,6 +249,9 @@ def plan_fleet(spec, seed: int | None = None, progress=None, base=None) -> Fleet
     assignment, estimate, cuts = best
     if not math.isfinite(estimate):
         _unreachable(spec, p, order, out, back, limits)
+    idle = [{"vehicle": v + 1, "why": "its battery reaches no target"
+             if limits[v] is not None and bool(np.all(out[v] + back[v] > limits[v]))
+             else "the fleet ends soonest without it"} for v, (i, j) in zip(assignment, cuts) if i == j]
 
     rng_streams = [np.random.default_rng(s) for s in np.random.SeedSequence([p.seed, 13]).spawn(count)]
     chunk_of = {v: chunk for v, chunk in zip(assignment, cuts)}
@@ -281,6 +284,7 @@ def plan_fleet(spec, seed: int | None = None, progress=None, base=None) -> Fleet
         "start_offsets_s": [vp.offset for vp in plans],
         "targets_per_vehicle": [int(len(vp.targets)) for vp in plans],
         "sorties_per_vehicle": [len(vp.trajectories) for vp in plans],
+        "idle_vehicles": sorted(idle, key=lambda x: x["vehicle"]),
         "sortie_durations_s": [[float(t.duration) for t in vp.trajectories] for vp in plans],
         "sortie_budgets_s": [vp.budget for vp in plans],
         "distance_per_vehicle_m": [vp.distance for vp in plans],

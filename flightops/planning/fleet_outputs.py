@@ -26,7 +26,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from flightops.errors import InputError
+from flightops.errors import InputError, PlanningError
 from flightops.planning import deconfliction as dc
 
 #: the fleet manifest's format (``NAME.fleet.json``)
@@ -112,13 +112,19 @@ def fleet_files(fp, out_dir, exports: tuple[str, ...] = (), home: tuple | None =
     """({kind: (path, bytes)}, warnings): every vehicle's setpoint files, its exports, and the fleet manifest.
 
     home: (lat deg, lon deg, alt m AMSL) of the ENU origin, for ``qgc``. Raises InputError (``--export qgc``)
-    when the vehicles' paths do not keep their separations whatever the timing (module docstring).
+    when the vehicles' paths do not keep their separations whatever the timing (module docstring), and
+    PlanningError when a vehicle got no target (``summary["idle_vehicles"]``: a manifest's every vehicle is
+    flown; an idle one is not built).
     """
     from flightops.console import to_json
     from flightops.setpoints import format_setpoints
 
     out_dir = Path(out_dir)
     name = fp.base.spec.name
+    for idle in fp.summary.get("idle_vehicles", ()):  # flightops fly flies every vehicle of a manifest
+        raise PlanningError(f"{fp.base.spec.source}: vehicle {idle['vehicle']} would fly no target ({idle['why']}), "
+                            "and a fleet manifest flies every vehicle; leave it out of vehicles, or move its home "
+                            "nearer the targets" + (" or raise its endurance" if "battery" in idle["why"] else ""))
     files, warnings = {}, []
     for vp in fp.vehicles:
         for k, (file, table) in enumerate(zip(_file_names(name, vp), vp.setpoints), start=1):
