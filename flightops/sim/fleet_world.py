@@ -107,9 +107,15 @@ class FleetWorld:
         self.forces = np.zeros((len(physics), 3))
 
     def bodies(self, states=None) -> list[Body]:
-        """Every vehicle as a :class:`Body`, from ``states`` (each core's state, already taken) or the cores."""
+        """Every vehicle as a :class:`Body`, from ``states`` (each core's state, already taken) or the cores'
+        :meth:`~flightops.sim.quadrotor.SimulatedQuadrotor.body_summary`."""
+        if states is None:
+            out = []
+            for core, radius in zip(self.physics, self.radii):
+                position, thrust, crashed = core.body_summary()
+                out.append(Body(position, thrust, radius, crashed))
+            return out
         out = []
-        states = states if states is not None else [core.state for core in self.physics]
         for s, radius in zip(states, self.radii):
             out.append(Body(np.array(s.position, float), float(np.sum(s.motor_thrusts)) if s.armed else 0.0,
                             radius, bool(s.crashed)))

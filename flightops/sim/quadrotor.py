@@ -186,6 +186,21 @@ class SimulatedQuadrotor:
                             crashed=bool(b.crashed[0]), crash_reason=CrashReason(int(b.crash_reason[0])),
                             armed=bool(b.motors_on[0] and not b.crashed[0]))
 
+    def kinematics(self) -> np.ndarray:
+        """The true position, velocity, quaternion and body rates as one (13,) copy (the layout of
+        :mod:`flightops.vehicle.dynamics`: [0:3], [3:6], [6:10], [10:13]): what a per-step consumer
+        (an IMU model) needs, without :attr:`state`'s rotor thrusts, battery and contact."""
+        return self._batch.x[0, :13].copy()
+
+    def body_summary(self) -> tuple[np.ndarray, float, bool]:
+        """(true position (3,) m, total rotor thrust N with the motors on (0 off), crashed): what a fleet's
+        world needs of each vehicle every step (:class:`~flightops.sim.fleet_world.FleetWorld`)."""
+        b = self._batch
+        crashed = bool(b.crashed[0])
+        armed = bool(b.motors_on[0]) and not crashed
+        thrust = float(dyn.rotor_thrusts(b.x, b.params)[0].sum()) if armed else 0.0
+        return b.x[0, 0:3].copy(), thrust, crashed
+
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
         """Noisy (and, if the sensor model says so, delayed) position (3,) m and velocity (3,) m/s."""
         p, v = self._batch.measure()

@@ -141,6 +141,17 @@ def rotation_matrices(q: np.ndarray) -> np.ndarray:
     return r
 
 
+def world_to_body(q, v) -> tuple[float, float, float]:
+    """``R(q)^T v`` for ONE unit quaternion w, x, y, z (body -> world) and one vector: the vector in the
+    body frame, in plain floats (a simulated IMU's per-step rotation; :func:`rotation_matrices` is for
+    batches)."""
+    w, x, y, z = (float(c) for c in q)
+    a, b, c = (float(c) for c in v)
+    return ((1 - 2 * (y * y + z * z)) * a + 2 * (x * y + w * z) * b + 2 * (x * z - w * y) * c,
+            2 * (x * y - w * z) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z + w * x) * c,
+            2 * (x * z + w * y) * a + 2 * (y * z - w * x) * b + (1 - 2 * (x * x + y * y)) * c)
+
+
 def euler_from_quaternion(q: np.ndarray) -> np.ndarray:
     """Roll, pitch, yaw (rad, ZYX convention: R = Rz(yaw) Ry(pitch) Rx(roll)) of quaternions (N, 4)."""
     w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]

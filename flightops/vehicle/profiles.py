@@ -190,7 +190,9 @@ class BatteryModel:
 
     def voltage(self, charge_used_ah, thrust_n, sag_v=0.0):
         """Terminal voltage (V) after ``charge_used_ah`` at the load of ``thrust_n`` newtons."""
-        soc = np.clip(1.0 - np.asarray(charge_used_ah, dtype=float) / self.capacity_ah, 0.0, 1.0)
+        # np.minimum/np.maximum rather than np.clip: the same values, without np.clip's Python-level
+        # overhead, which dominated a one-vehicle simulation's step
+        soc = np.minimum(np.maximum(1.0 - np.asarray(charge_used_ah, dtype=float) / self.capacity_ah, 0.0), 1.0)
         grid, ocv_table = self._ocv_table
         ocv = self.cells * np.interp(soc, grid, ocv_table)
         return ocv - self.current(thrust_n) * self.internal_resistance - sag_v

@@ -76,14 +76,15 @@ def port_of(datagram: bytes) -> int:
     return datagram[0] >> 4
 
 
-def _int16(values: np.ndarray) -> list[int]:
-    return [int(v) for v in np.clip(np.round(values), -32768, 32767)]
+def _int16(values) -> list[int]:
+    """Rounded half to even (as numpy) and clamped to int16; plain floats: an IMU reading a millisecond."""
+    return [max(-32768, min(32767, round(float(v)))) for v in values]
 
 
 def imu_datagram(specific_force: np.ndarray, body_rates: np.ndarray) -> bytes:
     """One accelerometer + gyroscope reading: specific force m/s^2 and body rates rad/s, body FLU."""
-    acc = np.asarray(specific_force, dtype=float) / FIRMWARE_GRAVITY / G_PER_LSB
-    gyro = np.degrees(np.asarray(body_rates, dtype=float)) / DEG_PER_LSB
+    acc = [float(c) / FIRMWARE_GRAVITY / G_PER_LSB for c in specific_force]  # plain floats: one a millisecond
+    gyro = [math.degrees(float(c)) / DEG_PER_LSB for c in body_rates]
     return _IMU.pack(crtp_header(SIM_PORT, 0), SENSOR_GYRO_ACC, *_int16(acc), *_int16(gyro))
 
 
