@@ -11,10 +11,8 @@ physics step. The real-time flights share an xdist group so they never run besid
 from __future__ import annotations
 
 import json
-import math
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +20,8 @@ import pytest
 
 from fleet_plans import plan_lab_fleet
 from crazyflie_flights import QUIET_FLIGHT, fly_command, run_fly
+from fleet_flights import (FleetTruth, assert_one_stop_held_the_others, assert_the_fleet_flew_the_mission, fleet_link,
+                           fly_fleet, manifest_homes)
 from flightops.setpoints import Setpoint
 from flightops.sim.crazyflie.fleet_server import SimulatedCrazyflieFleet
 from flightops.sim.crazyflie.supervisor import SupervisorState
@@ -33,13 +33,6 @@ from flightops.vehicle.profiles import get_profile
 
 ROOT = Path(__file__).resolve().parent.parent
 RADIUS = get_profile("crazyflie21").body_radius
-#: m the true separation flown may fall below the planned bound: two vehicles' tracking error over a
-#: real-time link on a loaded machine (each tracks the lab mission within ~0.03 m quiet, 0.06 m loaded)
-SEPARATION_TOLERANCE = 0.08
-#: m from home (horizontally) a landed vehicle's TRUE position may be: its estimate says within 0.01 m, but the
-#: truth was seen 0.101 m off once (vehicle 3, whose home is 0.05 m inside the workspace's edge), so 0.15 m
-AT_HOME = 0.15
-TRUTH_EVERY = 5  # physics steps (2 ms) between two samples of the true positions
 
 realtime = pytest.mark.xdist_group("realtime_crazyflie_fleet")
 
@@ -134,113 +127,42 @@ def planned(tmp_path_factory):
     return plan_lab_fleet(tmp_path_factory.mktemp("cffleet"))
 
 
-class FleetTruth:
-    """The fleet's TRUE positions every :data:`TRUTH_EVERY` physics steps (10 ms: at the lab mission's
-    0.8 m/s two vehicles close at most 16 mm between samples), pairwise separation by the plan's rule."""
-
-    def __init__(self, fleet: SimulatedCrazyflieFleet, vertical: float):
-        self.vertical = vertical
-        self.min_horizontal = math.inf
-        self.max_heights = [0.0] * len(fleet.vehicles)
-        self._lock = threading.Lock()
-        self.up_callbacks: dict[int, tuple[float, object]] = {}  # vehicle -> (height, callback), run once
-        self._calls = 0
-        fleet.add_observer(self._observe)
-
-    def _observe(self, t, fleet) -> None:
-        self._calls += 1
-        if self._calls % TRUTH_EVERY:
-            return
-        positions = [np.asarray(v.physics.state.position) for v in fleet.vehicles]
-        for k, p in enumerate(positions):
-            self.max_heights[k] = max(self.max_heights[k], float(p[2]))
-            armed = self.up_callbacks.get(k)
-            if armed is not None and p[2] > armed[0]:
-                del self.up_callbacks[k]
-                armed[1]()
-        for a in range(len(positions)):
-            for b in range(a + 1, len(positions)):
-                d = positions[a] - positions[b]
-                if abs(d[2]) < self.vertical:
-                    self.min_horizontal = min(self.min_horizontal, float(math.hypot(d[0], d[1])))
-
-
-def _homes(manifest: Path):
-    return [tuple(v["home"][:2]) for v in json.loads(manifest.read_text())["vehicles"]]
-
-
-def _link(fleet) -> str:
-    ports = [int(u.rsplit(":", 1)[1]) for u in fleet.uris]
-    return "crazyflie:" + ",".join(f"udp://127.0.0.1:{p}" for p in ports)
-
-
-def _fly(planned, fleet, tmp_path, *options):
-    return run_fly(fly_command(planned, _link(fleet), tmp_path / "logs", *QUIET_FLIGHT, *options), timeout=110.0)
-
-
 @realtime
 def test_three_crazyflies_fly_the_lab_fleet_end_to_end_over_cflib(planned, tmp_path):
     manifest = json.loads(planned.read_text())
-    with SimulatedCrazyflieFleet(_homes(planned), port=0) as fleet:
+    with SimulatedCrazyflieFleet(manifest_homes(planned), port=0) as fleet:
         truth = FleetTruth(fleet, manifest["vertical_separation_m"])
-        result = _fly(planned, fleet, tmp_path)
+        result = fly_fleet(planned, fleet, tmp_path)
         assert result.returncode == 0, f"physics overruns {fleet.overruns}\n" + result.stderr[-3000:]
         finals = [np.asarray(v.physics.state.position) for v in fleet.vehicles]
-        overruns = fleet.overruns
         assert not fleet.world.collisions and not fleet.errors
         assert all(not v.physics.state.crashed and not v.bridge.motors_running for v in fleet.vehicles)
-    report = result.report
-    assert report["outcome"] == "completed" and report["link"] == "crazyflie"
-    for v, final, home in zip(report["vehicles"], finals, _homes(planned)):
-        assert v["outcome"] == "completed"
-        off = math.hypot(final[0] - home[0], final[1] - home[1])
-        assert off < AT_HOME and final[2] < 0.03, (v["index"], off, final)
-        assert v["loop"][0]["cycles"] > 1000
-    assert all(t["closest_m"] <= 0.15 for t in report["targets"])
-    assert min(truth.max_heights) > 0.6  # every one flew its route (above the 0.4 m take-off height)
-    bound = manifest["separation_m"]
-    assert truth.min_horizontal >= bound - SEPARATION_TOLERANCE, (truth.min_horizontal, bound)
-    print("true landing offsets from home " + ", ".join(f"{math.hypot(f[0] - h[0], f[1] - h[1]):.3f} m"
-                                                       for f, h in zip(finals, _homes(planned))))
-    print(f"separation flown (true) {truth.min_horizontal:.3f} m, planned bound {bound:.3f} m; physics overruns "
-          f"{overruns}; loops "
-          + "; ".join(f"{v['loop'][0]['achieved_rate_hz']:.1f} Hz p99 {v['loop'][0]['jitter_p99_s'] * 1e3:.1f} ms "
-                      f"late {v['loop'][0]['late_cycles']}" for v in report["vehicles"]))
-    log_dir = Path(report["log_dir"])
-    kinds = [json.loads(line)["kind"] for line in (log_dir / "fleet.jsonl").read_text().splitlines()]
-    assert kinds[0] == "manifest" and kinds[-1] == "end" and kinds.count("landed") == 3
+    print(f"physics overruns {fleet.overruns}")
+    assert_the_fleet_flew_the_mission(planned, result, finals, truth)
 
 
 @realtime
 def test_a_link_cut_on_one_crazyflie_holds_the_others(planned, tmp_path):
-    with SimulatedCrazyflieFleet(_homes(planned), port=0) as fleet:
+    with SimulatedCrazyflieFleet(manifest_homes(planned), port=0) as fleet:
         truth = FleetTruth(fleet, 0.5)
         # vehicle 2's link is cut for good once it is up and flying its route: it lands on its own
         truth.up_callbacks[1] = (0.6, lambda: fleet.vehicles[1].set_faults(FaultPlan(cuts=(Window(0.0, 60.0),))))
-        result = _fly(planned, fleet, tmp_path)
+        result = fly_fleet(planned, fleet, tmp_path)
         stopped = fleet.vehicles[1].physics.state
         others = [fleet.vehicles[k].physics.state for k in (0, 2)]
-    report = result.report
-    assert report is not None, result.stderr[-3000:]
-    kinds = {e["kind"] for e in report["events"]}
-    stop = next(e for e in report["events"] if e["kind"] == "stop")
-    assert stop["vehicle"] == 2
-    holds = [e for e in report["events"] if e["kind"] == "hold"]
-    assert sorted(e["vehicle"] for e in holds) == [1, 3] and all(e["t"] >= stop["t"] for e in holds)
-    assert "hold" in kinds
-    assert result.returncode != 0 and report["vehicles"][1]["outcome"] != "completed"
+    assert_one_stop_held_the_others(result, stopped=2, count=3)
     assert stopped.position[2] < 0.05 and all(o.position[2] < 0.05 and not o.crashed for o in others)
 
 
 @realtime
 def test_one_crazyflie_that_does_not_answer_means_nobody_arms(planned, tmp_path):
-    with SimulatedCrazyflieFleet(_homes(planned)[:2], port=0) as fleet:
+    with SimulatedCrazyflieFleet(manifest_homes(planned)[:2], port=0) as fleet:
         import socket
 
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as silent:  # a port where nothing answers
             silent.bind(("127.0.0.1", 0))
             port = silent.getsockname()[1]
-            link = _link(fleet) + f",udp://127.0.0.1:{port}"
+            link = fleet_link(fleet) + f",udp://127.0.0.1:{port}"
             result = run_fly(fly_command(planned, link, tmp_path / "logs", *QUIET_FLIGHT, "--connect-timeout", "3"),
                              timeout=110.0)
         assert result.returncode == 2, result.stderr[-2000:]
@@ -272,7 +194,7 @@ def test_the_fleet_command_line_serves_n_vehicles_at_their_homes(planned, tmp_pa
                           capture_output=True, text=True, cwd=tmp_path, timeout=60)
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout.strip().splitlines()[-1])
-    assert out["homes"] == [list(h) for h in _homes(planned)] and len(set(out["uris"])) == 3
+    assert out["homes"] == [list(h) for h in manifest_homes(planned)] and len(set(out["uris"])) == 3
     assert out["collisions"] == [] and out["errors"] == []
     bad = subprocess.run([sys.executable, "-m", "flightops", "sim", "crazyflie", "--count", "2", "--homes", "0,0",
                           "--duration", "0"], capture_output=True, text=True, cwd=tmp_path, timeout=60)

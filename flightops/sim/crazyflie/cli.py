@@ -60,18 +60,23 @@ _IMITATION_ONLY = (("trajectory_memory", "--trajectory-memory", 4096), ("require
                    ("silent_after", "--silent-after", None))
 
 
+def _check_firmware_options(args: argparse.Namespace) -> None:
+    """InputError for an option the real firmware cannot honour."""
+    for attribute, option, default in _IMITATION_ONLY:
+        if getattr(args, attribute, default) != default:
+            raise InputError(option, "", "an option of the imitation only (the real firmware has its own "
+                             "trajectory memory, arming and replies)", getattr(args, attribute))
+    if args.physics_rate != 500.0:
+        raise InputError("--physics-rate", "", "the default (the firmware's IMU runs the physics at 1 kHz)",
+                         args.physics_rate)
+
+
 def _build_peer(args: argparse.Namespace, plan: FaultPlan, start: tuple[float, float]):
     """The imitation, or with ``--firmware`` the real firmware on the physics core (not yet started)."""
     if getattr(args, "firmware", None):
         from flightops.sim.crazyflie_firmware.bridge import FirmwareCrazyflie
 
-        for attribute, option, default in _IMITATION_ONLY:
-            if getattr(args, attribute, default) != default:
-                raise InputError(option, "", "an option of the imitation only (the real firmware has its own "
-                                 "trajectory memory, arming and replies)", getattr(args, attribute))
-        if args.physics_rate != 500.0:
-            raise InputError("--physics-rate", "", "the default (the firmware's IMU runs the physics at 1 kHz)",
-                             args.physics_rate)
+        _check_firmware_options(args)
         return FirmwareCrazyflie(args.firmware, port=args.port, host=args.host, faults=plan, seed=args.seed,
                                  uncertainty=args.uncertainty, start=start, heading=math.radians(args.heading))
     return SimulatedCrazyflie(port=args.port, host=args.host, physics_rate_hz=args.physics_rate, faults=plan,
@@ -153,22 +158,29 @@ def fleet_homes(args: argparse.Namespace) -> list[tuple[float, float]]:
     return homes
 
 
-def serve_fleet(args: argparse.Namespace, plan: FaultPlan, duration: float, console: Console) -> int:
-    """Serve ``--count`` simulated Crazyflies in one physics world until Ctrl-C, SIGTERM or ``--duration``."""
+def _build_fleet(args: argparse.Namespace, plan: FaultPlan, homes: list[tuple[float, float]]):
+    """The imitations, or with ``--firmware`` the real firmwares, in one physics world (not yet started)."""
+    faults = {k: plan for k in range(len(homes))}
+    if getattr(args, "firmware", None):
+        from flightops.sim.crazyflie_firmware.fleet import FirmwareCrazyflieFleet
+
+        _check_firmware_options(args)
+        return FirmwareCrazyflieFleet(args.firmware, homes, port=args.port, host=args.host, seed=args.seed,
+                                      uncertainty=args.uncertainty, faults=faults, heading=math.radians(args.heading))
     from flightops.sim.crazyflie.fleet_server import SimulatedCrazyflieFleet
 
-    if getattr(args, "firmware", None):
-        raise InputError("--firmware", "", "not given with --count (a fleet of the real firmware is not built)",
-                         args.firmware)
+    return SimulatedCrazyflieFleet(homes, port=args.port, host=args.host, physics_rate_hz=args.physics_rate,
+                                   seed=args.seed, uncertainty=args.uncertainty, faults=faults,
+                                   heading=math.radians(args.heading), trajectory_memory_bytes=args.trajectory_memory,
+                                   auto_arming=not args.require_arming)
+
+
+def serve_fleet(args: argparse.Namespace, plan: FaultPlan, duration: float, console: Console) -> int:
+    """Serve ``--count`` simulated Crazyflies in one physics world until Ctrl-C, SIGTERM or ``--duration``."""
     homes = fleet_homes(args)
     if args.port != 0 and args.port + len(homes) - 1 > 65535:
         raise InputError("--port", "", f"a first port with {len(homes)} ports above it", args.port)
-    fleet = SimulatedCrazyflieFleet(homes, port=args.port, host=args.host, physics_rate_hz=args.physics_rate,
-                                    seed=args.seed, uncertainty=args.uncertainty,
-                                    faults={k: plan for k in range(len(homes))},
-                                    heading=math.radians(args.heading),
-                                    trajectory_memory_bytes=args.trajectory_memory,
-                                    auto_arming=not args.require_arming)
+    fleet = _build_fleet(args, plan, homes)
     try:
         fleet.start()
     except OSError as exc:
@@ -176,8 +188,9 @@ def serve_fleet(args: argparse.Namespace, plan: FaultPlan, duration: float, cons
                              f"{exc}") from exc
     started = time.monotonic()
     uris = fleet.uris
+    what = f"the Crazyflie firmware {fleet.binary}" if getattr(args, "firmware", None) else "simulated Crazyflie"
     for k, (uri, home) in enumerate(zip(uris, homes)):
-        console.say(f"simulated Crazyflie {k + 1} of {len(homes)} on {uri}, home ({home[0]:g}, {home[1]:g})")
+        console.say(f"{what}, vehicle {k + 1} of {len(homes)}, on {uri}, home ({home[0]:g}, {home[1]:g})")
     console.say("one physics world (collisions, downwash); Ctrl-C to stop")
     _serve_until_stopped(fleet, duration)
     collisions = [{"t": c.t, "vehicles": [c.vehicles[0] + 1, c.vehicles[1] + 1], "distance_m": c.distance}

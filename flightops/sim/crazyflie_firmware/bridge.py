@@ -46,7 +46,7 @@ from flightops.sim.crazyflie_firmware.client_queue import ClientQueue
 from flightops.sim.crazyflie_firmware.process import FirmwareProcess, find_firmware
 from flightops.sim.crazyflie_firmware.resend import RequestResend
 from flightops.sim.faults import FaultPlan
-from flightops.vehicle.dynamics import rotation_matrices
+from flightops.vehicle.dynamics import world_to_body
 
 logger = logging.getLogger(__name__)
 
@@ -115,12 +115,18 @@ class FirmwareCrazyflie:
     client_observer
         Called as ``client_observer(monotonic_time, datagram)`` as each of the client's datagrams goes to
         the firmware (from the bridge loop; for latency benchmarks).
+    stepped_externally
+        No bridge thread of its own: a fleet's world (:mod:`.fleet`) hears the firmware (:meth:`drain`),
+        steps the physics (:meth:`step_once`, with :attr:`external_force`) and feeds it (:meth:`feed`)
+        for every vehicle on one clock, from before :meth:`start` (the boot needs IMU readings) to after
+        :meth:`stop`.
     """
 
     def __init__(self, firmware, *, port: int = DEFAULT_PORT, host: str = "127.0.0.1",
                  faults: FaultPlan | None = None, seed: int = 0, uncertainty: str = "none", start=(0.0, 0.0),
                  heading: float = 0.0, pose_rate_hz: float = 100.0, imu_noise: ImuNoise | None = ImuNoise(),
-                 boot_timeout: float = 8.0, max_catch_up: float = 0.05, client_observer=None):
+                 boot_timeout: float = 8.0, max_catch_up: float = 0.05, client_observer=None,
+                 stepped_externally: bool = False):
         from flightops.sim.quadrotor import build_quadrotor
 
         self.binary = find_firmware(firmware)
@@ -164,6 +170,8 @@ class FirmwareCrazyflie:
         self._client_observer = client_observer
         self._copies: list[tuple[int, int, bytes]] = []  # heap of (step due, order, datagram): commands' copies
         self._copy_order = itertools.count()
+        self._stepped_externally = bool(stepped_externally)
+        self.external_force = np.zeros(3)  # N, world: another vehicle's downwash (a fleet world sets it)
 
     # --- lifecycle ---------------------------------------------------------------------------------
     def start(self) -> "FirmwareCrazyflie":
@@ -200,8 +208,10 @@ class FirmwareCrazyflie:
             self._imu_packets += 1
         self._process = FirmwareProcess(self.binary, firmware.getsockname()[1])
         self._origin = time.monotonic() - self._steps * self._dt
-        self._threads = [threading.Thread(target=self._bridge_loop, name="firmware-crazyflie-bridge", daemon=True)]
-        self._threads[0].start()
+        if not self._stepped_externally:
+            self._threads = [threading.Thread(target=self._bridge_loop, name="firmware-crazyflie-bridge",
+                                              daemon=True)]
+            self._threads[0].start()
         try:
             deadline = time.monotonic() + self._boot_timeout
             while not self._handshake.wait(0.05):
@@ -302,6 +312,10 @@ class FirmwareCrazyflie:
     def physics(self):
         return self._physics
 
+    def drain(self) -> None:
+        """Hear the firmware: handle every datagram it sent since the last call (never blocks)."""
+        self._drain_firmware()
+
     def snapshot(self) -> FirmwareSnapshot:
         with self._lock:
             truth = self._physics.state
@@ -382,26 +396,25 @@ class FirmwareCrazyflie:
         """One physics step: its IMU reading, and the pose or barometer reading due at it (lock held)."""
         wall = time.monotonic()
         physics = self._physics
-        physics.set_disturbance(self._faults.disturbance(wall))
+        physics.set_disturbance(self._faults.disturbance(wall) + self.external_force)
         physics.set_battery_sag(self._faults.battery_offset(wall))
         physics.advance(self._dt)
         self._steps += 1
-        truth = physics.state
-        velocity = np.asarray(truth.velocity, dtype=float)
+        x = physics.kinematics()  # not physics.state: this runs a thousand times a second per vehicle
+        velocity, quaternion = x[3:6], x[6:10]
         acceleration = (velocity - self._previous_velocity) / self._dt
         self._previous_velocity = velocity
-        rotation = rotation_matrices(np.asarray(truth.quaternion, dtype=float).reshape(1, 4))[0]
-        specific_force = rotation.T @ (acceleration + np.array([0.0, 0.0, wire.FIRMWARE_GRAVITY]))
-        rates = np.asarray(truth.body_rates, dtype=float)
+        specific_force = np.array(world_to_body(quaternion, acceleration + (0.0, 0.0, wire.FIRMWARE_GRAVITY)))
+        rates = x[10:13]
         if self._noise is not None:
             specific_force = specific_force + self._rng.normal(0.0, self._noise.accelerometer, 3)
             rates = rates + self._rng.normal(0.0, self._noise.gyroscope, 3)
         extra = None
         if self._steps % self._pose_every == 0:
             position, _ = physics.measure()
-            extra = wire.ext_pose_datagram(position, truth.quaternion)
+            extra = wire.ext_pose_datagram(position, quaternion)
         elif self._steps % self._baro_every == 1:
-            extra = wire.barometer_datagram(float(truth.position[2]))
+            extra = wire.barometer_datagram(float(x[2]))
         return wire.imu_datagram(specific_force, rates), extra
 
     def _bridge_loop(self) -> None:
@@ -428,38 +441,50 @@ class FirmwareCrazyflie:
                 self.overruns += skipped
                 self._origin += skipped * self._dt
                 due = self._max_catch_up_steps
-            readings, extras = [], []
             try:
-                with self._lock:
-                    for _ in range(due):
-                        imu, extra = self._step()
-                        readings.append(imu)
-                        if extra is not None:
-                            extras.append(extra)
-                    readings = readings[-IMU_BURST:]
-                    self._imu_packets += len(readings)
+                readings, extras = [], []
+                for _ in range(due):
+                    imu, extra = self.step_once()
+                    readings.append(imu)
+                    if extra is not None:
+                        extras.append(extra)
             except Exception as exc:
                 logger.exception("firmware Crazyflie: physics step failed")
                 self._record_error(f"physics step failed: {type(exc).__name__}: {exc}")
                 self._stopping.wait(0.1)
                 continue
-            if self._firmware_address is None:
-                continue
-            now = time.monotonic()
-            outgoing = [*readings, *extras[-1:]]
-            queue = self._client_queue
-            queue.extend(self._resend.due(now))
-            while self._copies and self._copies[0][0] <= self._steps and len(outgoing) < SENDS_PER_STEP:
-                outgoing.append(heapq.heappop(self._copies)[2])
-            while len(outgoing) < SENDS_PER_STEP:
-                datagram = queue.pop(now)
-                if datagram is None:
-                    break
-                self._resend.sent(datagram, now)
-                if self._client_observer is not None:
-                    self._client_observer(now, datagram)
-                for k in range(1, self._resend.copies(datagram)):
-                    heapq.heappush(self._copies, (self._steps + COPY_SPACING * k, next(self._copy_order), datagram))
-                outgoing.append(datagram)
-            for datagram in outgoing:
-                self._to_firmware(datagram)
+            self.feed(readings, extras)
+
+    def step_once(self) -> tuple[bytes, bytes | None]:
+        """One physics step (with :attr:`external_force` added to the fault plan's push): its IMU reading and
+        the pose or barometer reading due at it (the bridge loop's step, or a fleet world's)."""
+        with self._lock:
+            return self._step()
+
+    def feed(self, readings: list[bytes], extras: list[bytes]) -> None:
+        """After the steps of one wake-up: send the firmware the last ``IMU_BURST`` of their IMU ``readings``,
+        the newest of their pose/barometer ``extras``, and the client's packets waiting (see
+        :meth:`_bridge_loop`)."""
+        readings = readings[-IMU_BURST:]
+        with self._lock:
+            self._imu_packets += len(readings)
+        if self._firmware_address is None:
+            return
+        now = time.monotonic()
+        outgoing = [*readings, *extras[-1:]]
+        queue = self._client_queue
+        queue.extend(self._resend.due(now))
+        while self._copies and self._copies[0][0] <= self._steps and len(outgoing) < SENDS_PER_STEP:
+            outgoing.append(heapq.heappop(self._copies)[2])
+        while len(outgoing) < SENDS_PER_STEP:
+            datagram = queue.pop(now)
+            if datagram is None:
+                break
+            self._resend.sent(datagram, now)
+            if self._client_observer is not None:
+                self._client_observer(now, datagram)
+            for k in range(1, self._resend.copies(datagram)):
+                heapq.heappush(self._copies, (self._steps + COPY_SPACING * k, next(self._copy_order), datagram))
+            outgoing.append(datagram)
+        for datagram in outgoing:
+            self._to_firmware(datagram)
