@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import os
+import socket
 import stat
 import sys
 import textwrap
@@ -117,6 +118,47 @@ def test_ground_link_stall_filter_keeps_every_other_frame():
     assert kept == heartbeat + status
     assert without_state(position) == b""
     assert split_frames(datagram + b"\xfd\x05")[-1] == (None, b"\xfd\x05")  # a torn tail is kept, not dropped
+
+
+def _udp_socket() -> socket.socket:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    return sock
+
+
+def _received(sock: socket.socket, quiet: float = 0.3) -> list[bytes]:
+    got = []
+    sock.settimeout(quiet)
+    try:
+        while True:
+            got.append(sock.recv(65535))
+    except socket.timeout:
+        return got
+
+
+def test_ground_link_relays_only_px4s_own_socket():
+    """A stranger sending to PX4's onboard port (another vehicle on the instance ports) is neither relayed to
+    the ground nor sent the ground's commands; PX4's own socket (its onboard_local port) is, both ways."""
+    from flightops.sim.faults import FaultPlan
+    from flightops.sim.px4_firmware.ground_link import GroundLink
+
+    ground, px4, stranger = _udp_socket(), _udp_socket(), _udp_socket()
+    remote = _udp_socket()  # a free port for the relay's firmware side, released for it to bind
+    onboard_remote = remote.getsockname()[1]
+    remote.close()
+    link = GroundLink(onboard_remote, px4.getsockname()[1], "127.0.0.1", ground.getsockname()[1], False,
+                      FaultPlan(), np.random.default_rng(1), lambda: None)
+    try:
+        stranger.sendto(b"stranger", ("127.0.0.1", onboard_remote))
+        px4.sendto(b"px4", ("127.0.0.1", onboard_remote))
+        assert _received(ground) == [b"px4"]
+        assert link.foreign_datagrams == 1
+        ground.sendto(b"command", link.ground_address)
+        assert _received(px4) == [b"command"] and _received(stranger) == []
+    finally:
+        link.close()
+        for sock in (ground, px4, stranger):
+            sock.close()
 
 
 def test_find_build_names_the_option_and_what_it_wants(tmp_path):

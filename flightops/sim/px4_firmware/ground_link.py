@@ -9,6 +9,12 @@ PX4 to the ground while the rest of the link works, as a hung estimator output w
 
 PX4 packs several MAVLink frames into one datagram, so a stall filters frame by frame
 (:func:`split_frames`).
+
+Only PX4's own socket (``127.0.0.1:14580 + i``) is relayed. ``14540 + i`` is also where a simulated fleet
+on PX4's instance ports (``flightops sim px4 --count N``) or anyone else's vehicle sends. Relayed, a
+stranger's stream would reach the ground as PX4's, and taken as the firmware's address, the stranger would
+get the ground's commands (its arming, its parameter writes). Strangers are counted in
+``foreign_datagrams`` and dropped.
 """
 
 from __future__ import annotations
@@ -77,6 +83,7 @@ class GroundLink:
         self._ground = UdpTransport(host, port, listen, self._to_firmware, faults, rng, is_cut=self._is_cut,
                                     link_time=lambda: self._fault_time() or 0.0)
         self.stalled_frames = 0
+        self.foreign_datagrams = 0
         self._running = True
         self._thread = threading.Thread(target=self._from_firmware_loop, name="px4-firmware-ground-link",
                                         daemon=True)
@@ -110,7 +117,12 @@ class GroundLink:
                 if not self._running:
                     return
                 continue
-            self._firmware_address = address
+            if address != self._firmware_address:
+                if not self.foreign_datagrams:
+                    log.warning("PX4's onboard port %d: dropping datagrams from %s:%d, which is not PX4 (%s:%d)",
+                                self._firmware.getsockname()[1], *address, *self._firmware_address)
+                self.foreign_datagrams += 1
+                continue
             if self._faults.is_stalled(self._fault_time()):
                 kept = without_state(datagram)
                 self.stalled_frames += len(split_frames(datagram)) - len(split_frames(kept)) if kept else 1
