@@ -58,6 +58,7 @@ Not built: PX4 fleets (``--link px4:...``).
 from __future__ import annotations
 
 import json
+import logging
 import math
 import threading
 import time
@@ -67,7 +68,7 @@ from typing import Callable
 
 import numpy as np
 
-from flightops.errors import InputError
+from flightops.errors import FlightopsError, InputError
 from flightops.fly.manifest_file import load_manifest
 from flightops.fly.phases import Outcome, Phase
 from flightops.setpoints import read_setpoints
@@ -80,6 +81,8 @@ SAMPLE_PERIOD = 0.01
 FLEET_HOLD_LIMIT = 30.0
 #: m: a stopped vehicle this close to its home (horizontally) is at home
 AT_HOME = 0.3
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -430,6 +433,8 @@ class FleetFlight:
                 swap = v.spec.swap_time if v.spec.swap_time is not None else self.manifest.swap_time
                 planned = end + _gap(swap, float(v.spec.home[2])) - pre - self.paused
         except BaseException as exc:  # a bug in a vehicle's flight: it is stopped (its executor landed it)
+            if not isinstance(exc, FlightopsError):  # a bug, not a refusal or a lost link: its traceback, to stderr
+                logger.error("fleet: vehicle %d's flight failed", v.spec.index, exc_info=True)
             v.error = f"{type(exc).__name__}: {exc}"
             v.stopped = v.stopped or f"its flight failed ({v.error})"
             self._event("error", self.lockstep.now, vehicle=v.spec.index, text=v.error)

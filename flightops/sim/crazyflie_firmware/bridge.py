@@ -171,6 +171,7 @@ class FirmwareCrazyflie:
         self._copies: list[tuple[int, int, bytes]] = []  # heap of (step due, order, datagram): commands' copies
         self._copy_order = itertools.count()
         self._stepped_externally = bool(stepped_externally)
+        self.poses_sent = 0  # external poses sent to the firmware
         self.external_force = np.zeros(3)  # N, world: another vehicle's downwash (a fleet world sets it)
 
     # --- lifecycle ---------------------------------------------------------------------------------
@@ -471,7 +472,13 @@ class FirmwareCrazyflie:
         if self._firmware_address is None:
             return
         now = time.monotonic()
-        outgoing = [*readings, *extras[-1:]]
+        # the newest pose of these steps, else the newest barometer reading: one wake-up covering the step
+        # of a pose and the next one's barometer reading must not drop the pose (a fleet's world, stepping
+        # several vehicles, wakes up less often per step than one bridge: its firmwares' Kalman filters
+        # then got half their poses and did not settle); the Kalman filter fuses no barometer by default
+        poses = [d for d in extras if wire.port_of(d) == wire.LOCALIZATION_PORT]
+        outgoing = [*readings, *(poses or extras)[-1:]]
+        self.poses_sent += len(poses[-1:])
         queue = self._client_queue
         queue.extend(self._resend.due(now))
         while self._copies and self._copies[0][0] <= self._steps and len(outgoing) < SENDS_PER_STEP:
