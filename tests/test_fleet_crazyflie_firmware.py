@@ -26,14 +26,16 @@ pytestmark = [pytest.mark.cf_firmware, pytest.mark.timeout(400), pytest.mark.xdi
 
 @pytest.fixture(scope="module")
 def planned(tmp_path_factory):
-    return plan_lab_fleet(tmp_path_factory.mktemp("fwfleet"))
+    # two vehicles, not the imitation's three: each cf2 process takes 20-30 % of a core here and the bridges'
+    # world 37 % for three, so three firmwares with their cflib links and executors take ~1.6 of the 2 cores
+    return plan_lab_fleet(tmp_path_factory.mktemp("fwfleet"), vehicles=2)
 
 
 def _motors_still(fleet) -> bool:
     return all(max(v.snapshot().motor_commands) == 0 for v in fleet.vehicles)
 
 
-def test_three_firmware_crazyflies_fly_the_lab_fleet_end_to_end_over_cflib(cf_firmware_path, planned, tmp_path):
+def test_two_firmware_crazyflies_fly_the_lab_fleet_end_to_end_over_cflib(cf_firmware_path, planned, tmp_path):
     manifest = json.loads(planned.read_text())
     with FirmwareCrazyflieFleet(cf_firmware_path, manifest_homes(planned), port=0, seed=4) as fleet:
         truth = FleetTruth(fleet, manifest["vertical_separation_m"])
@@ -53,13 +55,13 @@ def test_a_link_cut_on_one_firmware_crazyflie_holds_the_others(cf_firmware_path,
         truth = FleetTruth(fleet, 0.5)
         # vehicle 2's link is cut for good once it is up and flying its route: the firmware's commander
         # watchdog levels it and stops its motors (docs/crazyflie.md: a sudden total cut while setpoints
-        # stream ends in that fall, on a real Crazyflie too); the fleet rule holds the other two, which land
+        # stream ends in that fall, on a real Crazyflie too); the fleet rule holds the other, which lands
         truth.up_callbacks[1] = (0.6, lambda: fleet.vehicles[1].set_faults(FaultPlan(cuts=(Window(0.0, 60.0),))))
         result = fly_fleet(planned, fleet, tmp_path, timeout=200.0)
         stopped = fleet.vehicles[1].physics.state
-        others = [fleet.vehicles[k].physics.state for k in (0, 2)]
+        others = [fleet.vehicles[0].physics.state]
         assert not fleet.world.collisions
-    assert_one_stop_held_the_others(result, stopped=2, count=3)
+    assert_one_stop_held_the_others(result, stopped=2, count=2)
     assert stopped.position[2] < 0.05 and all(o.position[2] < 0.05 and not o.crashed for o in others)
 
 
@@ -67,12 +69,12 @@ def test_the_fleet_command_line_serves_n_firmwares_at_their_homes(cf_firmware_pa
     import subprocess
     import sys
 
-    done = subprocess.run([sys.executable, "-m", "flightops", "sim", "crazyflie", "--count", "3", "--port", "0",
+    done = subprocess.run([sys.executable, "-m", "flightops", "sim", "crazyflie", "--count", "2", "--port", "0",
                            "--firmware", cf_firmware_path, "--fleet", str(planned), "--duration", "2", "--json"],
                           capture_output=True, text=True, cwd=tmp_path, timeout=120)
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout.strip().splitlines()[-1])
-    assert out["homes"] == [list(h) for h in manifest_homes(planned)] and len(set(out["uris"])) == 3
+    assert out["homes"] == [list(h) for h in manifest_homes(planned)] and len(set(out["uris"])) == 2
     assert out["collisions"] == [] and out["errors"] == []
     assert "the Crazyflie firmware" in done.stdout + done.stderr
     bad = subprocess.run([sys.executable, "-m", "flightops", "sim", "crazyflie", "--count", "2", "--firmware",
