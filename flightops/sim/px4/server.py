@@ -123,11 +123,17 @@ class SimulatedPx4:
     config, faults
         :class:`Px4PeerConfig` and :class:`~flightops.sim.faults.FaultPlan` (its times count from
         the first arming: :class:`FaultClock`).
+    stepped_externally
+        Start no physics thread: whoever owns the clock calls :meth:`step_once` (a fleet's one physics
+        world, :mod:`flightops.sim.px4.fleet_server`); :attr:`external_force` (N, world ENU) is added to
+        the fault plan's push at every tick (the world's downwash).
     """
 
     def __init__(self, model: SimulatedQuadrotor, profile, config: Px4PeerConfig | None = None,
-                 faults: FaultPlan | None = None):
+                 faults: FaultPlan | None = None, stepped_externally: bool = False):
         self.model = model
+        self._stepped_externally = bool(stepped_externally)
+        self.external_force = np.zeros(3)  # N, world ENU: set by a fleet's world between ticks
         self.profile = profile
         self.config = config or Px4PeerConfig()
         self.faults = faults or FaultPlan()
@@ -162,8 +168,8 @@ class SimulatedPx4:
         sensor = getattr(profile, "sensor", None)
         self._estimate_error = Ekf2Error(np.random.default_rng(np.random.SeedSequence([int(self.config.seed), 0xE2F2])),
                                          noise=sensor is None or sensor.position_sigma > 0.0)
-        self._estimate = estimate_of(model, self._estimate_error)
         self._truth = model.state
+        self._estimate = estimate_of(self._truth, self._estimate_error)
         self._push = np.zeros(3)
         self._sag = 0.0
         self._attitude_reference = AttitudeReference(self.params["MC_REF_W_N"])
@@ -203,14 +209,16 @@ class SimulatedPx4:
                                       self.faults, self._rng, self._link_is_cut, self.config.local_port,
                                       link_time=lambda: self.fault_clock.link_time(self.now()))
         self.wire = self.transport.counters
-        self._thread = threading.Thread(target=self._physics_loop, name="px4-sim-physics", daemon=True)
-        self._thread.start()
+        if not self._stepped_externally:
+            self._thread = threading.Thread(target=self._physics_loop, name="px4-sim-physics", daemon=True)
+            self._thread.start()
         return self
 
     def stop(self) -> None:
         self._running = False
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+            self._thread = None
         if self.transport is not None:
             self.transport.close()
             self.transport = None
@@ -353,13 +361,7 @@ class SimulatedPx4:
             now = time.monotonic()
             dt = min(0.05, max(0.0, now - last))
             last = now
-            try:
-                with self._lock:
-                    self._tick(now, dt)
-            except Exception as exc:  # a bug: say it loudly, keep the vehicle ticking
-                if self.error is None:
-                    self.error = exc
-                    log.exception("the simulated PX4's tick failed")
+            self._locked_tick(now, dt)
             deadline += period
             lag = time.monotonic() - deadline
             if lag > period:
@@ -367,6 +369,22 @@ class SimulatedPx4:
                 deadline = time.monotonic()
             else:
                 time.sleep(max(0.0, -lag))
+
+    def step_once(self, dt: float) -> bool:
+        """One tick of ``dt`` s (a fleet world's step; the vehicle's clock for messages stays the host's
+        monotonic one); False if it failed (the error is kept in :attr:`error`)."""
+        return self._locked_tick(time.monotonic(), dt)
+
+    def _locked_tick(self, now: float, dt: float) -> bool:
+        try:
+            with self._lock:
+                self._tick(now, dt)
+        except Exception as exc:  # a bug: say it loudly, keep the vehicle ticking
+            if self.error is None:
+                self.error = exc
+                log.exception("the simulated PX4's tick failed")
+            return False
+        return True
 
     def _tick(self, now: float, dt: float) -> None:
         command = self.commander.update(now, dt)
@@ -381,7 +399,7 @@ class SimulatedPx4:
             self.model.command_attitude(roll, pitch, command.thrust, yaw=yaw)
         elif isinstance(command, MotorsOff):
             self.model.command_motors_off()
-        push = self.faults.push_at(self.fault_clock.since_arming(now))
+        push = self.faults.push_at(self.fault_clock.since_arming(now)) + self.external_force
         if not np.array_equal(push, self._push):
             self._push = push
             self.model.set_disturbance(push)
@@ -395,7 +413,7 @@ class SimulatedPx4:
             self.model.advance(dt)
         self._truth = self.model.state
         self._estimate_error.advance(dt)
-        self._estimate = estimate_of(self.model, self._estimate_error)
+        self._estimate = estimate_of(self._truth, self._estimate_error)
         self.heartbeats.tick(now)
         self.telemetry.tick(now)
         self.mission.tick(now)

@@ -14,15 +14,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from flightops.errors import FlightopsError
 from flightops.sim.px4.estimator import Ekf2Error
-
-if TYPE_CHECKING:
-    from flightops.sim.quadrotor import SimulatedQuadrotor
 
 
 @dataclass(frozen=True)
@@ -37,8 +32,8 @@ class Estimate:
     body_rates: np.ndarray
 
 
-def estimate_of(model: SimulatedQuadrotor, error: Ekf2Error) -> Estimate:
-    state = model.state
+def estimate_of(state, error: Ekf2Error) -> Estimate:
+    """The estimate of the physics core's true ``state`` (``SimulatedQuadrotor.state``, taken once per tick)."""
     return Estimate(np.asarray(state.position, dtype=float) + error.position,
                     np.asarray(state.velocity, dtype=float) + error.velocity,
                     np.asarray(state.quaternion, dtype=float), np.asarray(state.body_rates, dtype=float))
