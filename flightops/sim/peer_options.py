@@ -9,12 +9,19 @@ the fault injection (each peer adds its own faults to the group it returns);
 The options, their syntax and the older aliases kept for scripts (``--loss-start``, ``--log-stall``,
 the PX4's ``--battery-sag START:VOLTS[:RAMP]`` and ``--disturbance START:DURATION:FX,FY,FZ``) are
 described once, in ``docs/fault-injection.md``.
+
+A fleet (``--count N`` in one physics world) has the same three options on both
+(:func:`add_fleet_arguments`, read by :func:`fleet_homes`), and both serve until Ctrl-C, SIGTERM or
+``--duration`` the one way (:func:`serve_until_stopped`).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import signal
+import threading
 
 from flightops.errors import InputError
 from flightops.sim.faults import BatterySag, FaultPlan, Push, Window
@@ -218,5 +225,108 @@ def check_duration(args: argparse.Namespace) -> float:
     return float(args.duration)
 
 
-__all__ = ["add_fault_arguments", "add_vehicle_arguments", "check_duration", "fault_plan_from_args",
-           "parse_numbers", "parse_push", "parse_sag", "parse_timed_value", "parse_window", "parse_xy"]
+# ---------------------------------------------------------------------- a fleet in one world
+
+
+def add_fleet_arguments(parser: argparse.ArgumentParser, ports: str):
+    """``--count``, ``--homes``, ``--fleet``; ``ports`` says where vehicle k is reached. Returns the group."""
+    group = parser.add_argument_group("a fleet (N vehicles in one physics world: collisions and downwash)")
+    group.add_argument("--count", type=int, default=None, metavar="N", help=f"serve N simulated vehicles ({ports})")
+    group.add_argument("--homes", default=None, metavar="X,Y;X,Y;...",
+                       help="each vehicle's home with --count, m world ENU (default: a row along x)")
+    group.add_argument("--fleet", default=None, metavar="NAME.fleet.json",
+                       help="with --count: the homes of a fleet manifest's vehicles (flightops plan)")
+    return group
+
+
+def fleet_homes(args: argparse.Namespace, max_count: int, why: str, spacing: float) -> list[tuple[float, float]]:
+    """The homes ``--count`` N vehicles rest at: ``--homes``, a fleet manifest's (``--fleet``) or a row along x
+    ``spacing`` m apart. InputError naming the option when one is wrong (``why``: what bounds the count)."""
+    from flightops.sim.fleet_stepping import default_homes
+
+    count = args.count
+    if not 1 <= count <= max_count:
+        raise InputError("--count", "", f"1 to {max_count} vehicles ({why})", count)
+    if args.homes is not None and args.fleet is not None:
+        raise InputError("--homes", "", "either --homes or --fleet", "both")
+    if args.start is not None:
+        raise InputError("--start", "", "not given with --count (use --homes)", args.start)
+    if args.homes is not None:
+        homes = [parse_xy(part, "--homes") for part in args.homes.split(";") if part.strip()]
+    elif args.fleet is not None:
+        homes = [(float(v["home"][0]), float(v["home"][1])) for v in _manifest_vehicles(args.fleet)]
+    else:
+        homes = default_homes(count, spacing)
+    if len(homes) != count:
+        raise InputError("--fleet" if args.fleet else "--homes", "", f"{count} homes (--count)", len(homes))
+    return homes
+
+
+def _manifest_vehicles(path: str) -> list[dict]:
+    """A fleet manifest's vehicles, each with its home; InputError naming the file otherwise."""
+    try:
+        with open(path) as handle:
+            vehicles = json.load(handle)["vehicles"]
+        for v in vehicles:
+            float(v["home"][0]), float(v["home"][1])
+    except (OSError, ValueError, KeyError, TypeError, IndexError) as exc:
+        raise InputError(path, "vehicles[].home", "a fleet manifest with each vehicle's home",
+                         f"{type(exc).__name__}: {exc}") from None
+    return vehicles
+
+
+def fleet_setpoint_files(path: str) -> list[str]:
+    """The setpoint files of a fleet manifest's vehicles' first sorties (beside the manifest)."""
+    from pathlib import Path
+
+    folder = Path(path).parent
+    return [str(folder / v["sorties"][0]["setpoints"]) for v in _manifest_vehicles(path)
+            if isinstance(v.get("sorties"), list) and v["sorties"] and isinstance(v["sorties"][0], dict)
+            and isinstance(v["sorties"][0].get("setpoints"), str)]
+
+
+def serve_fleet_until_stopped(fleet, duration: float, say, where: str, introduce) -> dict:
+    """Start ``fleet`` (a :class:`~flightops.sim.fleet_stepping.SteppedFleet`; FlightopsError naming ``where`` if its
+    sockets cannot open), ``say`` the lines ``introduce()`` gives once it runs, serve until stopped
+    (:func:`serve_until_stopped`) and say what happened. The summary both fleets' ``--json`` carry."""
+    import time
+
+    from flightops.errors import FlightopsError
+
+    try:
+        fleet.start()
+    except OSError as exc:
+        raise FlightopsError(f"cannot open {where}: {exc}") from exc
+    started = time.monotonic()
+    for line in introduce():
+        say(line)
+    say("one physics world (collisions, downwash); Ctrl-C to stop")
+    serve_until_stopped(fleet, duration)
+    collisions = fleet.collision_records()
+    for c in collisions:
+        say(f"collision: vehicles {c['vehicles'][0]} and {c['vehicles'][1]} at {c['t']:.2f} s")
+    say(f"stopped after {time.monotonic() - started:.1f} s; {len(collisions)} collisions, "
+        f"{fleet.overruns} physics overruns")
+    return {"served_s": round(time.monotonic() - started, 3), "collisions": collisions,
+            "physics_overruns": fleet.overruns}
+
+
+def serve_until_stopped(served, duration: float) -> None:
+    """Serve until Ctrl-C, SIGTERM (from the main thread) or ``duration`` s (inf: no end), then stop ``served``."""
+    stop = threading.Event()
+    previous = signal.getsignal(signal.SIGTERM) if threading.current_thread() is threading.main_thread() else None
+    if previous is not None:
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        stop.wait(None if math.isinf(duration) else duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        served.stop()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+__all__ = ["add_fault_arguments", "add_fleet_arguments", "add_vehicle_arguments", "check_duration",
+           "fault_plan_from_args", "fleet_homes", "fleet_setpoint_files", "parse_numbers", "parse_push", "parse_sag",
+           "parse_timed_value", "parse_window", "parse_xy", "serve_fleet_until_stopped", "serve_until_stopped"]

@@ -12,17 +12,16 @@ from __future__ import annotations
 
 import argparse
 import math
-import signal
 import sys
-import threading
 import time
 
 from flightops.console import Console
 from flightops.errors import FlightopsError, InputError
 from flightops.sim.crazyflie.server import DEFAULT_PORT, SimulatedCrazyflie
 from flightops.sim.faults import FaultPlan
-from flightops.sim.peer_options import (add_fault_arguments, add_vehicle_arguments, check_duration,
-                                        fault_plan_from_args as _shared_fault_plan, parse_xy)
+from flightops.sim.peer_options import (add_fault_arguments, add_fleet_arguments, add_vehicle_arguments,
+                                        check_duration, fault_plan_from_args as _shared_fault_plan, fleet_homes,
+                                        parse_xy, serve_fleet_until_stopped, serve_until_stopped)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -37,13 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                          help="size of the trajectory memory (default 4096, a Crazyflie 2.1's: 31 poly4d pieces)")
     vehicle.add_argument("--require-arming", action="store_true",
                          help="wait for an arming request (Crazyflie Brushless) instead of arming itself")
-    fleet = parser.add_argument_group("a fleet (N vehicles in one physics world: collisions and downwash)")
-    fleet.add_argument("--count", type=int, default=None, metavar="N",
-                       help="serve N simulated Crazyflies on --port, --port+1, ... (one physics world)")
-    fleet.add_argument("--homes", default=None, metavar="X,Y;X,Y;...",
-                       help="each vehicle's home with --count (default: 0.5 m apart along x)")
-    fleet.add_argument("--fleet", default=None, metavar="NAME.fleet.json",
-                       help="with --count: the homes of a fleet manifest's vehicles (flightops plan)")
+    add_fleet_arguments(parser, "on --port, --port+1, ...")
     faults = add_fault_arguments(parser, "start")
     faults.add_argument("--silent-after", type=int, default=None, metavar="N",
                         help="stop answering after N replies (a vehicle that dies mid-connect)")
@@ -114,7 +107,7 @@ def serve_crazyflie(args: argparse.Namespace, console: Console | None = None) ->
     started = time.monotonic()
     uri = peer.uri
     console.say(f"{what} on {uri} (connect with cflib; Ctrl-C to stop)")
-    _serve_until_stopped(peer, duration)
+    serve_until_stopped(peer, duration)
     counters = peer.link_counters()
     snapshot = peer.snapshot()
     state = getattr(snapshot, "supervisor_state", None)
@@ -127,35 +120,6 @@ def serve_crazyflie(args: argparse.Namespace, console: Console | None = None) ->
                     "physics_overruns": snapshot.overruns, "supervisor": state.value if state is not None else None,
                     "errors": peer.errors()})
     return 0
-
-
-def fleet_homes(args: argparse.Namespace) -> list[tuple[float, float]]:
-    """The homes ``--count`` N vehicles rest at: ``--homes``, a fleet manifest's (``--fleet``) or the default row."""
-    from flightops.sim.crazyflie.fleet_server import default_homes
-
-    count = args.count
-    if not 1 <= count <= 10:
-        raise InputError("--count", "", "1 to 10 vehicles (cflib's scan range is 19850-19859)", count)
-    if args.homes is not None and args.fleet is not None:
-        raise InputError("--homes", "", "either --homes or --fleet", "both")
-    if args.start is not None:
-        raise InputError("--start", "", "not given with --count (use --homes)", args.start)
-    if args.homes is not None:
-        homes = [parse_xy(part, "--homes") for part in args.homes.split(";") if part.strip()]
-    elif args.fleet is not None:
-        import json
-
-        try:
-            document = json.loads(open(args.fleet).read())
-            homes = [(float(v["home"][0]), float(v["home"][1])) for v in document["vehicles"]]
-        except (OSError, ValueError, KeyError, TypeError, IndexError) as exc:
-            raise InputError(args.fleet, "vehicles[].home", "a fleet manifest with each vehicle's home",
-                             f"{type(exc).__name__}: {exc}") from None
-    else:
-        homes = default_homes(count)
-    if len(homes) != count:
-        raise InputError("--fleet" if args.fleet else "--homes", "", f"{count} homes (--count)", len(homes))
-    return homes
 
 
 def _build_fleet(args: argparse.Namespace, plan: FaultPlan, homes: list[tuple[float, float]]):
@@ -177,31 +141,21 @@ def _build_fleet(args: argparse.Namespace, plan: FaultPlan, homes: list[tuple[fl
 
 def serve_fleet(args: argparse.Namespace, plan: FaultPlan, duration: float, console: Console) -> int:
     """Serve ``--count`` simulated Crazyflies in one physics world until Ctrl-C, SIGTERM or ``--duration``."""
-    homes = fleet_homes(args)
+    homes = fleet_homes(args, 10, "cflib's scan range is 19850-19859", spacing=0.5)
     if args.port != 0 and args.port + len(homes) - 1 > 65535:
         raise InputError("--port", "", f"a first port with {len(homes)} ports above it", args.port)
     fleet = _build_fleet(args, plan, homes)
-    try:
-        fleet.start()
-    except OSError as exc:
-        raise FlightopsError(f"cannot listen on udp://{args.host}:{args.port}..{args.port + len(homes) - 1}: "
-                             f"{exc}") from exc
-    started = time.monotonic()
-    uris = fleet.uris
     what = f"the Crazyflie firmware {fleet.binary}" if getattr(args, "firmware", None) else "simulated Crazyflie"
-    for k, (uri, home) in enumerate(zip(uris, homes)):
-        console.say(f"{what}, vehicle {k + 1} of {len(homes)}, on {uri}, home ({home[0]:g}, {home[1]:g})")
-    console.say("one physics world (collisions, downwash); Ctrl-C to stop")
-    _serve_until_stopped(fleet, duration)
-    collisions = [{"t": c.t, "vehicles": [c.vehicles[0] + 1, c.vehicles[1] + 1], "distance_m": c.distance}
-                  for c in fleet.world.collisions]
-    for c in collisions:
-        console.say(f"collision: vehicles {c['vehicles'][0]} and {c['vehicles'][1]} at {c['t']:.2f} s")
-    console.say(f"stopped after {time.monotonic() - started:.1f} s; {len(collisions)} collisions, "
-                f"{fleet.overruns} physics overruns")
-    console.result({"uris": uris, "homes": [list(h) for h in homes],
-                    "served_s": round(time.monotonic() - started, 3), "collisions": collisions,
-                    "physics_overruns": fleet.overruns,
+    uris: list[str] = []  # while they serve (a port 0 is a free port then)
+
+    def introduce():
+        uris.extend(fleet.uris)
+        return [f"{what}, vehicle {k + 1} of {len(homes)}, on {uri}, home ({home[0]:g}, {home[1]:g})"
+                for k, (uri, home) in enumerate(zip(uris, homes))]
+
+    summary = serve_fleet_until_stopped(fleet, duration, console.say,
+                                        f"udp://{args.host}:{args.port}..{args.port + len(homes) - 1}", introduce)
+    console.result({"uris": uris, "homes": [list(h) for h in homes], **summary,
                     "errors": fleet.errors + [e for v in fleet.vehicles for e in v.errors()]})
     return 0
 
@@ -220,18 +174,3 @@ def main(argv: list[str] | None = None) -> int:
         print(f"flightops sim crazyflie: {exc}", file=sys.stderr, flush=True)
         return exc.exit_code
 
-
-def _serve_until_stopped(served, duration: float) -> None:
-    """Serve until Ctrl-C, SIGTERM (from the main thread) or ``duration`` s (inf: no end), then stop ``served``."""
-    stop = threading.Event()
-    previous = signal.getsignal(signal.SIGTERM) if threading.current_thread() is threading.main_thread() else None
-    if previous is not None:
-        signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    try:
-        stop.wait(None if math.isinf(duration) else duration)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        served.stop()
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)

@@ -14,12 +14,14 @@ import json
 import math
 import sys
 import time
+from dataclasses import replace
 
 from flightops.atomic import write_atomic
 from flightops.errors import InputError
 from flightops.sim.faults import FaultPlan
-from flightops.sim.peer_options import (add_fault_arguments, add_vehicle_arguments, check_duration,
-                                        fault_plan_from_args, parse_numbers, parse_xy)
+from flightops.sim.peer_options import (add_fault_arguments, add_fleet_arguments, add_vehicle_arguments,
+                                        check_duration, fault_plan_from_args, fleet_homes, fleet_setpoint_files,
+                                        parse_numbers, parse_xy, serve_fleet_until_stopped)
 from flightops.sim.px4.geo import GeoOrigin
 from flightops.sim.px4.modes import mode_named
 from flightops.sim.px4.parameters import PX4_PARAMETERS
@@ -56,6 +58,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                          help="seconds of setpoint stream before OFFBOARD is granted (default 1.0)")
     vehicle.add_argument("--record-setpoints", metavar="PATH",
                          help="write every decoded setpoint (monotonic time, kind, tag) as JSON at exit")
+    add_fleet_arguments(parser, "PX4 SITL's instances 0..N-1: vehicle k sends to --port + k and is MAVLink system "
+                                "--system-id + k")
     faults = add_fault_arguments(parser, "the first arming")
     faults.add_argument("--refuse-arming", action="store_true", help="fail the pre-arm checks")
     faults.add_argument("--refuse-mode", action="append", default=[], metavar="MODE",
@@ -119,10 +123,14 @@ def serve_px4(args, console=None) -> int:
 
         return serve_firmware_px4(args, console)
     faults = fault_plan_from(args)
+    if getattr(args, "count", None) is not None:
+        return serve_px4_fleet(args, faults, console)
+    for option in ("homes", "fleet"):
+        if getattr(args, option, None) is not None:
+            raise InputError(f"--{option}", "", "given with --count N", getattr(args, option))
     config, start = config_from(args)
     duration = check_duration(args)
-    if not (math.isfinite(args.physics_rate) and args.physics_rate >= 500):
-        raise InputError("--physics-rate", "", "at least 500 Hz", args.physics_rate)
+    _check_physics_rate(args)
     profile = get_profile(args.profile, "--profile")
     model = build_quadrotor(profile, args.seed, args.physics_rate, args.uncertainty, start=start,
                             heading=math.radians(args.heading))
@@ -149,6 +157,75 @@ def serve_px4(args, console=None) -> int:
     else:
         say(f"{len(summary['events'])} events, {sum(summary['received'].values())} messages received")
     return 0
+
+
+def _check_physics_rate(args) -> None:
+    if not (math.isfinite(args.physics_rate) and args.physics_rate >= 500):
+        raise InputError("--physics-rate", "", "at least 500 Hz", args.physics_rate)
+
+
+#: the most vehicles ``--count`` serves: PX4 SITL's onboard ports are 14540 + instance for instances 0-9 (from 10 on
+#: they share 14549, ``px4-rc.mavlink``), and 14550 is the ground control station's
+MAX_FLEET = 10
+
+
+def serve_px4_fleet(args, faults: FaultPlan, console=None) -> int:
+    """Serve ``--count`` simulated PX4s in one physics world (:mod:`flightops.sim.px4.fleet_server`) until
+    Ctrl-C, SIGTERM or ``--duration``."""
+    from flightops.sim.px4.fleet_server import DEFAULT_SPACING, SimulatedPx4Fleet
+
+    for option, value in (("--firmware", getattr(args, "firmware", None)), ("--record-setpoints", args.record_setpoints)):
+        if value:
+            raise InputError(option, "", "not given with --count (a single vehicle's option)", value)
+    homes = fleet_homes(args, MAX_FLEET, "PX4 SITL's onboard ports 14540-14549", spacing=DEFAULT_SPACING)
+    config, _ = config_from(args)
+    if args.port + len(homes) - 1 > 65535:
+        raise InputError("--port", "", f"a first port with {len(homes) - 1} ports above it", args.port)
+    if not 1 <= args.system_id <= 255 - len(homes):
+        raise InputError("--system-id", "", f"a MAVLink system id 1..{255 - len(homes)} (vehicle k is --system-id + k)",
+                         args.system_id)
+    if args.fleet is not None and not (args.origin or args.mission):
+        config = replace(config, origin=_fleet_origin(args.fleet, config.origin))
+    duration = check_duration(args)
+    _check_physics_rate(args)
+    profile = get_profile(args.profile, "--profile")
+    fleet = SimulatedPx4Fleet(homes, config, profile=profile, physics_rate_hz=args.physics_rate,
+                              uncertainty=args.uncertainty, faults={k: faults for k in range(len(homes))},
+                              heading=math.radians(args.heading))
+    say = console.say if console is not None else (lambda text: print(text, file=sys.stderr))
+
+    def introduce():
+        for k, (v, home) in enumerate(zip(fleet.vehicles, homes)):
+            where = (f"listening on {config.host}:{v.config.port}" if config.listen else
+                     f"sending to {config.host}:{v.config.port} from port {v.transport.local_address[1]}")
+            yield (f"simulated PX4 {k + 1} of {len(homes)} ({profile.name}, system id {v.system_id}) {where}, home "
+                   f"({home[0]:g}, {home[1]:g})")
+        yield (f"fly it with --link {fleet.link_spec('px4', '0.0.0.0')} (MAVSDK) or --link "
+               f"{fleet.link_spec('mavlink', '0.0.0.0')} (pymavlink)")
+
+    served = serve_fleet_until_stopped(fleet, duration, say, f"{config.host}:{fleet.ports[0]}..{fleet.ports[-1]}",
+                                       introduce)
+    summary = {"ports": fleet.ports, "system_ids": [v.system_id for v in fleet.vehicles],
+               "homes": [list(h) for h in homes], **served,
+               "vehicles": [{"events": [text for _, text in v.events], "received": dict(v.received_messages),
+                             "wire": vars(v.wire)} for v in fleet.vehicles],
+               "errors": fleet.errors + [f"vehicle {k + 1}: {type(v.error).__name__}: {v.error}"
+                                         for k, v in enumerate(fleet.vehicles) if v.error is not None]}
+    if getattr(args, "json", False):
+        print(json.dumps(summary))
+    return 0
+
+
+def _fleet_origin(manifest: str, default: GeoOrigin) -> GeoOrigin:
+    """The world's origin on Earth for a fleet manifest: its setpoint files' home_geo (the plan frame's), if
+    they carry one (the vehicles' GPS origins are then their homes on Earth as planned)."""
+    from flightops.setpoints import read_setpoints
+
+    for path in fleet_setpoint_files(manifest)[:1]:
+        home_geo = read_setpoints(path).meta.home_geo
+        if home_geo is not None:
+            return GeoOrigin(*(float(v) for v in home_geo))
+    return default
 
 
 def main(argv: list[str] | None = None) -> int:
