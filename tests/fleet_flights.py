@@ -1,4 +1,5 @@
-"""Flying a Crazyflie fleet over cflib and checking what it did: shared by the imitation's and the firmware's tests.
+"""Flying a Crazyflie fleet over cflib and checking what it did: shared by the imitation's and the firmware's tests
+(and :class:`FleetTruth` and the fleets' xdist group by the PX4 fleet's, ``test_fleet_px4.py``).
 
 The flights are the real chain: ``python -m flightops fly NAME.fleet.json --link crazyflie:udp://...`` in a
 subprocess (stock cflib, one link and one executor thread per vehicle, in real time) against a fleet of
@@ -15,8 +16,12 @@ import threading
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from crazyflie_flights import QUIET_FLIGHT, fly_command, run_fly
+
+#: the real-time fleet flights (Crazyflie imitation and firmware, PX4) share one group: never two beside each other
+REALTIME_FLEET = pytest.mark.xdist_group("realtime_fleet")
 
 #: m the true separation flown may fall below the planned bound: two vehicles' tracking error over a
 #: real-time link on a loaded machine (each tracks the lab mission within ~0.03 m quiet, 0.06 m loaded)
@@ -30,13 +35,17 @@ TRUTH_PERIOD = 0.01
 
 
 class FleetTruth:
-    """The fleet's TRUE positions every :data:`TRUTH_PERIOD` s of world time, pairwise separation by the plan's
-    rule (horizontal, while within ``vertical`` m vertically); ``up_callbacks`` run once when a vehicle first
-    climbs above a height (to arm a fault on it)."""
+    """The fleet's TRUE positions (its world's physics cores') every :data:`TRUTH_PERIOD` s of world time,
+    pairwise separation by the plan's rule (horizontal, while within ``vertical`` m vertically; where and when:
+    ``min_at``) and the least 3D distance; ``latest`` the last sample; ``up_callbacks`` run once when a vehicle
+    first climbs above a height (to arm a fault on it)."""
 
     def __init__(self, fleet, vertical: float):
         self.vertical = vertical
         self.min_horizontal = math.inf
+        self.min_at: tuple[float, int, int] | None = None  # (world time s, vehicle a, vehicle b), 1-based
+        self.min_distance = math.inf  # m, 3D, vertically apart or not
+        self.latest: list[np.ndarray] = []
         self.max_heights = [0.0] * len(fleet.vehicles)
         self._lock = threading.Lock()
         self.up_callbacks: dict[int, tuple[float, object]] = {}  # vehicle -> (height, callback), run once
@@ -47,7 +56,8 @@ class FleetTruth:
         if t < self._next:
             return
         self._next = t + TRUTH_PERIOD
-        positions = [np.asarray(v.physics.state.position) for v in fleet.vehicles]
+        positions = [np.array(core.state.position, dtype=float) for core in fleet.world.physics]
+        self.latest = positions
         for k, p in enumerate(positions):
             self.max_heights[k] = max(self.max_heights[k], float(p[2]))
             armed = self.up_callbacks.get(k)
@@ -57,8 +67,11 @@ class FleetTruth:
         for a in range(len(positions)):
             for b in range(a + 1, len(positions)):
                 d = positions[a] - positions[b]
+                self.min_distance = min(self.min_distance, float(np.linalg.norm(d)))
                 if abs(d[2]) < self.vertical:
-                    self.min_horizontal = min(self.min_horizontal, float(math.hypot(d[0], d[1])))
+                    horizontal = float(math.hypot(d[0], d[1]))
+                    if horizontal < self.min_horizontal:
+                        self.min_horizontal, self.min_at = horizontal, (t, a + 1, b + 1)
 
 
 def manifest_homes(manifest: Path) -> list[tuple[float, float]]:

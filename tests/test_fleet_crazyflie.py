@@ -20,8 +20,8 @@ import pytest
 
 from fleet_plans import plan_lab_fleet
 from crazyflie_flights import QUIET_FLIGHT, fly_command, run_fly
-from fleet_flights import (FleetTruth, assert_one_stop_held_the_others, assert_the_fleet_flew_the_mission, fleet_link,
-                           fly_fleet, manifest_homes)
+from fleet_flights import (REALTIME_FLEET, FleetTruth, assert_one_stop_held_the_others,
+                           assert_the_fleet_flew_the_mission, fleet_link, fly_fleet, manifest_homes)
 from flightops.setpoints import Setpoint
 from flightops.sim.crazyflie.fleet_server import SimulatedCrazyflieFleet
 from flightops.sim.crazyflie.supervisor import SupervisorState
@@ -34,7 +34,7 @@ from flightops.vehicle.profiles import get_profile
 ROOT = Path(__file__).resolve().parent.parent
 RADIUS = get_profile("crazyflie21").body_radius
 
-realtime = pytest.mark.xdist_group("realtime_crazyflie_fleet")
+realtime = REALTIME_FLEET
 
 
 # --- the world, without cflib ------------------------------------------------------------------------

@@ -15,13 +15,13 @@ import json
 import numpy as np
 import pytest
 
-from fleet_flights import (FleetTruth, assert_one_stop_held_the_others, assert_the_fleet_flew_the_mission,
-                           fly_fleet, manifest_homes)
+from fleet_flights import (REALTIME_FLEET, FleetTruth, assert_one_stop_held_the_others,
+                           assert_the_fleet_flew_the_mission, fly_fleet, manifest_homes)
 from fleet_plans import plan_lab_fleet
 from flightops.sim.crazyflie_firmware.fleet import FirmwareCrazyflieFleet
 from flightops.sim.faults import FaultPlan, Window
 
-pytestmark = [pytest.mark.cf_firmware, pytest.mark.timeout(400), pytest.mark.xdist_group("realtime_crazyflie_fleet")]
+pytestmark = [pytest.mark.cf_firmware, pytest.mark.timeout(400), REALTIME_FLEET]
 
 
 @pytest.fixture(scope="module")

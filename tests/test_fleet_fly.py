@@ -197,11 +197,13 @@ def test_bad_fleet_input_is_named_and_exits_2_with_nothing_flown(planned, tmp_pa
     no_file = _fly_cli([str(lost), "--log", str(logs)], tmp_path)
     assert no_file.returncode == 2 and "vehicles[1].sorties[0].setpoints" in no_file.stderr
     assert "gone.setpoints.csv" in no_file.stderr
-    other_link = _fly_cli([str(planned), "--link", "px4:udpin://0.0.0.0:14540", "--log", str(logs)], tmp_path)
-    assert other_link.returncode == 2 and "--link" in other_link.stderr and "sim or crazyflie:" in other_link.stderr
+    other_link = _fly_cli([str(planned), "--link", "serial:/dev/ttyUSB0", "--log", str(logs)], tmp_path)
+    assert other_link.returncode == 2 and "--link" in other_link.stderr and "sim, crazyflie:" in other_link.stderr
+    one_url = _fly_cli([str(planned), "--link", "px4:udpin://0.0.0.0:14540", "--log", str(logs)], tmp_path)
+    assert one_url.returncode == 2 and "3 MAVSDK URLs" in one_url.stderr
     one_uri = _fly_cli([str(planned), "--link", "crazyflie:udp://127.0.0.1:19850", "--log", str(logs)], tmp_path)
     assert one_uri.returncode == 2 and "3 Crazyflie URIs" in one_uri.stderr and "1: udp://127.0.0.1:19850" in one_uri.stderr
-    for result in (missing, malformed, no_file, other_link, one_uri):
+    for result in (missing, malformed, no_file, other_link, one_url, one_uri):
         assert "Traceback" not in result.stderr
     assert not logs.exists()
 

@@ -26,7 +26,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     parser.add_argument("setpoints", metavar="SETPOINTS.csv",
                         help="a setpoint file from flightops plan; a mission manifest NAME.mission.json (a "
                              "mission split into battery sorties: flown sortie after sortie, landing for a battery "
-                             "swap between them); a fleet manifest NAME.fleet.json (every vehicle at once with the fleet failsafe: --link sim on one simulated clock, or --link crazyflie:URI1,URI2,... / crazyflie:radio://0/80/2M/E7E7E7E7E{1..N}, one URI per vehicle, in real time); or a QGroundControl NAME.plan (flightops plan --export qgc) to "
+                             "swap between them); a fleet manifest NAME.fleet.json (every vehicle at once with the fleet failsafe: --link sim on one simulated clock, or --link crazyflie:URI1,URI2,... / crazyflie:radio://0/80/2M/E7E7E7E7E{1..N}, px4:udpin://0.0.0.0:14540,14541,... (MAVSDK) or mavlink:udpin:0.0.0.0:14540,14541,... (pymavlink), one per vehicle, in real time); or a QGroundControl NAME.plan (flightops plan --export qgc) to "
                              "fly in PX4's AUTO.MISSION over a px4:/mavlink: link")
     parser.add_argument("--link", default="sim",
                         help="sim (default), crazyflie:URI (radio://0/80/2M/E7E7E7E7E7, udp://127.0.0.1:19850), "
@@ -84,15 +84,21 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     parser.set_defaults(func=run)
 
 
+#: the link schemes a fleet takes one URI per vehicle of (the shell may expand a brace into several words)
+FLEET_SCHEMES = ("crazyflie:", "px4:", "mavlink:")
+
+
 def join_link_words(argv: list[str]) -> list[str]:
-    """``fly ... --link crazyflie:U1 crazyflie:U2 ...`` (the shell expanded a brace) -> one comma list."""
+    """``fly ... --link crazyflie:U1 crazyflie:U2 ...`` (the shell expanded a brace) -> one comma list; the same
+    for ``px4:`` and ``mavlink:``."""
     out, k = [], 0
     while k < len(argv):
         out.append(argv[k])
-        if argv[k] == "--link" and k + 1 < len(argv) and argv[k + 1].startswith("crazyflie:"):
+        if argv[k] == "--link" and k + 1 < len(argv) and argv[k + 1].startswith(FLEET_SCHEMES):
+            scheme = argv[k + 1].partition(":")[0] + ":"
             words = [argv[k + 1]]
             k += 2
-            while k < len(argv) and argv[k].startswith("crazyflie:"):
+            while k < len(argv) and argv[k].startswith(scheme):
                 words.append(argv[k])
                 k += 1
             out.append(",".join(words))
@@ -230,13 +236,20 @@ def _run_fleet(args: argparse.Namespace, console: Console) -> int:
     from flightops.errors import InputError
     from flightops.fly.fleet import FleetFlight, FleetOptions, read_fleet_manifest
 
-    for name in ("duration", "live", "anchor"):
+    from flightops.fly.links.px4_failsafes import parse_overrides
+
+    for name in ("duration", "live"):
         if getattr(args, name) is not None:
             raise InputError(f"--{name}", "", "not given for a fleet manifest", getattr(args, name))
+    px4 = args.link.startswith(("px4:", "mavlink:"))
+    if args.anchor is not None and not (px4 and args.anchor in ("start", "geo")):
+        raise InputError("--anchor", "", "start or geo, for a fleet of PX4 vehicles (px4:URL,... or mavlink:URL,...; "
+                         "start anchors each plan at its vehicle's home)", args.anchor)
     manifest = read_fleet_manifest(args.setpoints)
     options = FleetOptions(link=args.link, log_dir=args.log, seed=args.seed, uncertainty=args.uncertainty,
                            rate_hz=args.rate, control=args.control, controller=args.controller,
-                           limits=limits_from(args), connect_timeout=args.connect_timeout)
+                           limits=limits_from(args), connect_timeout=args.connect_timeout, anchor=args.anchor,
+                           px4_params=parse_overrides(args.px4_param), accept_px4_failsafes=args.accept_px4_failsafes)
     flight = FleetFlight(manifest, options, say=console.say)
     report = _with_signals(flight, console, flight.run)
     for line in report.summary_lines():

@@ -171,9 +171,9 @@ class FlightReport:
 #: the preflight's findings a person should read before the vehicle arms (said through ``announce``)
 ANNOUNCED_EVENTS = frozenset({"anchor", "vehicle_failsafes"})
 #: What of a link's ``stats().extra`` the report carries: the rates the vehicle granted, where the plan was
-#: anchored (and how), the hover thrust the thrust map used
-REPORTED_LINK_EXTRAS = ("rates_requested", "anchor_offset_m", "anchor", "hover_thrust", "hover_thrust_from_vehicle",
-                        "thr_mdl_fac")
+#: anchored (and how, and how far the vehicle's GPS origin put it from there), the hover thrust the thrust map used
+REPORTED_LINK_EXTRAS = ("rates_requested", "anchor_offset_m", "anchor", "anchor_geo_disagreement_m", "hover_thrust",
+                        "hover_thrust_from_vehicle", "thr_mdl_fac")
 
 
 class FlightExecutor:

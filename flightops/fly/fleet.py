@@ -5,9 +5,11 @@ vehicle's fields, every sortie's setpoint file, that each belongs to the manifes
 over its vehicle's home); :class:`FleetFlight` flies it.
 
 **The links** are built by the ``--link`` kind (:mod:`flightops.fly.fleet_links`): ``sim`` as below, or
-``crazyflie:URI1,URI2,...`` (a stock-cflib link per vehicle, each executor thread in real time on the
-host's clock, every vehicle starting at fleet time 0 connected and through preflight before any arms).
-The rest of this module (the fleet failsafe, the fleet log, the separation measured) is the same for both.
+``crazyflie:URI1,URI2,...``, ``px4:URL1,URL2,...`` (MAVSDK) and ``mavlink:URL1,URL2,...`` (pymavlink): a
+real link per vehicle, each executor thread in real time on the host's clock, every vehicle starting at
+fleet time 0 connected and through preflight before any arms; a PX4 vehicle's plan is anchored at its
+own home in the manifest (its local frame starts where its estimator did). The rest of this module (the
+fleet failsafe, the fleet log, the separation measured) is the same for all.
 
 **One clock** (:mod:`flightops.fly.lockstep`, ``--link sim``). Each vehicle is its own in-process simulated vehicle
 (:class:`~flightops.fly.links.sim_link.InProcessSimLink`, resting at its home, seeded ``seed + K - 1``)
@@ -51,8 +53,6 @@ over real links from the links' state estimates, which is all the ground has),
 every pair at every sample of :data:`SAMPLE_PERIOD` on the one clock, by the plan's rule: the least
 horizontal distance while the two are vertically closer than ``vertical_separation_m``, and the least 3D
 distance.
-
-Not built: PX4 fleets (``--link px4:...``).
 """
 
 from __future__ import annotations
@@ -234,6 +234,9 @@ class FleetOptions:
     limits: object = None  # FlightLimits; None: the defaults
     connect_timeout: float = 10.0  # s, each vehicle's connect (real links)
     faults: dict = field(default_factory=dict)  # vehicle index (1-based) -> FaultPlan, for tests and studies
+    anchor: str | None = None  # PX4 links: start (default: at each vehicle's home) or geo
+    px4_params: dict = field(default_factory=dict)  # --px4-param: written to every PX4 vehicle before its checks
+    accept_px4_failsafes: bool = False
     on_sample: Callable | None = None  # called as on_sample(t, flight) at every sample (tests)
 
 
@@ -242,6 +245,7 @@ class _Vehicle:
     spec: FleetVehicle
     pid: int
     link: object = None
+    flown: object = None  # the link its executor flies (``link``, or an AnchoredLink around it: the plan's frame)
     executor: object = None
     session: object = None
     reports: list = field(default_factory=list)
@@ -288,6 +292,9 @@ class FleetFlight:
         self.pair_min = {p: {"horizontal_m": math.inf, "horizontal_t": None, "distance_m": math.inf,
                              "distance_t": None, "vertical_at_horizontal_m": None} for p in self._pairs}
         self.targets = _plan_targets(manifest)
+        # a PX4 vehicle's GPS origin may put it at most half-way to the nearest other home off its own
+        homes = [v.home[:2] for v in manifest.vehicles]
+        self.home_tolerance = 0.5 * min(float(np.hypot(*(homes[a] - homes[b]))) for a, b in self._pairs)
         self.target_best = [(math.inf, None)] * len(self.targets)
         self._epoch_ns = time.time_ns()
         self.wall_s = 0.0
@@ -362,7 +369,11 @@ class FleetFlight:
                                 control=self.options.control, connect_timeout=self.options.connect_timeout,
                                 rate_hz=self.options.rate_hz, log_dir=log_dir, controller=self.options.controller,
                                 seed=self.options.seed + v.spec.index - 1, uncertainty=self.options.uncertainty,
-                                limits=self.limits, epoch_ns=self._epoch_ns + int(round(now * 1e9)))
+                                limits=self.limits, epoch_ns=self._epoch_ns + int(round(now * 1e9)),
+                                anchor=self.options.anchor, px4_params=dict(self.options.px4_params),
+                                accept_px4_failsafes=self.options.accept_px4_failsafes,
+                                anchor_ground=(float(v.spec.home[0]), float(v.spec.home[1])),
+                                anchor_geo_tolerance=self.home_tolerance)
         if not log:
             request = replace(request, log_dir=None)
         return prepare_flight(request, link_factory=lambda scheme, rest, req, profile, table: self.links.link_for(
@@ -397,6 +408,7 @@ class FleetFlight:
                 now = self.links.clock(v).now()
                 v.session = self._prepare(v, sortie, now, log=True)  # its t = 0 is now
                 v.executor = v.session.executor
+                v.flown = v.session.link
                 if self.gate is not None and sortie.index == 1:
                     v.executor.on_phase = lambda phase, why, pid=v.pid: (
                         self.gate.arrive(pid) if phase == Phase.ARM else None)

@@ -10,9 +10,17 @@ fleet log, the separation measured); what differs is here:
   clock (:class:`RealTimeClock`: every participant runs at once; fleet time 0 is when they all start).
   Positions are the links' latest state estimates (what the ground knows). All the vehicles that start
   at fleet time 0 must connect and pass preflight before any arms (:class:`PreflightGate`).
+- ``px4:URL1,URL2,...`` (MAVSDK) and ``mavlink:URL1,URL2,...`` (pymavlink) (:class:`Px4FleetLinks`): the
+  same, one MAVSDK or pymavlink link per vehicle. A PX4's local frame starts where its estimator did, so
+  each vehicle's plan is anchored at *its* home in the manifest (``--anchor start``, the default; or
+  ``geo``), and with a plan that has a ``home_geo`` each vehicle's GPS origin must agree with that home
+  (:class:`~flightops.fly.links.anchor.AnchoredLink`'s ``check_geo``): a link given in the wrong place
+  would otherwise fly vehicle k's plan from vehicle j's home. Positions (the separation, the fleet rule)
+  are the anchored links' estimates, in the plan's frame.
 
 A fleet link spec's URIs: ``crazyflie:radio://0/80/2M/E7E7E7E7E{1..3}`` (a brace range or list, expanded
-here when the shell did not), or a comma list ``crazyflie:URI1,URI2,URI3``; :func:`expand_link_uris`.
+here when the shell did not), or a comma list ``crazyflie:URI1,URI2,URI3``, where a piece that is only a
+number is the previous URL with that port (``px4:udpin://0.0.0.0:14540,14541``); :func:`expand_link_uris`.
 """
 
 from __future__ import annotations
@@ -53,9 +61,9 @@ def _expand_braces(text: str) -> list[str]:
     return out
 
 
-def expand_link_uris(rest: str) -> list[str]:
-    """The URIs of a fleet link spec's part after the scheme (module docstring), in order."""
-    uris = []
+def expand_link_uris(rest: str, scheme: str = "crazyflie") -> list[str]:
+    """The URIs of a fleet link spec's part after the ``scheme`` (module docstring), in order."""
+    uris: list[str] = []
     # split at commas outside braces
     depth, start = 0, 0
     pieces = []
@@ -68,9 +76,12 @@ def expand_link_uris(rest: str) -> list[str]:
     pieces.append(rest[start:])
     for piece in pieces:
         piece = piece.strip()
-        if piece.startswith("crazyflie:"):  # the shell expanded the braces: each word had the scheme
-            piece = piece[len("crazyflie:"):]
-        if piece:
+        if piece.startswith(scheme + ":"):  # the shell expanded the braces: each word had the scheme
+            piece = piece[len(scheme) + 1:]
+        if piece.isdigit() and uris and re.search(r":\d+$", uris[-1]):  # a port: the previous URL on that port
+            piece = re.sub(r"\d+$", piece, uris[-1])
+            uris.append(piece)
+        elif piece:
             uris.extend(_expand_braces(piece))
     return uris
 
@@ -213,23 +224,59 @@ class SimFleetLinks:
         return None if v.link is None else bool(v.link.vehicle.state.armed)
 
 
-class CrazyflieFleetLinks:
-    """``--link crazyflie:URI1,URI2,...``: a stock-cflib link per vehicle, in real time."""
+class _RealTimeLinks:
+    """One real link per vehicle, each flown in real time on the host's clock (what the real kinds share).
 
-    kind = "crazyflie"
+    ``v.link`` is the link the kind opened; ``v.flown`` the one its executor flies (the same, or an
+    :class:`~flightops.fly.links.anchor.AnchoredLink` around it, in the plan's frame), whose estimates
+    are the vehicle's position here.
+    """
+
     real_time = True
     truth = "the links' state estimates"
 
-    def __init__(self, flight, uris: list[str]):
-        from flightops.fly.links.cflib_connection import validate_uri
-
+    def __init__(self, flight, scheme: str, uris: list[str]):
         self.flight = flight
-        self.uris = [validate_uri(u) for u in uris]
+        self.scheme = scheme
+        self.uris = list(uris)
         self.scheduler = RealTimeClock()
         self._time = _FleetTime(self.scheduler)
 
     def request_link(self, v) -> str:
-        return f"crazyflie:{self.uris[v.pid]}"
+        return f"{self.scheme}:{self.uris[v.pid]}"
+
+    def clock(self, v):
+        return self._time
+
+    def advance(self, v, t: float) -> None:
+        pass
+
+    def _state(self, v):
+        link = v.flown if v.flown is not None else v.link
+        if link is None or getattr(link, "anchor_offset", ()) is None:  # not yet in the plan's frame
+            return None
+        return link.latest_state()
+
+    def position(self, v) -> np.ndarray:
+        state = self._state(v)
+        if state is None:  # never heard: it rests at its home
+            return np.array([v.spec.home[0], v.spec.home[1], 0.0])
+        return np.array(state.position, dtype=float)
+
+    def armed(self, v) -> bool | None:
+        state = self._state(v)
+        return None if state is None else bool(state.armed)
+
+
+class CrazyflieFleetLinks(_RealTimeLinks):
+    """``--link crazyflie:URI1,URI2,...``: a stock-cflib link per vehicle, in real time."""
+
+    kind = "crazyflie"
+
+    def __init__(self, flight, uris: list[str]):
+        from flightops.fly.links.cflib_connection import validate_uri
+
+        super().__init__(flight, "crazyflie", [validate_uri(u) for u in uris])
 
     def link_for(self, v, profile, fresh: bool):
         from flightops.fly.links.cflib_link import open_cflib_link
@@ -238,35 +285,47 @@ class CrazyflieFleetLinks:
             v.link = open_cflib_link(self.uris[v.pid], profile)
         return v.link
 
-    def clock(self, v):
-        return self._time
 
-    def advance(self, v, t: float) -> None:
-        pass
+class Px4FleetLinks(_RealTimeLinks):
+    """``--link px4:URL1,URL2,...`` (MAVSDK) or ``mavlink:URL1,URL2,...`` (pymavlink): one link per PX4 vehicle,
+    in real time, each plan anchored at its vehicle's home (module docstring)."""
 
-    def position(self, v) -> np.ndarray:
-        state = v.link.latest_state() if v.link is not None else None
-        if state is None:  # never heard: it rests at its home
-            return np.array([v.spec.home[0], v.spec.home[1], 0.0])
-        return np.array(state.position, dtype=float)
+    def __init__(self, flight, scheme: str, urls: list[str]):
+        super().__init__(flight, scheme, urls)
+        self.kind = scheme
 
-    def armed(self, v) -> bool | None:
-        state = v.link.latest_state() if v.link is not None else None
-        return None if state is None else bool(state.armed)
+    def link_for(self, v, profile, fresh: bool):
+        from flightops.fly.links import open_link
+
+        if fresh or v.link is None:  # a new connection for every flight (the executor closes its link)
+            v.link = open_link(self.request_link(v), profile)
+        return v.link
+
+
+#: the fleet link kinds over real links: scheme -> (class, the spec's form for messages)
+_REAL_KINDS = {"crazyflie": (CrazyflieFleetLinks, "Crazyflie URIs", "crazyflie:radio://0/80/2M/E7E7E7E7E{1..N} or "
+                             "crazyflie:URI1,URI2,..."),
+               "px4": (Px4FleetLinks, "MAVSDK URLs", "px4:udpin://0.0.0.0:14540,14541,... or "
+                       "px4:udpin://0.0.0.0:{14540..1454N}"),
+               "mavlink": (Px4FleetLinks, "pymavlink URLs", "mavlink:udpin:0.0.0.0:14540,14541,...")}
 
 
 def fleet_links_for(flight, spec: str):
-    """The link kind of ``--link`` ``spec`` for ``flight``; InputError for anything else or a wrong URI count."""
+    """The link kind of ``--link`` ``spec`` for ``flight``; InputError for anything else, a wrong URI count or a
+    URI given twice (two executors would fly one vehicle)."""
     count = len(flight.manifest.vehicles)
     if spec == "sim":
         return SimFleetLinks(flight)
     scheme, _, rest = spec.partition(":")
-    if scheme == "crazyflie" and rest:
-        uris = expand_link_uris(rest)
+    if scheme in _REAL_KINDS and rest:
+        kind, what, form = _REAL_KINDS[scheme]
+        uris = expand_link_uris(rest, scheme)
         if len(uris) != count:
-            raise InputError("--link", "", f"{count} Crazyflie URIs, one per vehicle in the manifest's order "
-                             "(crazyflie:radio://0/80/2M/E7E7E7E7E{1..N} or crazyflie:URI1,URI2,...)",
+            raise InputError("--link", "", f"{count} {what}, one per vehicle in the manifest's order ({form})",
                              f"{len(uris)}: {', '.join(uris)}")
-        return CrazyflieFleetLinks(flight, uris)
-    raise InputError("--link", "", "sim or crazyflie:URI1,URI2,... for a fleet manifest (PX4 fleets are not built "
-                     "yet)", spec)
+        twice = sorted({u for u in uris if uris.count(u) > 1})
+        if twice:
+            raise InputError("--link", "", f"{count} different {what}, one per vehicle", f"{', '.join(twice)} twice")
+        return kind(flight, uris) if kind is CrazyflieFleetLinks else kind(flight, scheme, uris)
+    raise InputError("--link", "", "sim, crazyflie:URI1,URI2,..., px4:URL1,URL2,... or mavlink:URL1,URL2,... for a "
+                     "fleet manifest", spec)

@@ -45,6 +45,11 @@ class FlightRequest:
     connect_timeout: float = 10.0
     duration: float | None = None  # fly only the first seconds of the file (tests, rehearsals)
     anchor: str | None = None  # plan or start (flightops.fly.links.anchor); None: the link's default
+    #: m, plan frame: where the vehicle rests (a fleet vehicle's home); None: below the first setpoint
+    anchor_ground: tuple[float, float] | None = None
+    #: m: with --anchor start and a file with home_geo, the most the vehicle's GPS origin may put it off
+    #: anchor_ground (a fleet: the right vehicle on this link); None: not checked
+    anchor_geo_tolerance: float | None = None
     px4_params: dict = field(default_factory=dict)  # --px4-param: written to a PX4 vehicle before the checks
     accept_px4_failsafes: bool = False  # fly although a lost ground station would not end in PX4 landing it
     live: str | None = None  # --live: stream the flight to a rerun viewer (flightops.review.live)
@@ -121,7 +126,10 @@ def prepare_flight(request: FlightRequest, link_factory: Callable[..., VehicleLi
             raise InputError("--accept-px4-failsafes", "", "a PX4 link (px4:URL or mavlink:URL)", request.link)
         link.accept_failsafes = True
     if anchor in ("start", "geo"):
-        link = AnchoredLink(link, table.position[0], home_geo=table.meta.home_geo if anchor == "geo" else None)
+        ground = table.position[0] if request.anchor_ground is None else (*request.anchor_ground, 0.0)
+        check = (None if anchor != "start" or request.anchor_geo_tolerance is None or table.meta.home_geo is None
+                 else (table.meta.home_geo, request.anchor_geo_tolerance))
+        link = AnchoredLink(link, ground, home_geo=table.meta.home_geo if anchor == "geo" else None, check_geo=check)
     controller = None
     if request.control == "nlhinf":
         controller = _outer_loop(request.controller, profile, rate, table)

@@ -12,6 +12,14 @@ obstacles and the targets then sit where the plan put them relative to the start
 leaves the frames as they are (a positioning system in the mission's frame): the preflight then
 refuses a vehicle that does not sit below the first setpoint.
 
+In a fleet the plan's resting spot is each vehicle's home in the fleet manifest (``start`` is then that
+home, which the plan's first setpoint is above), and a vehicle whose estimator reports where its frame
+starts on Earth is also checked against it (``check_geo``): the spot it rests on, by its own GPS origin,
+must be within a tolerance of its home as planned at ``home_geo``. Anchoring at the start alone would
+fly vehicle k's plan from wherever the vehicle on vehicle k's link rests, so a fleet whose links were
+given in the wrong order would fly each plan from a neighbour's home; the check refuses that before
+anything arms.
+
 The offset is measured once, as the mean of the states over ``window`` s after the inner link's
 ``prepare`` (the vehicle on the ground, its estimator settled), and never changes during the flight:
 a drift of the vehicle's estimate is a drift of the vehicle, which our loop and its failsafes see.
@@ -67,16 +75,23 @@ class AnchoredLink:
     home_geo
         For ``--anchor geo``: the plan frame's origin on Earth (latitude, longitude deg, altitude m
         AMSL); the offset then comes from the vehicle's estimator origin, not from where it rests.
+    check_geo
+        ``(home_geo, tolerance m)``, with ``--anchor start``: if the vehicle reports its estimator origin,
+        refuse (LinkError in :meth:`prepare`) when the offset that origin gives differs horizontally from
+        the measured one by more than the tolerance (the vehicle does not rest where the plan's start is on
+        Earth). Without an origin (no GNSS) nothing is checked.
     """
 
-    def __init__(self, inner: VehicleLink, start, window: float = 0.5, home_geo=None):
+    def __init__(self, inner: VehicleLink, start, window: float = 0.5, home_geo=None, check_geo=None):
         self.inner = inner
         self.name = inner.name
         self.capabilities = inner.capabilities
         self._ground = np.array([float(start[0]), float(start[1]), 0.0])
         self._window = float(window)
         self._home_geo = None if home_geo is None else tuple(float(v) for v in home_geo)
+        self._check_geo = None if check_geo is None else (tuple(float(v) for v in check_geo[0]), float(check_geo[1]))
         self.anchor_offset: np.ndarray | None = None  # vehicle frame - plan frame (m), once measured
+        self.geo_disagreement: float | None = None  # m between the measured offset and the GPS origin's (check_geo)
         self.anchor = "start" if home_geo is None else "geo"
         self.anchor_description = f"the plan anchored {ANCHOR_PLACES[self.anchor]}"
 
@@ -97,6 +112,23 @@ class AnchoredLink:
         if not samples:
             raise LinkError(f"{self.name}: no state to anchor the plan at the vehicle's start")
         self.anchor_offset = np.mean(samples, axis=0) - self._ground
+
+    def _check_against_origin(self, timeout: float) -> None:
+        from flightops.fly.links.geo_anchor import geo_anchor_offset
+
+        home_geo, tolerance = self._check_geo
+        reader = getattr(self.inner, "estimator_origin", None)
+        origin = reader(timeout) if reader is not None else None
+        if origin is None:
+            return
+        expected = geo_anchor_offset(home_geo, origin, self._ground)
+        self.geo_disagreement = float(np.hypot(*(self.anchor_offset - expected)[:2]))
+        if self.geo_disagreement > tolerance:
+            at = self._ground + (self.anchor_offset - expected)  # where it rests in the plan's frame, by its origin
+            raise LinkError(f"{self.name}: this vehicle rests at ({at[0]:.2f}, {at[1]:.2f}) m by its GPS origin, "
+                            f"{self.geo_disagreement:.2f} m from its home ({self._ground[0]:.2f}, "
+                            f"{self._ground[1]:.2f}) in the plan (more than {tolerance:.2f} m): is it the vehicle "
+                            "this plan is for (a fleet's links in the manifest's order)?")
 
     def _offset_from_origin(self, timeout: float) -> None:
         from flightops.fly.links.geo_anchor import geo_anchor_offset
@@ -128,6 +160,8 @@ class AnchoredLink:
             self._offset_from_origin(left)
         else:
             self._measure_offset(left)
+            if self._check_geo is not None:
+                self._check_against_origin(max(1.0, timeout - (time.monotonic() - started)))
 
     def latest_state(self) -> LinkState | None:
         return self._to_plan(self.inner.latest_state())
@@ -173,6 +207,8 @@ class AnchoredLink:
         if self.anchor_offset is not None:
             stats.extra = {**stats.extra, "anchor_offset_m": [round(float(v), 3) for v in self.anchor_offset],
                            "anchor": self.anchor}
+            if self.geo_disagreement is not None:
+                stats.extra["anchor_geo_disagreement_m"] = round(self.geo_disagreement, 3)
         return stats
 
     def health(self) -> str | None:

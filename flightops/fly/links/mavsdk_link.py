@@ -71,6 +71,10 @@ MAVSDK_RESEND_HZ = 20.0  # MAVSDK repeats the last offboard setpoint at this rat
 #: stalls and resumes is the executor's business (it holds, then lands), so this bound is longer.
 DEAD_LOOP_S = 2.0
 _LOG_ROUTED = False
+#: MAVSDK's life cycle is not thread-safe: two links in one process (a fleet) creating their MAVSDK at once
+#: crashed the process in ``mavsdk_create`` (segmentation fault, 3 of 4 tries with MAVSDK 4.1.0), so its
+#: creation, its connection and its destruction take this lock, one link at a time
+_LIFECYCLE = threading.Lock()
 
 
 def route_mavsdk_logs() -> None:
@@ -79,8 +83,14 @@ def route_mavsdk_logs() -> None:
     MAVSDK's log callback is process-wide, so this is done once per process.
     """
     global _LOG_ROUTED
-    if _LOG_ROUTED:
-        return
+    with _LIFECYCLE:
+        if _LOG_ROUTED:
+            return
+        _route_logs()
+        _LOG_ROUTED = True
+
+
+def _route_logs() -> None:
     from mavsdk import LogLevel, log_subscribe
 
     target = logging.getLogger("mavsdk")
@@ -92,7 +102,6 @@ def route_mavsdk_logs() -> None:
         return True
 
     log_subscribe(forward)
-    _LOG_ROUTED = True
 
 
 class _CallPool(ThreadPoolExecutor):
@@ -244,11 +253,12 @@ class MavsdkLink:
 
         start = time.monotonic()
         if self._mavsdk is None:
-            self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-            try:
-                await self._mavsdk.add_any_connection(self.url)
-            except Exception as exc:
-                raise LinkError(f"{self.name}: MAVSDK cannot open {self.url!r}: {exc}") from None
+            with _LIFECYCLE:  # held across the await: no other coroutine of this link's loop needs it meanwhile
+                self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+                try:
+                    await self._mavsdk.add_any_connection(self.url)
+                except Exception as exc:
+                    raise LinkError(f"{self.name}: MAVSDK cannot open {self.url!r}: {exc}") from None
         system = await self._mavsdk.first_autopilot(timeout_s=max(0.1, timeout))
         if system is None:
             raise LinkError(f"{self.name}: no PX4 autopilot answered within {timeout:.1f} s "
@@ -589,7 +599,8 @@ class MavsdkLink:
 
         async def destroy():
             if self._mavsdk is not None:
-                self._mavsdk.destroy()
+                with _LIFECYCLE:
+                    self._mavsdk.destroy()
 
         try:
             asyncio.run_coroutine_threadsafe(stop_streams(), self._loop).result(timeout=3.0)
