@@ -19,8 +19,9 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 #: the x500 lab is the Crazyflie lab this many times larger (and faster)
 X500_LAB_SCALE = 3.0
-#: m: paper_sil's sensor radius is 2.5 m (16 targets, a fleet of two x500s flies 63 s); 5.0 m gives 4 targets (29 s)
-SHORT_PAPER_SIL_SENSOR = 5.0
+#: m: paper_sil's sensor radius is 2.5 m (16 targets, a fleet of two x500s flies 63 s); 6.0 m gives 3 targets (29 s;
+#: the two pass 1.24 m apart 1.5 s in, against the bound 1.12 m)
+SHORT_PAPER_SIL_SENSOR = 6.0
 
 
 def plan_fleet(out: Path, spec: dict, name: str) -> Path:

@@ -266,21 +266,28 @@ def test_px4_fleet_link_urls_comma_lists_bare_ports_and_brace_ranges():
 
 
 def test_the_fleet_command_line_serves_n_px4s_at_the_manifests_homes_and_refuses_bad_counts(lab, tmp_path):
-    def sim(*options):
-        return subprocess.run([sys.executable, "-m", "flightops", "sim", "px4", *options], capture_output=True,
-                              text=True, cwd=REPO, timeout=60)
+    from flightops.console import Console
+    from flightops.errors import InputError
+    from flightops.sim.px4.serve import run_peer
 
-    done = sim("--count", "2", "--fleet", str(lab), "--port", "24540", "--duration", "0.5", "--json")
+    done = subprocess.run([sys.executable, "-m", "flightops", "sim", "px4", "--count", "2", "--fleet", str(lab),
+                           "--port", "24540", "--duration", "0.5", "--json"], capture_output=True, text=True, cwd=REPO,
+                          timeout=60)
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout.strip().splitlines()[-1])
     assert out["homes"] == [list(h) for h in manifest_homes(lab)] and out["ports"] == [24540, 24541]
     assert out["system_ids"] == [1, 2] and out["collisions"] == [] and out["errors"] == []
-    for options, named in ((("--count", "2", "--homes", "0,0"), "--homes"), (("--count", "0"), "--count"),
-                           (("--count", "11"), "--count"), (("--homes", "0,0;3,0"), "--homes"),
-                           (("--count", "2", "--start", "1,1"), "--start"),
-                           (("--count", "2", "--fleet", str(tmp_path / "missing.fleet.json")), "missing.fleet.json")):
-        bad = sim(*options, "--duration", "0")
-        assert bad.returncode == 2 and named in bad.stderr and "Traceback" not in bad.stderr, (options, bad.stderr)
+    bad = subprocess.run([sys.executable, "-m", "flightops", "sim", "px4", "--count", "2", "--homes", "0,0",
+                          "--duration", "0"], capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert bad.returncode == 2 and "--homes" in bad.stderr and "Traceback" not in bad.stderr, bad.stderr
+    for options, named in ((("--count", "0"), "--count"), (("--count", "11"), "--count"),
+                           (("--homes", "0,0;3,0"), "--homes"), (("--count", "2", "--start", "1,1"), "--start"),
+                           (("--count", "2", "--homes", "0,0;a,b"), "--homes"),
+                           (("--count", "2", "--fleet", str(tmp_path / "missing.fleet.json")), "missing.fleet.json"),
+                           (("--count", "2", "--port", "65535"), "--port")):
+        with pytest.raises(InputError) as refused:
+            run_peer([*options, "--duration", "0"], Console())
+        assert named in str(refused.value), (options, str(refused.value))
 
 
 def test_the_fleet_gives_each_vehicle_its_own_fault_plan():

@@ -29,6 +29,7 @@ is GNSS on current PX4).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -50,10 +51,12 @@ SLOW_ACCELERATION_ERROR = (0.0035, 0.0035, 0.0017)
 SLOW_CORRELATION_TIME = 100.0
 
 
+@functools.lru_cache(maxsize=None)
 def steady_state_gain(position_noise: float, velocity_noise: float, dt: float = 1.0 / IMU_RATE_HZ,
                       fix_period: float = 1.0 / FIX_RATE_HZ) -> np.ndarray:
     """The (2, 2) gain of a position-velocity Kalman filter after many fixes: predict with the
-    accelerometer every ``dt`` s, fuse a fix of both every ``fix_period`` s (EKF2's noises)."""
+    accelerometer every ``dt`` s, fuse a fix of both every ``fix_period`` s (EKF2's noises). Read-only and
+    computed once per set of arguments (0.2 s each: every simulated PX4 asks for the same two)."""
     transition = np.array([[1.0, dt], [0.0, 1.0]])
     shaping = np.array([[0.5 * dt * dt], [dt]])
     process = shaping @ shaping.T * EKF2_ACC_NOISE ** 2
@@ -66,6 +69,7 @@ def steady_state_gain(position_noise: float, velocity_noise: float, dt: float = 
             covariance = transition @ covariance @ transition.T + process
         gain = covariance @ np.linalg.inv(covariance + noise)
         covariance = (np.eye(2) - gain) @ covariance
+    gain.setflags(write=False)
     return gain
 
 
