@@ -138,7 +138,9 @@ def _flies_to_the_end(manifest: Path, kind: str, tmp_path) -> dict:
     kinds = [json.loads(line)["kind"] for line in (Path(report["log_dir"]) / "fleet.jsonl").read_text().splitlines()]
     assert kinds[0] == "manifest" and kinds[-1] == "end" and kinds.count("landed") == len(homes)
     assert sorted(p.parent.name for p in Path(report["log_dir"]).glob("v*/*.mcap")) == ["v1", "v2"]
+    assert truth.min_distance > 2 * fleet.profile.body_radius  # never touched (the world would have crashed both)
     figures = {"separation_true_m": round(truth.min_horizontal, 3), "at": truth.min_at, "bound_m": round(bound, 3),
+               "distance_3d_true_m": round(truth.min_distance, 3),
                "planned_closest_m": round(document["closest_approach"]["horizontal_m"], 3),
                "estimated_m": round(report["separation"]["flown_min_horizontal_m"], 3),
                "landed_from_home_m": [round(d, 3) for d in offsets], "physics_overruns": overruns,

@@ -1,9 +1,9 @@
 """One physics world for several simulated vehicles: collisions between them and downwash.
 
 Each vehicle keeps its own physics core (:class:`~flightops.sim.quadrotor.SimulatedQuadrotor`); the
-world is what couples them. Before every physics step its owner (a fleet of simulated Crazyflies,
-:mod:`flightops.sim.crazyflie.fleet_server`) calls :meth:`FleetWorld.interact` with every vehicle's
-true state, applies the downwash forces it returns and crashes the vehicles it names.
+world is what couples them. Before every physics step its owner (a fleet of simulated Crazyflies or PX4s,
+:mod:`flightops.sim.fleet_stepping`) calls :meth:`FleetWorld.interact` with every vehicle's true state,
+applies the downwash forces it returns and crashes the vehicles it names.
 
 - **Collisions.** Two vehicles whose centres are closer than the sum of their body radii
   (``VehicleProfile.body_radius``: arm plus propeller) both crash (:attr:`CrashReason.COLLISION`:

@@ -35,7 +35,9 @@ class SimulatedPx4Fleet(SteppedFleet):
     ``config`` is every vehicle's :class:`Px4PeerConfig` (its ``origin`` the world frame's on Earth, its
     ``params`` PX4 parameter overrides); vehicle k (0-based) takes ``port + k``, ``system_id + k`` and
     ``seed + k`` from it (``port=0``: each a free port, for tests). ``faults`` maps a vehicle (0-based)
-    to its fault plan (default: none, seeded ``seed + k``).
+    to its fault plan (default: none, seeded ``seed + k``). ``max_catch_up``: the longest host stall (s) the world
+    integrates after it (in steps of up to :attr:`MAX_TICK`, so catching up costs a few ticks' CPU, not a burst of
+    every tick missed); beyond it the vehicles fall behind the wall clock (:attr:`overruns`).
     """
 
     what = "simulated PX4"
@@ -44,7 +46,7 @@ class SimulatedPx4Fleet(SteppedFleet):
 
     def __init__(self, homes: list[tuple[float, float]], config: Px4PeerConfig | None = None, *,
                  profile="px4_x500", physics_rate_hz: float = 500.0, uncertainty: str = "none",
-                 faults: dict | None = None, heading: float = 0.0, max_catch_up: float = 0.1):
+                 faults: dict | None = None, heading: float = 0.0, max_catch_up: float = 0.5):
         from flightops.sim.quadrotor import build_quadrotor
         from flightops.vehicle.profiles import get_profile
 
