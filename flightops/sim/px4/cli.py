@@ -5,6 +5,8 @@ this package's ``__main__``); :func:`serve_px4` runs the vehicle until ``--durat
 Ctrl-C, then prints what happened (one JSON object with ``--json``). The vehicle and fault options
 are the ones both simulated vehicles share (:mod:`flightops.sim.peer_options`; fault times in
 seconds after the first arming); the PX4's own faults are ``--refuse-arming`` and ``--refuse-mode``.
+``--count N`` (with ``--homes`` or ``--fleet``) serves N vehicles in one physics world on PX4 SITL's
+instance ports (:func:`serve_px4_fleet`, :mod:`flightops.sim.px4.fleet_server`).
 """
 
 from __future__ import annotations
