@@ -166,8 +166,3 @@ class SteppedFleet:
                     break
                 self.merged += steps - 1
                 due -= steps
-
-    def collision_records(self) -> list[dict]:
-        """The collisions so far as plain records (1-based vehicles), for the command's summary."""
-        return [{"t": c.t, "vehicles": [c.vehicles[0] + 1, c.vehicles[1] + 1], "distance_m": c.distance}
-                for c in self.world.collisions]

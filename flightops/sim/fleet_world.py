@@ -133,6 +133,11 @@ class FleetWorld:
         self.forces = downwash_forces(bodies)
         return self.forces
 
+    def collision_records(self) -> list[dict]:
+        """The collisions so far as plain records (1-based vehicles), for a command's summary."""
+        return [{"t": c.t, "vehicles": [c.vehicles[0] + 1, c.vehicles[1] + 1], "distance_m": c.distance}
+                for c in self.collisions]
+
     def step(self, dt: float, t: float) -> None:
         """Interact, then advance every core ``dt`` with its downwash as its disturbance (the world alone;
         a fleet of protocol peers applies the forces itself through each peer's step)."""

@@ -286,9 +286,10 @@ def fleet_setpoint_files(path: str) -> list[str]:
 
 
 def serve_fleet_until_stopped(fleet, duration: float, say, where: str, introduce) -> dict:
-    """Start ``fleet`` (a :class:`~flightops.sim.fleet_stepping.SteppedFleet`; FlightopsError naming ``where`` if its
-    sockets cannot open), ``say`` the lines ``introduce()`` gives once it runs, serve until stopped
-    (:func:`serve_until_stopped`) and say what happened. The summary both fleets' ``--json`` carry."""
+    """Start ``fleet`` (vehicles in one physics world: its ``world``, ``overruns``, ``start`` and ``stop``;
+    FlightopsError naming ``where`` if its sockets cannot open), ``say`` the lines ``introduce()`` gives once it
+    runs, serve until stopped (:func:`serve_until_stopped`) and say what happened. The summary every fleet's
+    ``--json`` carries."""
     import time
 
     from flightops.errors import FlightopsError
@@ -302,7 +303,7 @@ def serve_fleet_until_stopped(fleet, duration: float, say, where: str, introduce
         say(line)
     say("one physics world (collisions, downwash); Ctrl-C to stop")
     serve_until_stopped(fleet, duration)
-    collisions = fleet.collision_records()
+    collisions = fleet.world.collision_records()
     for c in collisions:
         say(f"collision: vehicles {c['vehicles'][0]} and {c['vehicles'][1]} at {c['t']:.2f} s")
     say(f"stopped after {time.monotonic() - started:.1f} s; {len(collisions)} collisions, "
