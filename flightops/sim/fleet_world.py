@@ -1,9 +1,9 @@
 """One physics world for several simulated vehicles: collisions between them and downwash.
 
 Each vehicle keeps its own physics core (:class:`~flightops.sim.quadrotor.SimulatedQuadrotor`); the
-world is what couples them. Before every physics step its owner (a fleet of simulated Crazyflies,
-:mod:`flightops.sim.crazyflie.fleet_server`) calls :meth:`FleetWorld.interact` with every vehicle's
-true state, applies the downwash forces it returns and crashes the vehicles it names.
+world is what couples them. Before every physics step its owner (a fleet of simulated Crazyflies or PX4s,
+:mod:`flightops.sim.fleet_stepping`) calls :meth:`FleetWorld.interact` with every vehicle's true state,
+applies the downwash forces it returns and crashes the vehicles it names.
 
 - **Collisions.** Two vehicles whose centres are closer than the sum of their body radii
   (``VehicleProfile.body_radius``: arm plus propeller) both crash (:attr:`CrashReason.COLLISION`:
@@ -132,6 +132,11 @@ class FleetWorld:
                                              (tuple(bodies[i].position.tolist()), tuple(bodies[j].position.tolist()))))
         self.forces = downwash_forces(bodies)
         return self.forces
+
+    def collision_records(self) -> list[dict]:
+        """The collisions so far as plain records (1-based vehicles), for a command's summary."""
+        return [{"t": c.t, "vehicles": [c.vehicles[0] + 1, c.vehicles[1] + 1], "distance_m": c.distance}
+                for c in self.collisions]
 
     def step(self, dt: float, t: float) -> None:
         """Interact, then advance every core ``dt`` with its downwash as its disturbance (the world alone;
