@@ -96,6 +96,19 @@ def test_the_still_design_is_unstable_spinning_and_the_compensated_one_is_not(de
             assert _least_damping(design, r, k, True) > 0.01  # 0.015 at the least (r = -6, k = 0.1)
 
 
+def test_a_heading_that_swings_without_turning_passes_the_force_through(design):
+    """Spinning (|yaw rate| low-passed above 1 rad/s) with a signed rate near 0 (a heading swinging back
+    and forth): the grid point r = 0, where every root cancels and K_0 = 1 (it raised a TypeError)."""
+    comp = spin.SpinCompensator(design.inner_horizontal, 1, 0.01)
+    rows = np.array([0])
+    f = np.array([0.3 - 0.2j])
+    for r in (0.0, 0.02, -0.01):
+        assert comp.step(rows, np.array([r]), f)[0] == f[0]  # K_0 = 1, its padded states unread
+    at_step = comp.step(rows, np.array([spin.RATE_STEP]), f)[0]
+    assert abs(at_step - f[0]) < 0.05 * abs(f[0])  # the next grid point is nearly 1 too: no jump
+    assert comp.filter(0.0)[0].shape == comp.filter(1.0)[0].shape
+
+
 @pytest.fixture(scope="module")
 def robustness():
     spec = load_mission(ROOT / "missions" / "paper_sil.yaml")

@@ -106,14 +106,15 @@ def compensator(model: InnerModel, spin_rate: float, gyroscopic: float = GYROSCO
     top = np.concatenate([_zeros(a0, model), np.linalg.eigvals(ar)])
     bottom = np.concatenate([np.linalg.eigvals(a0), _zeros(ar, model)])
     top, bottom = _cancel(top, bottom)
-    num, den = np.poly(top), np.poly(bottom)
+    num, den = np.atleast_1d(np.poly(top)), np.atleast_1d(np.poly(bottom))  # all cancelled (r = 0): K_r = 1
     num, den = num / den[0], den / den[0]
     n = len(den) - 1
     a = np.zeros((n, n), dtype=complex)
-    a[0, :] = -den[1:]
-    a[1:, :-1] = np.eye(n - 1)
     b = np.zeros(n, dtype=complex)
-    b[0] = 1.0
+    if n:
+        a[0, :] = -den[1:]
+        a[1:, :-1] = np.eye(n - 1)
+        b[0] = 1.0
     c = num[1:] - num[0] * den[1:]
     return a, b, c, complex(num[0])
 
@@ -147,13 +148,22 @@ class SpinCompensator:
         self.active = np.zeros(n, dtype=bool)
 
     def filter(self, spin_rate: float) -> tuple:
-        """(Phi, Gamma, C, D, steady) of the grid point nearest ``spin_rate`` (clipped to RATE_LIMIT)."""
+        """(Phi, Gamma, C, D, steady) of the grid point nearest ``spin_rate`` (clipped to RATE_LIMIT).
+
+        Every grid point has the state size of the first: where more roots cancel (at r = 0 all of
+        them: K_0 = 1), the filter is padded with states that stay at zero and are not read.
+        """
         key = int(round(float(np.clip(spin_rate, -RATE_LIMIT, RATE_LIMIT)) / RATE_STEP))
         if key not in self._table:
             a, b, c, d = compensator(self.model, key * RATE_STEP, self.gyroscopic)
+            m, order = a.shape[0], self.state.shape[1]
             phi, gamma = discretise(a, b, self.dt)
-            steady = np.linalg.solve(np.eye(a.shape[0]) - phi, gamma)  # state of a held unit input
-            self._table[key] = (phi, gamma, c, d, steady)
+            steady = np.linalg.solve(np.eye(m) - phi, gamma) if m else gamma  # state of a held unit input
+            padded = [np.zeros((order, order), dtype=complex)] + [np.zeros(order, dtype=complex) for _ in range(3)]
+            padded[0][:m, :m] = phi
+            for out, part in zip(padded[1:], (gamma, c, steady)):
+                out[:m] = part
+            self._table[key] = (padded[0], padded[1], padded[2], d, padded[3])
         return self._table[key]
 
     def reset(self, mask: np.ndarray) -> None:
