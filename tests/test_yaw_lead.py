@@ -64,8 +64,10 @@ def test_spun_vehicles_fly_the_mission_with_the_yaw_lead(paper_sil):
 
 
 def test_without_the_yaw_lead_the_same_vehicles_are_upset(paper_sil, monkeypatch):
-    """The check the fix is measured against: no heading given, the setpoint's yaw is commanded as is."""
+    """The check the fix is measured against: no heading given, the setpoint's yaw is commanded as is (the
+    loop of separate calls, whose heading can be taken away; the compiled one measures its own)."""
     mission, table = paper_sil
+    monkeypatch.setattr(closed_loop, "CompiledLoop", closed_loop.StepwiseLoop)
     monkeypatch.setattr(closed_loop, "heading", lambda batch: None)
     m = spun_flights(mission, table).metrics
     assert np.degrees(m.peak_tilt).max() > 35.0

@@ -84,13 +84,14 @@ import numpy as np
 from scipy.linalg import expm
 
 from flightops.angles import wrap_angle
-from flightops.control.command import (AttitudeBatch, AttitudeCommand, Limits, bounded_yaw, force_to_attitude,
-                                      setpoint_arrays)
+from flightops.control import fast_nlhinf
+from flightops.control.command import (YAW_LEAD, AttitudeBatch, AttitudeCommand, Limits, bounded_yaw,
+                                      force_to_attitude, setpoint_arrays)
 from flightops.control.hinf import HinfController, HinfWeights, synthesise
 from flightops.control.inner_model import InnerModel, hold_delay, horizontal_model, vertical_model
-from flightops.control.spin import SpinCompensator
+from flightops.control.spin import KEYS, RATE_LIMIT, RATE_STEP, SpinCompensator
 from flightops.setpoints import Setpoint
-from flightops.vehicle import table1
+from flightops.vehicle import fast_step, table1
 from flightops.vehicle.dynamics import row_times_matrix
 from flightops.vehicle.profiles import GRAVITY, VehicleProfile
 
@@ -236,10 +237,19 @@ class NLHinfBatch:
     design : synthesis inputs (default :meth:`NLHinfDesign.for_profile` at ``rate_hz``).
     limits : saturation (default :func:`default_limits`).
     integral_limit : bound on |∫e| per axis, m·s.
+    engine : ``"compiled"`` (:mod:`flightops.control.fast_nlhinf`, the default where numba is installed:
+        what every flight, simulated or real, flies) or ``"numpy"`` (this module's reference). The same
+        operations in the same order; they may differ in the last bit where numpy's own transcendental
+        functions round differently from the C library's (see :mod:`flightops.control.fast_nlhinf`).
     """
 
     def __init__(self, profile: VehicleProfile, n: int, rate_hz: float, design: NLHinfDesign | None = None,
-                 limits: Limits | None = None, integral_limit: float = 2.0):
+                 limits: Limits | None = None, integral_limit: float = 2.0, engine: str | None = None):
+        if engine is None:
+            engine = "compiled" if fast_step.AVAILABLE else "numpy"
+        if engine not in ("compiled", "numpy") or (engine == "compiled" and not fast_step.AVAILABLE):
+            raise ValueError(f"engine {engine!r}: expected 'numpy' or (with numba installed) 'compiled'")
+        self.engine = engine
         self.profile = profile
         self.n = n
         self.dt = 1.0 / rate_hz
@@ -280,7 +290,27 @@ class NLHinfBatch:
         self.gamma_opt = max(c.gamma_opt for c in self.axes)
         self.spin_compensator = (SpinCompensator(self.design.inner_horizontal, n, self.dt)
                                  if self.design.spin_compensation and self.design.inner_horizontal is not None else None)
+        self.design_vector = self._design_vector()
         self.reset(0.0, np.zeros((n, 3)), np.zeros((n, 3)))
+
+    def _design_vector(self) -> np.ndarray:
+        """The constants of the compiled step (:data:`flightops.control.fast_nlhinf.DESIGN`), each computed
+        as this module's numpy step computes it (the tilt's cosine and tangent by numpy's own functions)."""
+        limits, release = self.limits, self.design.envelope_release
+        releasing = release is not None and self.mission_tilt > limits.max_tilt
+        e_max = self.design.horizontal.position_max
+        tilts = np.array([limits.max_tilt, self.mission_tilt])
+        cos_t, tan_t = np.cos(tilts), np.tan(tilts)
+        values = dict(dt=self.dt, integral_limit=self.integral_limit, mass=self.mass, drag_x=self.drag[0],
+                      drag_y=self.drag[1], drag_z=self.drag[2], weight=self.mass * GRAVITY, release=float(releasing),
+                      release_off=release * e_max if releasing else 0.0, release_back=2.0 * e_max,
+                      low_thrust=limits.thrust_min * cos_t[0], tan_tilt=tan_t[0],
+                      low_thrust_mission=limits.thrust_min * cos_t[1], tan_tilt_mission=tan_t[1],
+                      thrust_max=limits.thrust_max, thrust_max_squared=limits.thrust_max ** 2, yaw_lead=YAW_LEAD,
+                      spin_rate=SPIN_RATE, spin_filter=min(1.0, self.dt / 0.5),
+                      compensate=float(self.spin_compensator is not None), rate_limit=RATE_LIMIT,
+                      rate_step=RATE_STEP, rate_keys=float(KEYS))
+        return np.array([float(values[name]) for name in fast_nlhinf.DESIGN])
 
     def reset(self, t: float, position: np.ndarray, velocity: np.ndarray, setpoint_position=None,
               setpoint_velocity=None) -> None:
@@ -304,6 +334,11 @@ class NLHinfBatch:
             self.spin_compensator.reset(np.ones(self.n, dtype=bool))
         self.previous_y = None
         self.previous_acc = None
+        # the compiled step's own copies of what the numpy step keeps as None-or-array
+        self._started = self._has_yaw = False
+        self._previous_y = np.zeros((self.n, 3, 3))
+        self._previous_acc = np.zeros((self.n, 3))
+        self._previous_yaw = np.zeros(self.n)
 
     def update(self, position: np.ndarray, velocity: np.ndarray, pos_d: np.ndarray, vel_d: np.ndarray,
                acc_d: np.ndarray, yaw_d: np.ndarray, yaw_meas: np.ndarray | None = None
@@ -313,6 +348,8 @@ class NLHinfBatch:
         position m, velocity m/s (N, 3) measured; pos_d, vel_d, acc_d (N, 3) and yaw_d (N,) the setpoint;
         yaw_meas (N,) rad the measured heading, which bounds the yaw commanded (:func:`bounded_yaw`; None: no bound).
         """
+        if self.engine == "compiled":
+            return self._update_compiled(position, velocity, pos_d, vel_d, acc_d, yaw_d, yaw_meas)
         e_p = position - pos_d
         e_v = velocity - vel_d
         raw = self.integral + e_p * self.dt
@@ -384,6 +421,56 @@ class NLHinfBatch:
                 self.input[:, a] = self.u_applied[:, a]
         error = np.concatenate([self.integral, e_p, e_v], axis=1)
         estimate = np.concatenate([self.xhat[:, :, 0], self.xhat[:, :, 1], self.xhat[:, :, 2]], axis=1)
+        return cmd, error, estimate
+
+    def compiled_arguments(self) -> tuple:
+        """The design and state arrays of :func:`flightops.control.fast_nlhinf.outer_block`, from ``design`` to
+        ``tab_have`` (its arguments between the inputs and the outputs), in its order."""
+        comp = self.spin_compensator
+        if comp is None:  # no compensator: empty stand-ins of its state and grid
+            state, active = np.zeros((self.n, 1), dtype=complex), np.zeros(self.n, dtype=bool)
+            grid = (np.zeros((1, 1, 1), dtype=complex), np.zeros((1, 1), dtype=complex),
+                    np.zeros((1, 1), dtype=complex), np.zeros(1, dtype=complex), np.zeros((1, 1), dtype=complex),
+                    np.zeros(1, dtype=bool))
+        else:
+            state, active, grid = comp.state, comp.active, comp.grid
+        return (self.design_vector, self.control_index, self.Phi, self.Gu, self.Gy0, self.Gy1, self.Gj, self.F,
+                self.integral, self.xhat, self.input, self.u_applied, self.saturated, self.excess, self.released,
+                self.spin_rate, self.yaw_rate, self._previous_yaw, self._previous_y, self._previous_acc, state,
+                active, *grid)
+
+    def compiled_done(self, used_yaw: bool) -> None:
+        """What a compiled step leaves behind for the next one (its flags)."""
+        self._started = True
+        self._has_yaw = self._has_yaw or used_yaw
+
+    def build_spin_filters(self, need: np.ndarray) -> np.ndarray:
+        """Build the spin filters the vehicles of a compiled step asked for (``need`` >= 0); their rows."""
+        rows = np.flatnonzero(need >= 0)
+        if rows.size:
+            self.spin_compensator.build(need[rows])
+        return rows
+
+    def _update_compiled(self, position, velocity, pos_d, vel_d, acc_d, yaw_d, yaw_meas):
+        """:meth:`update` by :func:`flightops.control.fast_nlhinf.outer_step`."""
+        n = self.n
+        inputs = [np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), (n, 3)))
+                  for v in (position, velocity, pos_d, vel_d, acc_d)]
+        yaw_d = np.ascontiguousarray(np.broadcast_to(np.asarray(yaw_d, dtype=float), (n,)))
+        use_yaw = yaw_meas is not None
+        yaw = np.ascontiguousarray(np.broadcast_to(np.asarray(yaw_meas, dtype=float), (n,))) if use_yaw else yaw_d
+        out = (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty((n, 3)), np.empty((n, 9)),
+               np.empty((n, 9)), np.empty(n, dtype=np.int64))
+        rows = np.arange(n)
+        while True:
+            fast_nlhinf.outer_step(rows, self._started, self._has_yaw, use_yaw, *inputs, yaw_d, yaw,
+                                   *self.compiled_arguments(), *out)
+            rows = self.build_spin_filters(out[-1])
+            if not rows.size:
+                break
+        self.compiled_done(use_yaw)
+        thrust, roll, pitch, yaw_cmd, force, error, estimate, _ = out
+        cmd = AttitudeBatch(thrust, roll, pitch, yaw_cmd, force, self.saturated.copy())
         return cmd, error, estimate
 
     def _compensate_spin(self, cmd: AttitudeBatch, yaw_cmd, spinning: np.ndarray) -> AttitudeBatch:

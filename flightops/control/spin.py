@@ -60,6 +60,8 @@ GYROSCOPIC_DESIGN = 2.0
 RATE_STEP = 0.05
 #: The largest spin rate (rad/s) compensated; faster spins use this one.
 RATE_LIMIT = 12.0
+#: Grid points on each side of r = 0: point ``key`` (-KEYS..KEYS) is the spin rate ``key * RATE_STEP``.
+KEYS = int(round(RATE_LIMIT / RATE_STEP))
 #: How each named inner-model state turns with the body (multiples of r; "w" adds k).
 _BODY_FIXED = {"hold": 0.0, "theta": 0.0, "w": 1.0, "att_int": 1.0, "I": 1.0, "tau": 1.0}
 
@@ -129,12 +131,44 @@ def discretise(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.
     return e[:n, :n], e[:n, n]
 
 
+#: the filters built so far, shared by every compensator of this process: (model, dt, k, key, order) ->
+#: (Phi, Gamma, C, D, steady); a memo of a pure function (each costs milliseconds of scipy, and every
+#: batch of a Monte Carlo study would otherwise build the same few hundred again)
+_BUILT: dict[tuple, tuple] = {}
+
+
+def _grid_filter(model: InnerModel, dt: float, gyroscopic: float, key: int, order: int) -> tuple:
+    """The discretised K_r of grid point ``key`` padded to ``order`` states (see :meth:`SpinCompensator.filter`)."""
+    memo = (model.A.tobytes(), model.B.tobytes(), model.C.tobytes(), model.A.shape, model.names, float(dt),
+            float(gyroscopic), int(key), int(order))
+    if memo in _BUILT:
+        return _BUILT[memo]
+    a, b, c, d = compensator(model, key * RATE_STEP, gyroscopic)
+    m = a.shape[0]
+    phi, gamma = discretise(a, b, dt)
+    steady = np.linalg.solve(np.eye(m) - phi, gamma) if m else gamma  # state of a held unit input
+    padded = [np.zeros((order, order), dtype=complex)] + [np.zeros(order, dtype=complex) for _ in range(3)]
+    padded[0][:m, :m] = phi
+    for out, part in zip(padded[1:], (gamma, c, steady)):
+        out[:m] = part
+    for array in padded:
+        array.setflags(write=False)  # shared
+    if len(_BUILT) > 100_000:  # a bound, never met by a study (481 points per design and rate)
+        _BUILT.clear()
+    _BUILT[memo] = built = (padded[0], padded[1], padded[2], d, padded[3])
+    return built
+
+
 class SpinCompensator:
     """``K_r`` for N vehicles at one loop period, tabulated on the spin-rate grid.
 
     ``step(rows, spin_rate, force)``: the compensated horizontal force (complex, (len(rows),)) of the
     vehicles ``rows``; a vehicle entering compensation starts with its filter at the steady state of
     its input (K_r has DC gain 1: no jump). ``reset(mask)`` stops it for the vehicles in ``mask``.
+
+    ``grid``: the filters built so far as arrays over the grid's 2 KEYS + 1 points, index ``key + KEYS``
+    (phi (K, order, order), gamma, c, steady (K, order), d (K,) complex, have (K,) bool), for the
+    compiled loop (:mod:`flightops.control.fast_nlhinf`), which asks :meth:`build` for those it lacks.
     """
 
     def __init__(self, model: InnerModel, n: int, dt: float, gyroscopic: float = GYROSCOPIC_DESIGN):
@@ -146,6 +180,15 @@ class SpinCompensator:
         order = compensator(model, RATE_STEP, gyroscopic)[0].shape[0]
         self.state = np.zeros((n, order), dtype=complex)
         self.active = np.zeros(n, dtype=bool)
+        size = 2 * KEYS + 1
+        self.grid = (np.zeros((size, order, order), dtype=complex), np.zeros((size, order), dtype=complex),
+                     np.zeros((size, order), dtype=complex), np.zeros(size, dtype=complex),
+                     np.zeros((size, order), dtype=complex), np.zeros(size, dtype=bool))
+
+    def build(self, indices) -> None:
+        """Build the filters of the grid points ``indices`` (``key + KEYS``, as ``grid`` indexes them)."""
+        for index in np.unique(np.asarray(indices, dtype=int)):
+            self.filter((int(index) - KEYS) * RATE_STEP)
 
     def filter(self, spin_rate: float) -> tuple:
         """(Phi, Gamma, C, D, steady) of the grid point nearest ``spin_rate`` (clipped to RATE_LIMIT).
@@ -155,15 +198,10 @@ class SpinCompensator:
         """
         key = int(round(float(np.clip(spin_rate, -RATE_LIMIT, RATE_LIMIT)) / RATE_STEP))
         if key not in self._table:
-            a, b, c, d = compensator(self.model, key * RATE_STEP, self.gyroscopic)
-            m, order = a.shape[0], self.state.shape[1]
-            phi, gamma = discretise(a, b, self.dt)
-            steady = np.linalg.solve(np.eye(m) - phi, gamma) if m else gamma  # state of a held unit input
-            padded = [np.zeros((order, order), dtype=complex)] + [np.zeros(order, dtype=complex) for _ in range(3)]
-            padded[0][:m, :m] = phi
-            for out, part in zip(padded[1:], (gamma, c, steady)):
-                out[:m] = part
-            self._table[key] = (padded[0], padded[1], padded[2], d, padded[3])
+            self._table[key] = built = _grid_filter(self.model, self.dt, self.gyroscopic, key, self.state.shape[1])
+            for table, part in zip(self.grid, built):  # phi, gamma, c, d, steady
+                table[key + KEYS] = part
+            self.grid[-1][key + KEYS] = True
         return self._table[key]
 
     def reset(self, mask: np.ndarray) -> None:

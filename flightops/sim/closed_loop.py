@@ -24,13 +24,16 @@ from flightops.control.mission_design import MissionDesignInputs, mission_design
 from flightops.control.nlhinf import NLHinfBatch, NLHinfDesign, default_limits
 from flightops.control.pid import PIDBatch, PIDGains
 from flightops.setpoints import SetpointTable
+from flightops.sim.fast_loop import CompiledLoop
 from flightops.sim.metrics import MetricsAccumulator, SimMetrics, target_positions
-from flightops.sim.obstacles import TrueObstacle, collisions, nominal_obstacles, true_obstacles
+from flightops.sim.obstacles import (ELLIPSE_COLUMNS, TrueObstacle, collisions, contacts, ellipse_row,
+                                     nominal_obstacles, true_obstacles)
 from flightops.sim.randomness import vehicle_rngs
 from flightops.sim.recording import RECORDED, Recorder, Recording
 from flightops.sim.uncertainty import UncertaintyModel, VehicleSample
 from flightops.sim.vehicles import CrashReason, SimEvent, VehicleBatch
 from flightops.vehicle import dynamics as dyn
+from flightops.vehicle import fast_step
 from flightops.vehicle.profiles import VehicleProfile
 
 CONTROLLERS = ("nlhinf", "pid")
@@ -96,29 +99,37 @@ class SimResult:
 
 
 class CollisionChecker:
-    """Collision tests of N vehicles, each against its own true obstacles (bounding boxes first)."""
+    """Collision tests of N vehicles, each against its own true obstacles: bounding boxes, then the exact
+    test of :func:`~flightops.sim.obstacles.collisions` (for a fitted ellipse compiled,
+    :func:`~flightops.sim.obstacles.contacts`, with its arithmetic: the same answer)."""
 
     def __init__(self, obstacle_sets: list[tuple[TrueObstacle, ...]], radius: float):
         self.sets = obstacle_sets
         self.radius = radius
         k = max((len(s) for s in obstacle_sets), default=0)
         self.boxes = np.full((len(obstacle_sets), k, 6), np.nan)  # xmin, ymin, xmax, ymax, top, floor
+        self.ellipses = np.zeros((len(obstacle_sets), k, len(ELLIPSE_COLUMNS)))
         for i, s in enumerate(obstacle_sets):
             for j, o in enumerate(s):
                 lo, hi = o.polygon.min(axis=0) - radius, o.polygon.max(axis=0) + radius
                 self.boxes[i, j] = [lo[0], lo[1], hi[0], hi[1], o.top, o.floor if o.floor > 0.0 else -np.inf]
+                self.ellipses[i, j] = ellipse_row(o)
         self.active = k > 0
 
     def check(self, positions: np.ndarray) -> np.ndarray:
         hit = np.zeros(positions.shape[0], dtype=bool)
         if not self.active:
             return hit
-        p = positions[:, None, :]
-        b = self.boxes
-        with np.errstate(invalid="ignore"):
-            near = ((p[..., 0] >= b[..., 0]) & (p[..., 0] <= b[..., 2]) & (p[..., 1] >= b[..., 1])
-                    & (p[..., 1] <= b[..., 3]) & (p[..., 2] < b[..., 4]) & (p[..., 2] > b[..., 5]))
-        for i, j in zip(*np.nonzero(near)):
+        if fast_step.AVAILABLE:
+            pending = np.zeros(self.boxes.shape[:2], dtype=bool)
+            contacts(positions, self.boxes, self.ellipses, self.radius, hit, pending)
+        else:
+            p = positions[:, None, :]
+            b = self.boxes
+            with np.errstate(invalid="ignore"):
+                pending = ((p[..., 0] >= b[..., 0]) & (p[..., 0] <= b[..., 2]) & (p[..., 1] >= b[..., 1])
+                           & (p[..., 1] <= b[..., 3]) & (p[..., 2] < b[..., 4]) & (p[..., 2] > b[..., 5]))
+        for i, j in zip(*np.nonzero(pending)):
             if collisions((self.sets[i][j],), positions[i:i + 1], self.radius)[0]:
                 hit[i] = True
         return hit
@@ -299,13 +310,15 @@ def fly_batch(tables: Sequence[SetpointTable], profile: VehicleProfile, rngs: Se
     outer = make_outer_loop(controller, profile, n, control_rate_hz, max_tilt, design, gains)
     p0, v0 = batch.measure()
     outer.reset(0.0, p0, v0, p_first, v_first)
+    if isinstance(outer, NLHinfBatch) and outer.engine == "compiled" and batch.engine == "compiled":
+        loop = CompiledLoop(batch, outer)  # a control period in one compiled call
+    else:
+        loop = StepwiseLoop(batch, outer)
+    loop.start(p0, v0)
     still = np.zeros((n, 3))
-    for _ in range(int(round(lead_in * control_rate_hz))):
-        cmd, _, _ = outer.update(p0, v0, p_first, still, still, yaw_first, heading(batch))
-        batch.set_attitude(cmd.roll, cmd.pitch, cmd.yaw, 0.0, True, cmd.thrust, mask=~batch.crashed)
-        batch.advance(substeps)
-        p0, v0 = batch.measure()
-    lead_time = batch.t  # mission time 0 on the physics clock
+    ticks = int(round(lead_in * control_rate_hz))
+    for j in range(ticks):
+        loop.period(substeps if j else 0, p_first, still, still, yaw_first)
     ids, positions = targets if targets is not None else (np.zeros(0, dtype=int), np.zeros((0, 3)))
     acc = MetricsAccumulator(n, dt_c, ids, positions, arrival_distance, dwell, checker.active)
     flown = np.zeros((n, total, 3)) if keep_positions else None
@@ -321,13 +334,11 @@ def fly_batch(tables: Sequence[SetpointTable], profile: VehicleProfile, rngs: Se
             chunk_start, j = k, 0
             chunk = _setpoints(tables, np.arange(k, k + min(CHUNK, total - k)) * dt_c)
         pos_d, vel_d, acc_d, yaw_d = chunk.position[j], chunk.velocity[j], chunk.acceleration[j], chunk.yaw[j]
-        if k:
-            p_meas, v_meas = batch.measure()
-        else:
-            p_meas, v_meas = p0, v0
-        cmd, error, estimate = outer.update(p_meas, v_meas, pos_d, vel_d, acc_d, yaw_d, heading(batch))
-        flying = ~batch.crashed
-        batch.set_attitude(cmd.roll, cmd.pitch, cmd.yaw, 0.0, True, cmd.thrust, mask=flying)
+        # the last hold flown (none before the first tick without a lead-in), measured, the outer loop's step held
+        cmd, error, estimate = loop.period(substeps if (k or ticks) else 0, pos_d, vel_d, acc_d, yaw_d)
+        if k == 0:
+            lead_time = batch.t  # mission time 0 on the physics clock (the lead-in's last hold flown)
+        p_meas, v_meas = loop.position, loop.velocity
         x = batch.x
         hit = checker.check(x[:, :3]) if checker.active else None
         if hit is not None and stop_on_collision and hit.any():
@@ -343,14 +354,37 @@ def fly_batch(tables: Sequence[SetpointTable], profile: VehicleProfile, rngs: Se
         if done.size and k < total - 1:
             snapshot = acc.result(batch.crashed, batch.crash_reason)
             early.update((int(i), snapshot.vehicle(int(i))) for i in done)
-        if k < total - 1:
-            batch.advance(substeps)
         if progress is not None and (k % report_every == 0 or k == total - 1):
             progress((k + 1) / total)
     return BatchFlight(metrics=acc.result(batch.crashed, batch.crash_reason), ends=ends, early=early,
                        events=tuple(replace(e, t=e.t - lead_time) for e in batch.events), obstacles=tuple(sets),
                        samples=tuple(batch.samples), gamma=getattr(outer, "gamma", None),
                        gamma_opt=getattr(outer, "gamma_opt", None), positions=flown, recorder=rec)
+
+
+class StepwiseLoop:
+    """A control period as separate calls (any outer loop, any engine): the held command flown
+    (``VehicleBatch.advance``), measured, the outer loop's step, its command held (``set_attitude``);
+    what :class:`~flightops.sim.fast_loop.CompiledLoop` does in one compiled call, with its interface."""
+
+    def __init__(self, batch: VehicleBatch, outer):
+        self.batch, self.outer = batch, outer
+        self.position = self.velocity = None
+
+    def start(self, position: np.ndarray, velocity: np.ndarray) -> None:
+        """The first measurement (N, 3) m and m/s."""
+        self.position, self.velocity = position, velocity
+
+    def period(self, steps: int, pos_d, vel_d, acc_d, yaw_d):
+        """``steps`` physics steps, then the outer loop's step for the setpoints: (command, error, estimate)."""
+        batch = self.batch
+        if steps:
+            batch.advance(steps)
+            self.position, self.velocity = batch.measure()
+        cmd, error, estimate = self.outer.update(self.position, self.velocity, pos_d, vel_d, acc_d, yaw_d,
+                                                 heading(batch))
+        batch.set_attitude(cmd.roll, cmd.pitch, cmd.yaw, 0.0, True, cmd.thrust, mask=~batch.crashed)
+        return cmd, error, estimate
 
 
 def _setpoints(tables: Sequence[SetpointTable], times: np.ndarray) -> SetpointArrays:

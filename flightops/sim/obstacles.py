@@ -32,6 +32,7 @@ from scipy.spatial import ConvexHull
 
 from flightops.errors import InputError
 from flightops.planning.risk import ObstacleModel, clearance, fit_obstacle
+from flightops.vehicle.fast_step import _jit
 from flightops.world import Obstacle
 
 #: vertices of the polygon that circumscribes a fitted ellipse
@@ -139,3 +140,74 @@ def collisions(obstacles: tuple[TrueObstacle, ...], positions: np.ndarray, radiu
             near = PolygonPath(obstacle.polygon).contains_points(xy) | (distance_to_polygon(obstacle.polygon, xy) < radius)
         hit[np.flatnonzero(below)] |= near
     return hit
+
+
+#: the columns of :func:`contacts`'s ``ellipses``
+ELLIPSE_COLUMNS = ("fitted", "a", "b", "centre_x", "centre_y", "cos", "sin")
+
+
+def ellipse_row(obstacle: TrueObstacle) -> list[float]:
+    """``obstacle``'s row of :func:`contacts`'s ``ellipses`` (``fitted`` 0 for a hull: decided by :func:`collisions`)."""
+    model = obstacle.model
+    if model is None:
+        return [0.0] * len(ELLIPSE_COLUMNS)
+    return [1.0, float(model.semi_axes[0]), float(model.semi_axes[1]), float(model.ellipse_center[0]),
+            float(model.ellipse_center[1]), math.cos(model.angle), math.sin(model.angle)]
+
+
+@_jit
+def _ellipse_distance(a_, b_, cx, cy, c, s, px, py):
+    """:func:`flightops.planning.risk._ellipse_distance` of one point (px, py) m, with its operations in its
+    order (the same number, bit for bit): signed distance, negative inside. c, s: the cosine and sine of
+    the major axis's angle."""
+    r0 = px - cx
+    r1 = py - cy
+    y0 = abs(r0 * c + r1 * s)
+    y1 = abs(-r0 * s + r1 * c)
+    q0 = y0 / a_
+    q1 = y1 / b_
+    inside = q0 * q0 + q1 * q1 < 1.0
+    if y1 > 1e-12 * a_:
+        lo = -b_ * b_ + b_ * y1
+        hi = -b_ * b_ + math.hypot(a_ * y0, b_ * y1)
+        for _ in range(64):
+            mid = 0.5 * (lo + hi)
+            v0 = a_ * y0 / (mid + a_ * a_)
+            v1 = b_ * y1 / (mid + b_ * b_)
+            if v0 * v0 + v1 * v1 - 1.0 > 0.0:
+                lo = mid
+            else:
+                hi = mid
+        t = 0.5 * (lo + hi)
+        x0 = a_ * a_ * y0 / (t + a_ * a_)
+        x1 = b_ * b_ * y1 / (t + b_ * b_)
+    else:
+        focal = (a_ * a_ - b_ * b_) / a_
+        off = y0 < focal
+        ox = a_ * a_ * y0 / (a_ * a_ - b_ * b_ if focal > 0 else 1.0) if off else a_
+        ox = min(ox, a_)
+        x0 = ox
+        q = ox / a_
+        x1 = b_ * math.sqrt(max(0.0, 1.0 - q * q)) if off else 0.0
+    distance = math.hypot(y0 - x0, y1 - x1)
+    return -distance if inside else distance
+
+
+@_jit
+def contacts(positions, boxes, ellipses, radius, hit, pending):
+    """Which of N vehicles touch their own obstacles: the bounding-box test of
+    :class:`~flightops.sim.closed_loop.CollisionChecker`, then for a fitted obstacle :func:`collisions`'
+    exact test (distance to the ellipse < ``radius``), here, and for a hull ``pending`` (N, K) set, for
+    :func:`collisions` to decide. positions (N, 3) m; boxes (N, K, 6) (NaN rows: no obstacle);
+    ellipses (N, K, 7) (:data:`ELLIPSE_COLUMNS`); hit (N,) bool, set."""
+    for i in range(positions.shape[0]):
+        px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]
+        for j in range(boxes.shape[1]):  # (indexed, not sliced: a view per pair costs reference counting)
+            if not (px >= boxes[i, j, 0] and px <= boxes[i, j, 2] and py >= boxes[i, j, 1] and py <= boxes[i, j, 3]
+                    and pz < boxes[i, j, 4] and pz > boxes[i, j, 5]):
+                continue
+            if ellipses[i, j, 0] == 0.0:
+                pending[i, j] = True
+            elif _ellipse_distance(ellipses[i, j, 1], ellipses[i, j, 2], ellipses[i, j, 3], ellipses[i, j, 4],
+                                   ellipses[i, j, 5], ellipses[i, j, 6], px, py) < radius:
+                hit[i] = True

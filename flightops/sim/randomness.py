@@ -69,3 +69,17 @@ class ChunkedNormal:
         out = self.buffer[:, self.index:self.index + m]
         self.index += m
         return out
+
+    def take_exactly(self, m: int) -> np.ndarray:
+        """The next ``m`` steps' draws, (N, m, k): what :meth:`take` gives in as many calls as it needs (a
+        view of the buffer when they lie in one chunk, else a copy joined across the refill, laid out as
+        a view is: a compiled function then sees one array type, not two)."""
+        first = self.take(m)
+        if first.shape[1] == m:
+            return first
+        parts = [first.copy()]  # the next refill overwrites the buffer
+        got = first.shape[1]
+        while got < m:
+            parts.append(self.take(m - got).copy())
+            got += parts[-1].shape[1]
+        return np.concatenate(parts + [parts[0][:, :1]], axis=1)[:, :m]

@@ -227,6 +227,16 @@ class VehicleBatch:
     def _advance_compiled(self, gust_noise: np.ndarray) -> None:
         """``gust_noise.shape[1]`` steps of the compiled engine (:func:`flightops.vehicle.fast_step.advance`)."""
         k = gust_noise.shape[1]
+        args = self.compiled_arguments(k, gust_noise)
+        before = self.crashed.copy()
+        kernel = fast_step.advance if self.threads > 1 else fast_step.advance_serial
+        with fast_step.threads(self.threads):
+            kernel(*args)
+        self.compiled_done(k, before)
+
+    def compiled_arguments(self, k: int, gust_noise: np.ndarray) -> tuple:
+        """The arguments of :func:`flightops.vehicle.fast_step.advance` for ``k`` steps with these gust draws
+        (N, k, 6), in its order (the compiled closed loop, :mod:`flightops.sim.fast_loop`, passes them on)."""
         inner, p, prof, gusts, delay = self.inner, self.params, self.profile, self.gusts, self.delay
         has_prev = inner.prev_rates is not None
         if not has_prev:
@@ -249,18 +259,18 @@ class VehicleBatch:
             kind = fast_step.KIND_DIRECT
         else:
             kind = fast_step.KIND_CRAZYFLIE if inner.kind == "crazyflie" else fast_step.KIND_PX4
-        before = self.crashed.copy()
-        kernel = fast_step.advance if self.threads > 1 else fast_step.advance_serial
-        with fast_step.threads(self.threads):
-            kernel(
-                k, self.x, self._speed_cmd, kind, inner.gain_table, inner.mix_torque, self._scalars, inner.att_integral,
-                inner.rate_integral, inner.prev_rates, has_prev, self.roll, self.pitch, self.yaw, self.yaw_rate,
-                self.yaw_absolute, self.thrust, self.rotor_thrust, self.motors_on, self.crashed, self.crash_reason,
-                self._crash_step, self.on_ground, p.torque_matrix, self._spin_reaction, p.mass, p.inertia,
-                p.inertia_inv,
-                p.drag_translational, p.drag_rotational, self.constant_force, self.constant_torque, self.extra_force,
-                self.extra_torque, gusts.value, gust_noise, gusts.innovation, self.tumble_timer, self.charge_used,
-                delay.buffer, delay.head)
+        return (k, self.x, self._speed_cmd, kind, inner.gain_table, inner.mix_torque, self._scalars,
+                inner.att_integral, inner.rate_integral, inner.prev_rates, has_prev, self.roll, self.pitch, self.yaw,
+                self.yaw_rate, self.yaw_absolute, self.thrust, self.rotor_thrust, self.motors_on, self.crashed,
+                self.crash_reason, self._crash_step, self.on_ground, p.torque_matrix, self._spin_reaction, p.mass,
+                p.inertia, p.inertia_inv, p.drag_translational, p.drag_rotational, self.constant_force,
+                self.constant_torque, self.extra_force, self.extra_torque, gusts.value, gust_noise, gusts.innovation,
+                self.tumble_timer, self.charge_used, delay.buffer, delay.head)
+
+    def compiled_done(self, k: int, before: np.ndarray) -> None:
+        """The clock, the delay line's head and the crash events after ``k`` compiled steps (``before``: who
+        had crashed before them)."""
+        delay = self.delay
         first = self.steps
         self.steps += k
         self.t = self.steps * self.dt

@@ -1,0 +1,167 @@
+"""The compiled closed loop: the NLH∞ outer loop (control/fast_nlhinf.py) against its numpy reference, and
+a control period in one call (sim/fast_loop.py) against the same period as separate calls.
+
+The compiled outer loop has the reference's operations in their order: its estimate and error are the
+reference's bit for bit; its commands differ only where numpy's own transcendental functions (SVML on
+an AVX-512 CPU) and its vectorised complex arithmetic round differently from the C library's. The one
+compiled call per period must give exactly what the separate calls give (the same functions).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from flightops.control.mission_design import MissionDesignInputs, mission_design
+from flightops.control.nlhinf import NLHinfBatch, default_limits
+from flightops.sim import closed_loop, fast_loop
+from flightops.sim.closed_loop import CollisionChecker, fly
+from flightops.sim.obstacles import true_obstacles
+from flightops.sim.randomness import ChunkedNormal, vehicle_rng, vehicle_rngs
+from flightops.sim.trajectories import waypoint_tour
+from flightops.sim.uncertainty import UncertaintyModel
+from flightops.vehicle import fast_step
+from flightops.vehicle.profiles import PROFILES
+from flightops.world import load_mission
+from tests.test_closed_loop import ROOT
+
+pytestmark = pytest.mark.skipif(not fast_step.AVAILABLE, reason="numba is not installed")
+PAPER = PROFILES["paper"]
+
+
+def outer_loops(n):
+    design = mission_design(PAPER, 100.0, MissionDesignInputs(2.0, 0.3))
+    limits = default_limits(PAPER, np.radians(25.0))
+    return {engine: NLHinfBatch(PAPER, n, 100.0, design, limits, engine=engine) for engine in ("numpy", "compiled")}
+
+
+def open_loop_inputs(n, steps, seed=3):
+    """Measurements and setpoints fed to both engines: noise, pushes that saturate and release the envelope,
+    accelerations that jump, headings that spin (40 % of the vehicles, up to 8 rad/s) or hold."""
+    rng = np.random.default_rng(seed)
+    spin = rng.uniform(-8.0, 8.0, n) * (rng.uniform(size=n) < 0.4)
+    drift = 0.002 * (np.arange(n) % 5 == 0)[:, None]
+    position = rng.normal(0.0, 0.3, (n, 3))
+    for k in range(steps):
+        position = position + rng.normal(0.0, 0.05, (n, 3)) + drift * k
+        velocity = rng.normal(0.0, 0.5, (n, 3))
+        acc = rng.normal(0.0, 1.0, (n, 3)) * (k % 50 < 10)
+        heading = np.angle(np.exp(1j * (spin * k * 0.01 + rng.normal(0.0, 0.01, n))))
+        yield position, velocity, np.zeros((n, 3)), np.zeros((n, 3)), acc, np.full(n, 0.3), heading
+
+
+def test_compiled_outer_loop_is_the_numpy_one():
+    n = 30
+    loops = outer_loops(n)
+    start = np.random.default_rng(4).normal(0.0, 0.3, (n, 3))
+    for loop in loops.values():
+        loop.reset(0.0, start, start, np.zeros((n, 3)), np.zeros((n, 3)))
+    worst = 0.0
+    for inputs in open_loop_inputs(n, 600):
+        (ref, ref_error, ref_estimate), (cmd, error, estimate) = (loop.update(*inputs) for loop in loops.values())
+        assert np.array_equal(error, ref_error) and np.array_equal(estimate, ref_estimate)  # no transcendental
+        assert np.array_equal(cmd.saturated, ref.saturated) and np.array_equal(cmd.yaw, ref.yaw)
+        for name in ("thrust", "roll", "pitch", "force"):
+            a, b = getattr(cmd, name), getattr(ref, name)
+            worst = max(worst, float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-3))))
+    assert worst < 1e-9  # last-bit differences of cos/sin/arcsin/arctan2 and the compensator's complex sums
+    compiled, reference = loops["compiled"], loops["numpy"]
+    assert compiled.released.any() and np.array_equal(compiled.released, reference.released)
+    assert compiled.spin_compensator.active.sum() > n // 4  # spinning vehicles were compensated
+    assert np.array_equal(compiled.spin_compensator.active, reference.spin_compensator.active)
+
+
+def test_compiled_outer_loop_alone_is_the_batch_bit_for_bit():
+    n = 12
+    batch = outer_loops(n)["compiled"]
+    alone = [outer_loops(1)["compiled"] for _ in range(n)]
+    for inputs in open_loop_inputs(n, 300, seed=8):
+        cmd, error, _ = batch.update(*inputs)
+        for i, loop in enumerate(alone):
+            one, one_error, _ = loop.update(*(v[i:i + 1] for v in inputs))
+            assert one.thrust[0] == cmd.thrust[i] and one.roll[0] == cmd.roll[i] and one.pitch[0] == cmd.pitch[i]
+            assert np.array_equal(one.force[0], cmd.force[i]) and np.array_equal(one_error[0], error[i])
+
+
+def test_take_exactly_is_the_draws_in_order_across_a_refill():
+    a = ChunkedNormal(vehicle_rngs(3, 4), 6, chunk=8)
+    b = ChunkedNormal(vehicle_rngs(3, 4), 6, chunk=8)
+    for m in (5, 5, 7, 1, 8):  # straddles the refills
+        block = a.take_exactly(m)
+        assert block.shape == (4, m, 6) and not block.flags.c_contiguous  # laid out as a view (one array type)
+        assert np.array_equal(block, np.stack([b.next().copy() for _ in range(m)], axis=1))
+
+
+def tour():
+    return waypoint_tour(np.array([[0, 0, 1.5], [1.5, 0, 1.5], [1.5, 1.5, 2.0]]), max_speed=1.0,
+                         max_acceleration=1.0, hold=1.0, vehicle="paper", mission="paper_sil")
+
+
+def compiled_heading(batch):
+    heading = np.empty(batch.n)
+    fast_loop.heading_block(np.arange(batch.n), 0, batch.n, batch.x, heading)
+    return heading
+
+
+def test_a_period_in_one_call_is_the_separate_calls_bit_for_bit(monkeypatch):
+    """Table I vehicles (some beyond their yaw authority: 40 seeds hold a few), a lead-in, a delay line: the
+    fused call against advance, measure, update, set_attitude one after the other (with its heading)."""
+    table = tour().truncated(6.0)
+    seeds = vehicle_rngs(21, 40)
+    profile = replace(PAPER, sensor=replace(PAPER.sensor, latency=0.012))  # a 6-step delay line
+    built = []
+    build = NLHinfBatch.build_spin_filters
+
+    def counted(self, need):
+        rows = build(self, need)
+        built.append(rows.size)
+        return rows
+
+    monkeypatch.setattr(NLHinfBatch, "build_spin_filters", counted)
+    fused = fly(table, profile, "nlhinf", rngs=seeds, uncertainty=UncertaintyModel.table1(), lead_in=1.0)
+    assert sum(built) > 0  # vehicles spun: their filters were built mid-period and their step taken again
+    monkeypatch.setattr(closed_loop, "CompiledLoop", closed_loop.StepwiseLoop)
+    monkeypatch.setattr(closed_loop, "heading", compiled_heading)
+    apart = fly(table, profile, "nlhinf", rngs=vehicle_rngs(21, 40), uncertainty=UncertaintyModel.table1(),
+                lead_in=1.0)
+    for name in ("position", "quaternion", "measured_position", "command_thrust", "command_roll", "command_force",
+                 "estimate", "battery_voltage"):
+        assert np.array_equal(getattr(fused, name), getattr(apart, name), equal_nan=True), name
+    assert fused.events == apart.events
+    assert np.degrees(np.abs(fused.command_roll)).max() > 5.0  # it flew
+
+
+def test_a_vehicle_alone_is_the_batch_in_the_compiled_loop():
+    table = tour().truncated(5.0)
+    batch = fly(table, PAPER, "nlhinf", n=6, seed=9, uncertainty=UncertaintyModel.table1(), lead_in=0.5)
+    for i in (0, 5):
+        alone = fly(table, PAPER, "nlhinf", rngs=[vehicle_rng(9, i)], uncertainty=UncertaintyModel.table1(),
+                    lead_in=0.5)
+        assert np.array_equal(alone.position[0], batch.position[i])
+        assert np.array_equal(alone.command_force[0], batch.command_force[i])
+
+
+def test_compiled_contacts_are_the_exact_collision_test(monkeypatch):
+    """Points near paper_sil's true obstacles (drawn per vehicle): the compiled ellipse test gives the
+    answers of obstacles.collisions (clearance by risk._ellipse_distance) for every point."""
+    spec = load_mission(ROOT / "missions" / "paper_sil.yaml")
+    n = 200
+    sets = [true_obstacles(spec.obstacles, vehicle_rng(5, i)) for i in range(n)]
+    checker = CollisionChecker(sets, PAPER.body_radius)
+    rng = np.random.default_rng(1)
+    hits = 0
+    for _ in range(30):
+        positions = np.empty((n, 3))
+        for i in range(n):
+            o = sets[i][rng.integers(len(sets[i]))]
+            positions[i, :2] = o.polygon[rng.integers(len(o.polygon))] + rng.normal(0.0, 0.3, 2)
+            positions[i, 2] = rng.uniform(0.0, 1.2 * o.top)
+        compiled = checker.check(positions)
+        with monkeypatch.context() as m:
+            m.setattr(fast_step, "AVAILABLE", False)
+            reference = checker.check(positions)
+        assert np.array_equal(compiled, reference)
+        hits += compiled.sum()
+    assert 0.2 * 30 * n < hits < 0.9 * 30 * n  # both answers were met
