@@ -106,26 +106,27 @@ def compiled_heading(batch):
 
 
 def test_a_period_in_one_call_is_the_separate_calls_bit_for_bit(monkeypatch):
-    """Table I vehicles (some beyond their yaw authority: 40 seeds hold a few), a lead-in, a delay line: the
+    """Table I vehicles (two beyond their yaw authority, test_yaw_lead's), a lead-in, a delay line: the
     fused call against advance, measure, update, set_attitude one after the other (with its heading)."""
     table = tour().truncated(6.0)
-    seeds = vehicle_rngs(21, 40)
+
+    def seeds():  # 38 Table I vehicles and 2 that spin
+        return vehicle_rngs(21, 38) + [vehicle_rng(2024, 11), vehicle_rng(2024, 19)]
+
     profile = replace(PAPER, sensor=replace(PAPER.sensor, latency=0.012))  # a 6-step delay line
-    built = []
-    build = NLHinfBatch.build_spin_filters
+    loops = []
+    init = NLHinfBatch.__init__
 
-    def counted(self, need):
-        rows = build(self, need)
-        built.append(rows.size)
-        return rows
+    def kept(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        loops.append(self)
 
-    monkeypatch.setattr(NLHinfBatch, "build_spin_filters", counted)
-    fused = fly(table, profile, "nlhinf", rngs=seeds, uncertainty=UncertaintyModel.table1(), lead_in=1.0)
-    assert sum(built) > 0  # vehicles spun: their filters were built mid-period and their step taken again
+    monkeypatch.setattr(NLHinfBatch, "__init__", kept)
+    fused = fly(table, profile, "nlhinf", rngs=seeds(), uncertainty=UncertaintyModel.table1(), lead_in=1.0)
+    assert loops[-1].spin_compensator.active.any()  # a vehicle spins: its force goes through the compensator
     monkeypatch.setattr(closed_loop, "CompiledLoop", closed_loop.StepwiseLoop)
     monkeypatch.setattr(closed_loop, "heading", compiled_heading)
-    apart = fly(table, profile, "nlhinf", rngs=vehicle_rngs(21, 40), uncertainty=UncertaintyModel.table1(),
-                lead_in=1.0)
+    apart = fly(table, profile, "nlhinf", rngs=seeds(), uncertainty=UncertaintyModel.table1(), lead_in=1.0)
     for name in ("position", "quaternion", "measured_position", "command_thrust", "command_roll", "command_force",
                  "estimate", "battery_voltage"):
         assert np.array_equal(getattr(fused, name), getattr(apart, name), equal_nan=True), name
@@ -165,3 +166,34 @@ def test_compiled_contacts_are_the_exact_collision_test(monkeypatch):
         assert np.array_equal(compiled, reference)
         hits += compiled.sum()
     assert 0.2 * 30 * n < hits < 0.9 * 30 * n  # both answers were met
+
+
+def test_many_ticks_per_call_are_one_tick_per_call(monkeypatch):
+    """fly_tables (no recording) flies up to TICKS_PER_CALL ticks per compiled call, the collision test and
+    the metrics inside: the same flights and figures as one tick per call, bit for bit, but the peaks of
+    the tilt, roll and pitch flown (numpy's arccos, arctan2, arcsin against the C library's: 1e-14).
+    Tables of different lengths (a call ends where a vehicle's flight does), a tour through the column of
+    paper_sil (collisions counted), Table I vehicles."""
+    from flightops.sim.multi import fly_tables
+
+    spec = load_mission(ROOT / "missions" / "paper_sil.yaml")
+    through = waypoint_tour(np.array([[-3.0, 1.5, 1.5], [1.0, 1.5, 1.5], [1.0, -3.0, 1.5]]), max_speed=1.5,
+                            max_acceleration=1.5, hold=0.5, vehicle="paper", mission="paper_sil")
+    tables = [through.truncated(float(d)) for d in np.linspace(3.0, through.duration, 12)]
+
+    def flights():
+        return fly_tables(tables, PAPER, vehicle_rngs(4, len(tables)), uncertainty=UncertaintyModel.table1(),
+                          obstacles=spec.obstacles, max_acceleration=1.5, arrival_distance=0.3, dwell=1.0, lead_in=1.0)
+
+    many = flights()
+    monkeypatch.setattr(closed_loop, "TICKS_PER_CALL", 1)
+    one = flights()
+    for a, b in zip(many, one):
+        for name in ("ise", "iadu_force", "iadu_roll", "iadu_thrust", "rms_error", "max_error", "peak_roll_command",
+                     "collided", "first_collision", "collision_steps", "distance", "crashed"):
+            assert np.array_equal(getattr(a.metrics, name), getattr(b.metrics, name), equal_nan=True), name
+        assert a.metrics.flight_time == b.metrics.flight_time
+        assert np.array_equal(a.targets_reached, b.targets_reached) and a.events == b.events
+        for name in ("peak_tilt", "peak_roll", "peak_pitch"):
+            assert np.allclose(getattr(a.metrics, name), getattr(b.metrics, name), rtol=1e-14, atol=0.0)
+    assert sum(bool(f.metrics.collided[0]) for f in many) >= 6  # the column was flown through

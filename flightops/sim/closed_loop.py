@@ -115,6 +115,8 @@ class CollisionChecker:
                 self.boxes[i, j] = [lo[0], lo[1], hi[0], hi[1], o.top, o.floor if o.floor > 0.0 else -np.inf]
                 self.ellipses[i, j] = ellipse_row(o)
         self.active = k > 0
+        #: every obstacle in reach a fitted ellipse: the test needs no Python (flightops.sim.fast_loop)
+        self.compiled = bool(np.all(self.ellipses[..., 0][~np.isnan(self.boxes[..., 0])] == 1.0))
 
     def check(self, positions: np.ndarray) -> np.ndarray:
         hit = np.zeros(positions.shape[0], dtype=bool)
@@ -122,7 +124,7 @@ class CollisionChecker:
             return hit
         if fast_step.AVAILABLE:
             pending = np.zeros(self.boxes.shape[:2], dtype=bool)
-            contacts(positions, self.boxes, self.ellipses, self.radius, hit, pending)
+            contacts(0, len(hit), positions, self.boxes, self.ellipses, self.radius, hit, pending, True)
         else:
             p = positions[:, None, :]
             b = self.boxes
@@ -153,6 +155,8 @@ def heading(batch: VehicleBatch) -> np.ndarray:
 
 #: control steps of setpoints evaluated at once per table
 CHUNK = 512
+#: the most control ticks one compiled call flies (flightops.sim.fast_loop.CompiledLoop.periods)
+TICKS_PER_CALL = 100
 
 
 @dataclass(frozen=True)
@@ -327,39 +331,59 @@ def fly_batch(tables: Sequence[SetpointTable], profile: VehicleProfile, rngs: Se
     chunk: SetpointArrays | None = None
     chunk_start = 0
     report_every = max(1, total // 100)
-    for k in range(total):
-        t = k * dt_c
+    # several ticks per compiled call where nothing but the metrics and the true positions is kept per tick
+    fused = (isinstance(loop, CompiledLoop) and rec is None and not stop_on_collision
+             and (checker.compiled or not checker.active))
+    k = 0
+    while k < total:
         j = k - chunk_start
         if chunk is None or j >= CHUNK:
             chunk_start, j = k, 0
             chunk = _setpoints(tables, np.arange(k, k + min(CHUNK, total - k)) * dt_c)
-        pos_d, vel_d, acc_d, yaw_d = chunk.position[j], chunk.velocity[j], chunk.acceleration[j], chunk.yaw[j]
-        # the last hold flown (none before the first tick without a lead-in), measured, the outer loop's step held
-        cmd, error, estimate = loop.period(substeps if (k or ticks) else 0, pos_d, vel_d, acc_d, yaw_d)
+        steps = substeps if (k or ticks) else 0  # the last hold flown first (none at 0 without a lead-in)
         if k == 0:
-            lead_time = batch.t  # mission time 0 on the physics clock (the lead-in's last hold flown)
-        p_meas, v_meas = loop.position, loop.velocity
-        x = batch.x
-        hit = checker.check(x[:, :3]) if checker.active else None
-        if hit is not None and stop_on_collision and hit.any():
-            batch.crash(hit, CrashReason.COLLISION)
-        flown_attitude = dyn.euler_from_quaternion(x[:, dyn.QUAT])
-        acc.add(t, x[:, :3], pos_d, dyn.tilt_angle(x[:, dyn.QUAT]), cmd.force, cmd.roll, cmd.pitch, cmd.thrust, hit,
-                flown_attitude[:, 0], flown_attitude[:, 1])
-        if flown is not None:
-            flown[:, k] = x[:, :3]
-        if rec is not None:
-            rec.add(k, t, batch, p_meas, v_meas, pos_d, vel_d, acc_d, yaw_d, chunk.target[j], cmd, error, estimate)
-        done = np.flatnonzero(ends == k + 1)
-        if done.size and k < total - 1:
+            lead_time = (batch.steps + steps) * batch.dt  # mission time 0 on the physics clock
+        if fused and steps:
+            later = ends[ends > k]  # a block ends where a vehicle's flight does (its figures are taken there)
+            count = int(min(total, chunk_start + len(chunk.yaw), k + TICKS_PER_CALL, later.min(initial=total))) - k
+            sl = slice(j, j + count)
+            loop.periods(count, steps, chunk.position[sl], chunk.velocity[sl], chunk.acceleration[sl], chunk.yaw[sl],
+                         checker, acc, flown, k, dt_c)
+        else:
+            count = 1
+            _tick(k, k * dt_c, steps, loop, batch, checker, stop_on_collision, acc, flown, rec, chunk, j)
+        last = k + count - 1
+        done = np.flatnonzero(ends == last + 1)
+        if done.size and last < total - 1:
             snapshot = acc.result(batch.crashed, batch.crash_reason)
             early.update((int(i), snapshot.vehicle(int(i))) for i in done)
-        if progress is not None and (k % report_every == 0 or k == total - 1):
-            progress((k + 1) / total)
+        if progress is not None and (last // report_every != (k - 1) // report_every or last == total - 1):
+            progress((last + 1) / total)
+        k += count
     return BatchFlight(metrics=acc.result(batch.crashed, batch.crash_reason), ends=ends, early=early,
                        events=tuple(replace(e, t=e.t - lead_time) for e in batch.events), obstacles=tuple(sets),
                        samples=tuple(batch.samples), gamma=getattr(outer, "gamma", None),
                        gamma_opt=getattr(outer, "gamma_opt", None), positions=flown, recorder=rec)
+
+
+def _tick(k: int, t: float, steps: int, loop, batch: VehicleBatch, checker: CollisionChecker, stop_on_collision: bool,
+          acc: MetricsAccumulator, flown, rec, chunk: SetpointArrays, j: int) -> None:
+    """Tick ``k`` (mission time ``t`` s) of :func:`fly_batch`: the last hold's ``steps`` flown and the outer
+    loop's step (``loop.period``), then the collision test, the metrics and the recording of the state."""
+    pos_d, vel_d, acc_d, yaw_d = chunk.position[j], chunk.velocity[j], chunk.acceleration[j], chunk.yaw[j]
+    cmd, error, estimate = loop.period(steps, pos_d, vel_d, acc_d, yaw_d)
+    x = batch.x
+    hit = checker.check(x[:, :3]) if checker.active else None
+    if hit is not None and stop_on_collision and hit.any():
+        batch.crash(hit, CrashReason.COLLISION)
+    flown_attitude = dyn.euler_from_quaternion(x[:, dyn.QUAT])
+    acc.add(t, x[:, :3], pos_d, dyn.tilt_angle(x[:, dyn.QUAT]), cmd.force, cmd.roll, cmd.pitch, cmd.thrust, hit,
+            flown_attitude[:, 0], flown_attitude[:, 1])
+    if flown is not None:
+        flown[:, k] = x[:, :3]
+    if rec is not None:
+        rec.add(k, t, batch, loop.position, loop.velocity, pos_d, vel_d, acc_d, yaw_d, chunk.target[j], cmd, error,
+                estimate)
 
 
 class StepwiseLoop:

@@ -1,21 +1,19 @@
-"""The closed loop's control period in one compiled call: physics, measurement, NLH∞ outer loop, hold.
+"""The closed loop's control periods in one compiled call: physics, measurement, NLH∞ outer loop, hold, tally.
 
 :func:`~flightops.sim.closed_loop.fly_batch` flies N vehicles with the outer loop at the control rate
 and the physics (inner loop, RK4, gusts, crashes, delay line) at the physics rate. With both in numba
 (:mod:`flightops.vehicle.fast_step`, :mod:`flightops.control.fast_nlhinf`), what is left between two
-control ticks is Python's handing over of arrays; :func:`control_period` takes that away too: per block
-of vehicles it advances the physics over the last hold, takes the (delayed, noisy) measurement, the
-heading, runs the outer loop and holds its attitude command for the next period, the steps that
-``VehicleBatch.advance``, ``VehicleBatch.measure``, ``NLHinfBatch.update`` and
-``VehicleBatch.set_attitude`` take one after the other, in their order and with their arithmetic (the
-same functions: a vehicle's numbers are those of the separate calls, and never depend on the batch).
-What stays in Python per tick is what needs the whole batch or the mission: the setpoints, collision
-checks against the true obstacles, the metrics and the recording.
+control ticks is Python's handing over of arrays; :func:`control_periods` takes that away too: per block
+of vehicles it advances the physics over the last hold, takes the (delayed, noisy) measurement and the
+heading, runs the outer loop and holds its command, the steps that ``VehicleBatch.advance``,
+``VehicleBatch.measure``, ``NLHinfBatch.update`` and ``VehicleBatch.set_attitude`` take one after the
+other, in their order and with their arithmetic (a vehicle's numbers are those of the separate calls,
+and never depend on the batch); and where nothing but the figures is kept per tick, it does for up to
+``closed_loop.TICKS_PER_CALL`` ticks what ``fly_batch`` does at each: the collision test against the
+true obstacles, the metrics (:func:`flightops.sim.metrics.accumulate_block`) and the true positions.
 
 :class:`CompiledLoop` drives it: the random draws (the same streams, in the same order), the clock and
-the crash events of :class:`~flightops.sim.vehicles.VehicleBatch`, and the spin filters the outer
-loop builds on demand (a vehicle that asks for one is stepped again by :func:`outer_and_hold`, its
-outer-loop step not taken the first time: see :mod:`flightops.control.fast_nlhinf`).
+the crash events of :class:`~flightops.sim.vehicles.VehicleBatch`.
 """
 
 from __future__ import annotations
@@ -26,6 +24,8 @@ import numpy as np
 
 from flightops.control.command import AttitudeBatch
 from flightops.control.fast_nlhinf import outer_block
+from flightops.sim.metrics import accumulate_block
+from flightops.sim.obstacles import contacts
 from flightops.vehicle import fast_step
 from flightops.vehicle.fast_step import BLOCK, _jit, _jit_parallel, numba, vehicle_steps
 
@@ -66,77 +66,100 @@ def hold_block(rows, first, end, need, crashed, motors_on, out_roll, out_pitch, 
         motors_on[i] = True
 
 
-def control_period(k, x, speed_cmd_out, kind, gains, mix_torque, scalars, att_integral, rate_integral, prev_rates,
-                   has_prev, roll, pitch, yaw, yaw_rate, yaw_absolute, thrust, rotor_thrust, motors_on, crashed,
-                   crash_reason, crash_step, on_ground, torque_matrix, spin_reaction, mass, inertia, inertia_inv,
-                   drag_t, drag_r, constant_force, constant_torque, extra_force, extra_torque, gust, gust_noise,
-                   gust_innovation, tumble_timer, charge_used, delay, delay_head, slot, noise, position_sigma,
-                   velocity_sigma, position, velocity, heading, rows, started, has_yaw, pos_d, vel_d, acc_d, yaw_d,
-                   design, control_index, phi, gu, gy0, gy1, gj, fb, integral, xhat, drive_in, u_applied, saturated,
-                   excess, released, spin_rate, spin_yaw_rate, prev_yaw, prev_y, prev_acc, comp_state, comp_active,
-                   tab_phi, tab_gamma, tab_c, tab_d, tab_steady, tab_have, out_thrust, out_roll, out_pitch, out_yaw,
-                   out_force, out_error, out_estimate, need):
-    """One control period of N vehicles, per block of vehicles: ``k`` physics steps of the held command
-    (:func:`flightops.vehicle.fast_step.advance`'s arguments, ``k`` to ``delay_head``; none when k = 0),
-    the measurement from the delay line's ``slot`` (its oldest sample after the steps) with the unit
-    ``noise`` (N, 6) (skipped when k = 0: ``position``, ``velocity`` (N, 3) then hold it), the heading
-    (N,), the outer loop (:func:`flightops.control.fast_nlhinf.outer_block`'s arguments from ``rows`` (all
-    vehicles, in order) to ``need``; ``spin_yaw_rate`` is its ``yaw_rate``), and the new command held.
+def control_periods(periods, k, x, speed_cmd_out, kind, gains, mix_torque, scalars, att_integral, rate_integral,
+                    prev_rates, has_prev, roll, pitch, yaw, yaw_rate, yaw_absolute, thrust, rotor_thrust, motors_on,
+                    crashed, crash_reason, crash_step, on_ground, torque_matrix, spin_reaction, mass, inertia,
+                    inertia_inv, drag_t, drag_r, constant_force, constant_torque, extra_force, extra_torque, gust,
+                    gust_noise, gust_innovation, tumble_timer, charge_used, delay, delay_head, noise, position_sigma,
+                    velocity_sigma, position, velocity, heading, rows, started, has_yaw, pos_d, vel_d, acc_d, yaw_d,
+                    design, control_index, phi, gu, gy0, gy1, gj, fb, integral, xhat, drive_in, u_applied,
+                    saturated, excess, released, spin_rate, spin_yaw_rate, prev_yaw, prev_y, prev_acc, comp_state,
+                    comp_active, tab_phi, tab_gamma, tab_c, tab_d, tab_steady, tab_have, out_thrust, out_roll,
+                    out_pitch, out_yaw, out_force, out_error, out_estimate, need, boxes, ellipses, radius, checked,
+                    hit, tally, dt_c, metrics, flown, tick0):
+    """``periods`` control periods of N vehicles, per block of vehicles; in each period:
+
+    - ``k`` physics steps of the held command (:func:`flightops.vehicle.fast_step.advance`'s arguments,
+      ``k`` to ``delay_head``; gust_noise (N, periods k, 6)), then the measurement from the delay line's
+      oldest sample and the unit ``noise`` (N, periods, 6) into ``position``, ``velocity`` (N, 3); none
+      of this when k = 0 (the first tick without a lead-in: ``position`` and ``velocity`` hold it);
+    - the heading (N,), the outer loop (:func:`flightops.control.fast_nlhinf.outer_block`'s arguments from
+      ``rows`` (all vehicles, in order) to ``need``, the setpoints (periods, N, ...); ``spin_yaw_rate`` is
+      its ``yaw_rate``; every spin filter built: no step is skipped) and its command held;
+    - if ``tally``, what :func:`~flightops.sim.closed_loop.fly_batch` does at a tick: the collision test of
+      the true state (:func:`flightops.sim.obstacles.contacts`: boxes, ellipses, radius; ``checked``: there
+      are obstacles, all fitted; hit (N,) scratch), the metrics (the arguments of
+      :func:`flightops.sim.metrics.accumulate_block` from ``dt`` on, as the tuple ``metrics``, at
+      (tick0 + p) dt_c s; its ``started`` is the first period's) and the true positions (``flown``
+      (N, T, 3), its column tick0 + p; none if it has no columns).
     """
     n = x.shape[0]
+    slots = delay.shape[0]
+    (dt, sq, iadu_force, iadu_rpt, max_error, peak_tilt, peak_roll, peak_pitch, peak_true_roll, peak_true_pitch,
+     collided, first_collision, collision_steps, targets, enter, reached, arrival, dwell_less, distance,
+     started_metrics, previous_force, previous_rpt, previous_position) = metrics
+    hit_pending = np.zeros((1, 1), dtype=np.bool_)  # not written: every obstacle is fitted (CompiledLoop.periods)
     for b in numba.prange((n + BLOCK - 1) // BLOCK):
         first = b * BLOCK
         end = min(n, first + BLOCK)
-        if k > 0:
-            vehicle_steps(first, end, k, x, speed_cmd_out, kind, gains, mix_torque, scalars, att_integral,
-                          rate_integral, prev_rates, has_prev, roll, pitch, yaw, yaw_rate, yaw_absolute, thrust,
-                          rotor_thrust, motors_on, crashed, crash_reason, crash_step, on_ground, torque_matrix,
-                          spin_reaction, mass, inertia, inertia_inv, drag_t, drag_r, constant_force, constant_torque,
-                          extra_force, extra_torque, gust, gust_noise, gust_innovation, tumble_timer, charge_used,
-                          delay, delay_head)
-            measure_block(first, end, delay, slot, noise, position_sigma, velocity_sigma, position, velocity)
-        heading_block(rows, first, end, x, heading)
-        outer_block(rows, first, end, started, has_yaw, True, position, velocity, pos_d, vel_d, acc_d, yaw_d, heading,
-                    design, control_index, phi, gu, gy0, gy1, gj, fb, integral, xhat, drive_in, u_applied, saturated,
-                    excess, released, spin_rate, spin_yaw_rate, prev_yaw, prev_y, prev_acc, comp_state, comp_active,
-                    tab_phi, tab_gamma, tab_c, tab_d, tab_steady, tab_have, out_thrust, out_roll, out_pitch, out_yaw,
-                    out_force, out_error, out_estimate, need)
-        hold_block(rows, first, end, need, crashed, motors_on, out_roll, out_pitch, out_yaw, out_thrust, roll, pitch,
-                   yaw, yaw_rate, yaw_absolute, thrust)
+        for p in range(periods):
+            if k > 0:
+                vehicle_steps(first, end, k, p * k, x, speed_cmd_out, kind, gains, mix_torque, scalars, att_integral,
+                              rate_integral, prev_rates, has_prev, roll, pitch, yaw, yaw_rate, yaw_absolute, thrust,
+                              rotor_thrust, motors_on, crashed, crash_reason, crash_step, on_ground, torque_matrix,
+                              spin_reaction, mass, inertia, inertia_inv, drag_t, drag_r, constant_force,
+                              constant_torque, extra_force, extra_torque, gust, gust_noise, gust_innovation,
+                              tumble_timer, charge_used, delay, delay_head)
+                slot = ((delay_head + (p + 1) * k) % slots + 1) % slots  # DelayLine.delayed after the steps
+                measure_block(first, end, delay, slot, noise[:, p], position_sigma, velocity_sigma, position,
+                              velocity)
+            heading_block(rows, first, end, x, heading)
+            begun = started or p > 0  # (not in the call's arguments: numba takes no control flow there)
+            headed = has_yaw or p > 0
+            summed = started_metrics or p > 0
+            outer_block(rows, first, end, begun, headed, True, position, velocity, pos_d[p],
+                        vel_d[p], acc_d[p], yaw_d[p], heading, design, control_index, phi, gu, gy0, gy1, gj, fb,
+                        integral, xhat, drive_in, u_applied, saturated, excess, released, spin_rate, spin_yaw_rate,
+                        prev_yaw, prev_y, prev_acc, comp_state, comp_active, tab_phi, tab_gamma, tab_c, tab_d,
+                        tab_steady, tab_have, out_thrust, out_roll, out_pitch, out_yaw, out_force, out_error,
+                        out_estimate, need)
+            hold_block(rows, first, end, need, crashed, motors_on, out_roll, out_pitch, out_yaw, out_thrust, roll,
+                       pitch, yaw, yaw_rate, yaw_absolute, thrust)
+            if not tally:
+                continue
+            if checked:
+                contacts(first, end, x, boxes, ellipses, radius, hit, hit_pending, False)
+            accumulate_block(first, end, (tick0 + p) * dt_c, x, pos_d[p], out_force, out_roll, out_pitch, out_thrust,
+                             hit, checked, dt, sq, iadu_force, iadu_rpt, max_error, peak_tilt, peak_roll, peak_pitch,
+                             peak_true_roll, peak_true_pitch, collided, first_collision, collision_steps, targets,
+                             enter, reached, arrival, dwell_less, distance, summed, previous_force, previous_rpt,
+                             previous_position)
+            if flown.shape[1]:
+                for i in range(first, end):
+                    flown[i, tick0 + p, 0] = x[i, 0]
+                    flown[i, tick0 + p, 1] = x[i, 1]
+                    flown[i, tick0 + p, 2] = x[i, 2]
 
 
-@_jit
-def outer_and_hold(rows, started, has_yaw, x, position, velocity, heading, pos_d, vel_d, acc_d, yaw_d, design,
-                   control_index, phi, gu, gy0, gy1, gj, fb, integral, xhat, drive_in, u_applied, saturated, excess,
-                   released, spin_rate, spin_yaw_rate, prev_yaw, prev_y, prev_acc, comp_state, comp_active, tab_phi,
-                   tab_gamma, tab_c, tab_d, tab_steady, tab_have, out_thrust, out_roll, out_pitch, out_yaw, out_force,
-                   out_error, out_estimate, need, crashed, motors_on, roll, pitch, yaw, yaw_rate, yaw_absolute, thrust):
-    """The outer loop and the hold of :func:`control_period` again, for the vehicles ``rows`` only (those
-    whose spin filter has just been built; their physics and measurement are done)."""
-    outer_block(rows, 0, rows.shape[0], started, has_yaw, True, position, velocity, pos_d, vel_d, acc_d, yaw_d,
-                heading, design, control_index, phi, gu, gy0, gy1, gj, fb, integral, xhat, drive_in, u_applied,
-                saturated, excess, released, spin_rate, spin_yaw_rate, prev_yaw, prev_y, prev_acc, comp_state,
-                comp_active, tab_phi, tab_gamma, tab_c, tab_d, tab_steady, tab_have, out_thrust, out_roll, out_pitch,
-                out_yaw, out_force, out_error, out_estimate, need)
-    hold_block(rows, 0, rows.shape[0], need, crashed, motors_on, out_roll, out_pitch, out_yaw, out_thrust, roll,
-               pitch, yaw, yaw_rate, yaw_absolute, thrust)
-
-
-#: :func:`control_period` with the vehicles' blocks on numba's threads (``threads`` > 1), and without
+#: :func:`control_periods` with the vehicles' blocks on numba's threads (``threads`` > 1), and without
 #: (the default; see :data:`flightops.vehicle.fast_step.advance_serial`)
-control_period_parallel = _jit_parallel(control_period)
-control_period_serial = _jit(control_period)
+control_periods_parallel = _jit_parallel(control_periods)
+control_periods_serial = _jit(control_periods)
 
 
 class CompiledLoop:
     """A :class:`~flightops.sim.vehicles.VehicleBatch` flown by an NLH∞ outer loop
-    (:class:`~flightops.control.nlhinf.NLHinfBatch`), both compiled, one :meth:`period` per control tick.
+    (:class:`~flightops.control.nlhinf.NLHinfBatch`), both compiled (:func:`control_periods`).
 
     ``start(position, velocity)``: the first measurement (N, 3) (taken by the caller). ``period(steps,
     ...)``: ``steps`` physics steps of the command held (0 on the first tick), then the outer loop's
     step for the setpoints (pos_d, vel_d, acc_d (N, 3) m, m/s, m/s², yaw_d (N,) rad) and its command
     held; returns (command, error (N, 9), estimate (N, 9)) as ``NLHinfBatch.update`` does.
-    ``position`` and ``velocity`` (N, 3) hold the measurement the outer loop used.
+    ``position`` and ``velocity`` (N, 3) hold the measurement the outer loop used. :meth:`periods`:
+    several ticks in one call with fly_batch's collision test, metrics and true positions.
+
+    Every spin filter is built first (about 0.3 s of scipy once per process, then copied): a step in
+    the compiled call is never left undone for one (as :meth:`NLHinfBatch.update` may leave one).
     """
 
     def __init__(self, batch, outer):
@@ -148,44 +171,67 @@ class CompiledLoop:
         self.position = np.zeros((n, 3))
         self.velocity = np.zeros((n, 3))
         self.heading = np.zeros(n)
-        self._still_noise = np.zeros((n, 6))
+        comp = outer.spin_compensator
+        if comp is not None:
+            comp.build(np.flatnonzero(~comp.grid[-1]))
 
     def start(self, position: np.ndarray, velocity: np.ndarray) -> None:
         self.position[:] = position
         self.velocity[:] = velocity
 
     def period(self, steps: int, pos_d, vel_d, acc_d, yaw_d) -> tuple[AttitudeBatch, np.ndarray, np.ndarray]:
+        out = self._call(1, steps, (pos_d[None], vel_d[None], acc_d[None], np.asarray(yaw_d)[None]))
+        thrust, roll, pitch, yaw, force, error, estimate, _ = out
+        return AttitudeBatch(thrust, roll, pitch, yaw, force, self.outer.saturated.copy()), error, estimate
+
+    def periods(self, count: int, steps: int, pos_d, vel_d, acc_d, yaw_d, checker, metrics, flown, tick0: int,
+                dt_c: float) -> None:
+        """``count`` periods of ``steps`` > 0 physics steps, each with what ``fly_batch`` does at its tick:
+        the setpoints (count, N, ...), the collision ``checker`` (every obstacle fitted:
+        ``checker.compiled``), the :class:`~flightops.sim.metrics.MetricsAccumulator` and the true positions
+        ``flown`` (N, T, 3, or None) from tick ``tick0`` on, at ``dt_c`` s per tick."""
+        self._call(count, steps, (pos_d, vel_d, acc_d, yaw_d), checker, metrics, flown, tick0, dt_c)
+        metrics.steps += count
+
+    def _call(self, count, steps, setpoints, checker=None, metrics=None, flown=None, tick0=0, dt_c=0.0):
         batch, outer = self.batch, self.outer
         n = batch.n
         if steps:
-            gust_noise = batch.gust_noise.take_exactly(steps)
-            noise = batch.measurement_noise.next()
-            slots = batch.delay.steps + 1
-            slot = ((batch.delay.head + steps) % slots + 1) % slots  # DelayLine.delayed after the steps
+            gust_noise = batch.gust_noise.take_exactly(count * steps)
+            noise = batch.measurement_noise.take_exactly(count)
         else:
             gust_noise = batch.gust_noise.buffer[:, :1]  # not read: the layout of a view, as take_exactly's
-            noise, slot = self._still_noise, 0
+            noise = batch.measurement_noise.buffer[:, :1]
+        tally = metrics is not None
+        if not tally:  # placeholders of the right types, not read
+            checker, metrics, flown = self._idle_tally()
         sensor = batch.sensor
         out = (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty((n, 3)), np.empty((n, 9)),
                np.empty((n, 9)), np.empty(n, dtype=np.int64))
-        inputs = [np.ascontiguousarray(v, dtype=float) for v in (pos_d, vel_d, acc_d, yaw_d)]
-        state = outer.compiled_arguments()
+        inputs = [np.ascontiguousarray(v, dtype=float) for v in setpoints]
         before = batch.crashed.copy()
-        kernel = control_period_parallel if batch.threads > 1 else control_period_serial
+        kernel = control_periods_parallel if batch.threads > 1 else control_periods_serial
         with fast_step.threads(batch.threads):
-            kernel(*batch.compiled_arguments(steps, gust_noise), slot, noise, sensor.position_sigma,
+            kernel(count, *batch.compiled_arguments(steps, gust_noise), noise, sensor.position_sigma,
                    sensor.velocity_sigma, self.position, self.velocity, self.heading, self.rows, outer._started,
-                   outer._has_yaw, *inputs, *state, *out)
+                   outer._has_yaw, *inputs, *outer.compiled_arguments(), *out, checker.boxes, checker.ellipses,
+                   checker.radius, checker.active, np.zeros(n, dtype=bool), tally, dt_c,
+                   metrics.compiled_arguments(), np.zeros((n, 0, 3)) if flown is None else flown, tick0)
+        if (out[-1] >= 0).any():
+            raise RuntimeError("a spin filter was missing in the compiled loop")  # built in __init__: never
         if steps:
-            batch.compiled_done(steps, before)
+            batch.compiled_done(count * steps, before)
         batch.direct_rotors = False
-        need = out[-1]
-        rows = outer.build_spin_filters(need)
-        while rows.size:
-            outer_and_hold(rows, outer._started, outer._has_yaw, batch.x, self.position, self.velocity, self.heading,
-                           *inputs, *outer.compiled_arguments(), *out, batch.crashed, batch.motors_on, batch.roll,
-                           batch.pitch, batch.yaw, batch.yaw_rate, batch.yaw_absolute, batch.thrust)
-            rows = outer.build_spin_filters(need)
         outer.compiled_done(True)
-        thrust, roll, pitch, yaw, force, error, estimate, _ = out
-        return AttitudeBatch(thrust, roll, pitch, yaw, force, outer.saturated.copy()), error, estimate
+        return out
+
+    def _idle_tally(self):
+        """A collision checker, metrics and true positions of the types :func:`control_periods` takes."""
+        if not hasattr(self, "_idle"):
+            from flightops.sim.closed_loop import CollisionChecker
+            from flightops.sim.metrics import MetricsAccumulator
+
+            n = self.batch.n
+            self._idle = (CollisionChecker([() for _ in range(n)], 0.0),
+                          MetricsAccumulator(n, 1.0, np.zeros(0, dtype=int), np.zeros((0, 3)), 0.0, 0.0, False), None)
+        return self._idle

@@ -37,11 +37,13 @@ flight logged by :func:`~flightops.sim.recording.write_sim_log`. With T control 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
 from flightops.setpoints import SetpointTable
+from flightops.vehicle.fast_step import _inline, _jit
 
 
 def target_positions(table: SetpointTable) -> tuple[np.ndarray, np.ndarray]:
@@ -181,6 +183,21 @@ class MetricsAccumulator:
             self.reached |= inside & (t - self.enter >= self.dwell - 1e-9)
         self.steps += 1
 
+    def compiled_arguments(self) -> tuple:
+        """The arrays and figures :func:`accumulate_block` takes, from ``dt`` to ``previous_position``, in its order."""
+        if self.previous_force is None:
+            self.previous_force, self.previous_rpt = np.zeros((self.n, 3)), np.zeros((self.n, 3))
+            self.previous_position = np.zeros((self.n, 3))
+            started = False
+        else:
+            started = True
+        self.enter = np.ascontiguousarray(self.enter, dtype=float)
+        return (self.dt, self.sq, self.iadu_force, self.iadu_rpt, self.max_error, self.peak_tilt, self.peak_roll,
+                self.peak_pitch, self.peak_true_roll, self.peak_true_pitch, self.collided, self.first_collision,
+                self.collision_steps, np.ascontiguousarray(self.targets, dtype=float).reshape(-1, 3), self.enter,
+                self.reached, float(self.arrival_distance), float(self.dwell) - 1e-9, self.distance, started,
+                self.previous_force, self.previous_rpt, self.previous_position)
+
     def result(self, crashed: np.ndarray, crash_reason: np.ndarray) -> SimMetrics:
         duration = self.steps * self.dt
         return SimMetrics(ise=self.sq, iadu_force=self.iadu_force, iadu_roll=self.iadu_rpt[:, 0],
@@ -192,3 +209,74 @@ class MetricsAccumulator:
                           collision_steps=self.collision_steps, collisions_checked=self.collisions_checked,
                           target_ids=self.target_ids, targets_reached=self.reached, flight_time=duration,
                           distance=self.distance, crashed=crashed.copy(), crash_reason=crash_reason.copy())
+
+
+@_inline
+def _maximum(a, b):
+    """``np.maximum`` of two floats (a NaN wins)."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a >= b else b
+
+
+@_jit
+def accumulate_block(first, end, t, x, setpoint, force, roll, pitch, thrust, hit, checked, dt, sq, iadu_force, iadu_rpt,
+                     max_error, peak_tilt, peak_roll, peak_pitch, peak_true_roll, peak_true_pitch, collided,
+                     first_collision, collision_steps, targets, enter, reached, arrival, dwell_less, distance, started,
+                     previous_force, previous_rpt, previous_position):
+    """:meth:`MetricsAccumulator.add` for the vehicles first..end-1 at time ``t`` s, compiled: their true
+    states ``x`` (N, 17), the setpoints (N, 3), the commanded force (N, 3), roll, pitch, thrust (N,) and
+    who touched an obstacle ``hit`` (N,) (``checked``: collisions were looked for). The same operations,
+    so the same numbers, but for the tilt, roll and pitch flown (their arc cosine, arc tangent and arc
+    sine are the C library's here, numpy's own in ``add``: they may differ in the last bit).
+    ``dwell_less`` is the dwell less 1e-9 s; ``started``: ``previous_*`` hold the last step's values."""
+    for i in range(first, end):
+        e0 = x[i, 0] - setpoint[i, 0]
+        e1 = x[i, 1] - setpoint[i, 1]
+        e2 = x[i, 2] - setpoint[i, 2]
+        sq[i, 0] = sq[i, 0] + e0 * e0 * dt
+        sq[i, 1] = sq[i, 1] + e1 * e1 * dt
+        sq[i, 2] = sq[i, 2] + e2 * e2 * dt
+        max_error[i] = _maximum(max_error[i], math.sqrt(e0 * e0 + e1 * e1 + e2 * e2))
+        qw, qx, qy, qz = x[i, 6], x[i, 7], x[i, 8], x[i, 9]
+        peak_tilt[i] = _maximum(peak_tilt[i], math.acos(min(max(1 - 2 * (qx * qx + qy * qy), -1.0), 1.0)))
+        peak_roll[i] = _maximum(peak_roll[i], abs(roll[i]))
+        peak_pitch[i] = _maximum(peak_pitch[i], abs(pitch[i]))
+        true_roll = math.atan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
+        true_pitch = math.asin(min(max(2 * (qw * qy - qz * qx), -1.0), 1.0))
+        peak_true_roll[i] = _maximum(peak_true_roll[i], abs(true_roll))
+        peak_true_pitch[i] = _maximum(peak_true_pitch[i], abs(true_pitch))
+        rpt0, rpt1, rpt2 = roll[i], pitch[i], thrust[i]
+        if started:
+            for a in range(3):
+                iadu_force[i, a] = iadu_force[i, a] + abs(force[i, a] - previous_force[i, a])
+            iadu_rpt[i, 0] = iadu_rpt[i, 0] + abs(rpt0 - previous_rpt[i, 0])
+            iadu_rpt[i, 1] = iadu_rpt[i, 1] + abs(rpt1 - previous_rpt[i, 1])
+            iadu_rpt[i, 2] = iadu_rpt[i, 2] + abs(rpt2 - previous_rpt[i, 2])
+            s0 = x[i, 0] - previous_position[i, 0]
+            s1 = x[i, 1] - previous_position[i, 1]
+            s2 = x[i, 2] - previous_position[i, 2]
+            distance[i] = distance[i] + math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+        for a in range(3):
+            previous_force[i, a] = force[i, a]
+            previous_position[i, a] = x[i, a]
+        previous_rpt[i, 0], previous_rpt[i, 1], previous_rpt[i, 2] = rpt0, rpt1, rpt2
+        if checked and hit[i]:
+            if not collided[i]:
+                first_collision[i] = t
+            collided[i] = True
+            collision_steps[i] += 1
+        for j in range(targets.shape[0]):
+            d0 = x[i, 0] - targets[j, 0]
+            d1 = x[i, 1] - targets[j, 1]
+            d2 = x[i, 2] - targets[j, 2]
+            inside = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) <= arrival
+            if inside:
+                if enter[i, j] != enter[i, j]:
+                    enter[i, j] = t
+                if t - enter[i, j] >= dwell_less:
+                    reached[i, j] = True
+            else:
+                enter[i, j] = math.nan

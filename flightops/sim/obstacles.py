@@ -194,20 +194,23 @@ def _ellipse_distance(a_, b_, cx, cy, c, s, px, py):
 
 
 @_jit
-def contacts(positions, boxes, ellipses, radius, hit, pending):
-    """Which of N vehicles touch their own obstacles: the bounding-box test of
+def contacts(first, end, positions, boxes, ellipses, radius, hit, pending, note):
+    """Which of vehicles first..end-1 touch their own obstacles: the bounding-box test of
     :class:`~flightops.sim.closed_loop.CollisionChecker`, then for a fitted obstacle :func:`collisions`'
-    exact test (distance to the ellipse < ``radius``), here, and for a hull ``pending`` (N, K) set, for
-    :func:`collisions` to decide. positions (N, 3) m; boxes (N, K, 6) (NaN rows: no obstacle);
-    ellipses (N, K, 7) (:data:`ELLIPSE_COLUMNS`); hit (N,) bool, set."""
-    for i in range(positions.shape[0]):
+    exact test (distance to the ellipse < ``radius``), here; a hull in reach is left to :func:`collisions`
+    (``pending`` (N, K) set, if ``note``). positions (N, >= 3) m; boxes (N, K, 6) (NaN rows: no obstacle);
+    ellipses (N, K, 7) (:data:`ELLIPSE_COLUMNS`); hit (N,) bool, set to the answer."""
+    for i in range(first, end):
         px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]
+        touching = False
         for j in range(boxes.shape[1]):  # (indexed, not sliced: a view per pair costs reference counting)
-            if not (px >= boxes[i, j, 0] and px <= boxes[i, j, 2] and py >= boxes[i, j, 1] and py <= boxes[i, j, 3]
-                    and pz < boxes[i, j, 4] and pz > boxes[i, j, 5]):
+            if not (px >= boxes[i, j, 0] and px <= boxes[i, j, 2] and py >= boxes[i, j, 1]
+                    and py <= boxes[i, j, 3] and pz < boxes[i, j, 4] and pz > boxes[i, j, 5]):
                 continue
             if ellipses[i, j, 0] == 0.0:
-                pending[i, j] = True
+                if note:
+                    pending[i, j] = True
             elif _ellipse_distance(ellipses[i, j, 1], ellipses[i, j, 2], ellipses[i, j, 3], ellipses[i, j, 4],
                                    ellipses[i, j, 5], ellipses[i, j, 6], px, py) < radius:
-                hit[i] = True
+                touching = True
+        hit[i] = touching

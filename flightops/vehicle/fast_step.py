@@ -177,7 +177,7 @@ def advance(k, x, speed_cmd_out, kind, gains, mix_torque, scalars, att_integral,
     """
     n = x.shape[0]
     for b in numba.prange((n + BLOCK - 1) // BLOCK):
-        vehicle_steps(b * BLOCK, min(n, (b + 1) * BLOCK), k, x, speed_cmd_out, kind, gains, mix_torque, scalars,
+        vehicle_steps(b * BLOCK, min(n, (b + 1) * BLOCK), k, 0, x, speed_cmd_out, kind, gains, mix_torque, scalars,
                       att_integral, rate_integral, prev_rates, has_prev, roll, pitch, yaw, yaw_rate, yaw_absolute,
                       thrust, rotor_thrust, motors_on, crashed, crash_reason, crash_step, on_ground, torque_matrix,
                       spin_reaction, mass, inertia, inertia_inv, drag_t, drag_r, constant_force, constant_torque,
@@ -307,12 +307,14 @@ def _px4_rate_setpoint(qw, qx, qy, qz, w1, x1, y1, z1, yaw_w):
 
 
 @_jit
-def vehicle_steps(first, end, k, x, speed_cmd_out, kind, gains, mix_torque, scalars, att_integral, rate_integral,
+def vehicle_steps(first, end, k, step0, x, speed_cmd_out, kind, gains, mix_torque, scalars, att_integral, rate_integral,
                   prev_rates, has_prev, roll, pitch, yaw, yaw_rate, yaw_absolute, thrust, rotor_thrust, motors_on,
                   crashed, crash_reason, crash_step, on_ground, torque_matrix, spin_reaction, mass, inertia,
                   inertia_inv, drag_t, drag_r, constant_force, constant_torque, extra_force, extra_torque, gust,
                   gust_noise, gust_innovation, tumble_timer, charge_used, delay, delay_head):
-    """:func:`advance` for the vehicles ``first`` to ``end - 1``: each one's ``k`` steps back to back.
+    """:func:`advance` for the vehicles ``first`` to ``end - 1``: each one's ``k`` steps back to back, as the
+    steps ``step0`` .. ``step0 + k - 1`` of the call (the index of their gust draws, of ``crash_step`` and
+    of the delay line's slots: a call of several control periods passes each period's first step).
 
     Written on scalars: the state, the integrators and the parameters are read once into locals (the
     registers), each step's rotor map and the desired attitude (when the yaw is absolute) are not
@@ -387,7 +389,7 @@ def vehicle_steps(first, end, k, x, speed_cmd_out, kind, gains, mix_torque, scal
         else:
             w1, x1, y1, z1 = 1.0, 0.0, 0.0, 0.0
         c0, c1, c2, c3 = speed_cmd_out[i, 0], speed_cmd_out[i, 1], speed_cmd_out[i, 2], speed_cmd_out[i, 3]
-        for step in range(k):
+        for step in range(step0, step0 + k):
             if gust_active:
                 g0 = gust_decay * g0 + gust_innovation[0] * gust_noise[i, step, 0]
                 g1 = gust_decay * g1 + gust_innovation[1] * gust_noise[i, step, 1]
