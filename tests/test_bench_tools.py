@@ -46,3 +46,35 @@ def test_bench_fleet_runs_in_a_tiny_configuration():
     assert flying["vehicles"] == 2 and flying["vehicle_cycles"] > 2 * 100 * (2.0 - 1.01)
     assert flying["host_ms_per_vehicle_cycle"] == 1e3 * flying["wall_s"] / flying["vehicle_cycles"]
     assert flying["loop_rate_hz"] == [100.0, 100.0] or all(abs(r - 100.0) < 0.5 for r in flying["loop_rate_hz"])
+
+
+def test_bench_physics_runs_in_a_tiny_configuration(tmp_path):
+    """Ours only (the peers are the bench extra's), a short tour in paper_sil's scene: the rates are steps over
+    seconds, the ratios are rates over rates, and the closed loop counts the lead-in's steps."""
+    import json
+    import subprocess
+
+    from flightops.setpoints import write_setpoints
+    from flightops.sim.trajectories import waypoint_tour
+
+    root = Path(__file__).resolve().parents[1]
+    tour = waypoint_tour(np.array([[-4.0, -4.0, 1.0], [-3.0, -4.0, 1.5]]), max_speed=1.0, max_acceleration=1.0,
+                         hold=0.2, vehicle="paper", mission="paper_sil")
+    path = tmp_path / "tour.setpoints.csv"
+    write_setpoints(path, tour)
+    done = subprocess.run([sys.executable, str(root / "tools" / "bench_physics.py"), "--batch", "4", "--seconds", "0.1",
+                           "--repeats", "2", "--chunks", "1,5", "--no-rotorpy", "--no-crazyflow", "--setpoints",
+                           str(path), "--json"], capture_output=True, text=True, cwd=root)
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)
+    table = result["table"]
+    assert set(table) == {"ours_t1_c1", "ours_t1_c5", "ours_t2_c1", "ours_t2_c5"} and len(result["loads"]) == 2
+    assert result["ours_batch"] == max(table.values()) and result["steps_per_timing"] == 50
+    assert result["ours_us_per_vehicle_step_1_thread"] == 1e6 / max(table["ours_t1_c1"], table["ours_t1_c5"])
+    assert result["ratio_ours_to_rotorpy"] is None and result["rotorpy_batch"] is None
+    assert result["closed_loop_vehicle_steps"] == 4 * round((5.0 + tour.duration) * 500.0)
+    for threads in (1, 2):
+        rate = result[f"closed_loop_t{threads}"]
+        assert rate == result["closed_loop_vehicle_steps"] / result[f"closed_loop_t{threads}_wall_s"]
+        assert 0.0 < result[f"closed_loop_t{threads}_compiled_share"] < 1.0
+    assert result["closed_loop_batch"] == max(result["closed_loop_t1"], result["closed_loop_t2"])

@@ -83,13 +83,14 @@ def fly_tables(tables: Sequence[SetpointTable], profile: VehicleProfile, rngs: S
                arrival_distance: float = 0.3, dwell: float = 1.0, max_tilt: float | None = None,
                record: bool = False, settle_time: float = 0.0, design: NLHinfDesign | None = None,
                gains: PIDGains | None = None, max_acceleration: float | None = None, lead_in: float = LEAD_IN,
-               progress: Callable[[float], None] | None = None) -> list[VehicleFlight]:
+               progress: Callable[[float], None] | None = None, threads: int = 1) -> list[VehicleFlight]:
     """Fly table i with vehicle i (generator ``rngs[i]``), all in one batch.
 
     :func:`~flightops.sim.closed_loop.fly_batch`, with its parameters, but for ``design``
     (default :func:`~flightops.control.mission_design.mission_design` for ``max_acceleration``, m/s^2,
     the mission's limit, which is then required) and
-    ``record`` (each vehicle's :class:`Recording`, for a flight log).
+    ``record`` (each vehicle's :class:`Recording`, for a flight log). ``threads``: of the compiled loop
+    (a speed setting, the numbers do not depend on it; not in a forked worker: see ``VehicleBatch``).
 
     Returns
     -------
@@ -104,7 +105,7 @@ def fly_tables(tables: Sequence[SetpointTable], profile: VehicleProfile, rngs: S
         design = mission_design(profile, control_rate_hz, MissionDesignInputs(max_acceleration, arrival_distance))
     flight = fly_batch(tables, profile, rngs, controller, uncertainty, physics_rate_hz, control_rate_hz, obstacles,
                        arrival_distance, dwell, max_tilt, record, settle_time, design, gains, lead_in=lead_in,
-                       keep_positions=True, progress=progress)
+                       keep_positions=True, progress=progress, threads=threads)
     dt_c = 1.0 / control_rate_hz
     out = []
     for i, table in enumerate(tables):
