@@ -292,6 +292,8 @@ class NLHinfBatch:
                                  if self.design.spin_compensation and self.design.inner_horizontal is not None else None)
         self.design_vector = self._design_vector()
         self.reset(0.0, np.zeros((n, 3)), np.zeros((n, 3)))
+        if self.engine == "compiled":  # compiled (or loaded from numba's cache) now, not at a real loop's first tick
+            self._update_compiled(*[np.zeros((n, 3))] * 5, np.zeros(n), np.zeros(n), rows=np.arange(0))
 
     def _design_vector(self) -> np.ndarray:
         """The constants of the compiled step (:data:`flightops.control.fast_nlhinf.DESIGN`), each computed
@@ -451,17 +453,23 @@ class NLHinfBatch:
             self.spin_compensator.build(need[rows])
         return rows
 
-    def _update_compiled(self, position, velocity, pos_d, vel_d, acc_d, yaw_d, yaw_meas):
-        """:meth:`update` by :func:`flightops.control.fast_nlhinf.outer_step`."""
+    def _update_compiled(self, position, velocity, pos_d, vel_d, acc_d, yaw_d, yaw_meas, rows=None):
+        """:meth:`update` by :func:`flightops.control.fast_nlhinf.outer_step` (of the vehicles ``rows``: all;
+        none compiles it without a step). The inputs are copied, so that the compiled function always
+        sees the same array types (a broadcast or read-only array would be compiled for again)."""
         n = self.n
-        inputs = [np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), (n, 3)))
-                  for v in (position, velocity, pos_d, vel_d, acc_d)]
-        yaw_d = np.ascontiguousarray(np.broadcast_to(np.asarray(yaw_d, dtype=float), (n,)))
+        inputs = [np.array(np.broadcast_to(np.asarray(v, dtype=float), (n, 3))) for v in (position, velocity, pos_d,
+                                                                                         vel_d, acc_d)]
+        yaw_d = np.array(np.broadcast_to(np.asarray(yaw_d, dtype=float), (n,)))
         use_yaw = yaw_meas is not None
-        yaw = np.ascontiguousarray(np.broadcast_to(np.asarray(yaw_meas, dtype=float), (n,))) if use_yaw else yaw_d
+        yaw = np.array(np.broadcast_to(np.asarray(yaw_meas, dtype=float), (n,))) if use_yaw else yaw_d
         out = (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty((n, 3)), np.empty((n, 9)),
-               np.empty((n, 9)), np.empty(n, dtype=np.int64))
-        rows = np.arange(n)
+               np.empty((n, 9)), np.full(n, -1, dtype=np.int64))
+        rows = np.arange(n) if rows is None else rows
+        if not rows.size:
+            fast_nlhinf.outer_step(rows, self._started, self._has_yaw, use_yaw, *inputs, yaw_d, yaw,
+                                   *self.compiled_arguments(), *out)
+            return None
         while True:
             fast_nlhinf.outer_step(rows, self._started, self._has_yaw, use_yaw, *inputs, yaw_d, yaw,
                                    *self.compiled_arguments(), *out)

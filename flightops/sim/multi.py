@@ -2,8 +2,9 @@
 
 :func:`~flightops.sim.closed_loop.fly` flies *one* table with N vehicles. A Monte Carlo study
 has one plan, hence one table, per run; flying the runs one at a time would waste the batch
-simulator (a single vehicle steps at ~2 k steps/s, a batch of a hundred at ~50-100 k
-vehicle-steps/s). :func:`fly_tables` flies N tables together through the same loop as ``fly``,
+simulator (its compiled loop pays Python once per call for the whole batch: a batch of 500 flies
+paper_sil at ~1 M vehicle-steps/s, ``tools/bench_physics.py``). :func:`fly_tables` flies N tables
+together through the same loop as ``fly``,
 :func:`~flightops.sim.closed_loop.fly_batch`, which
 
 - pads the tables to the longest: after its own end a vehicle holds its last setpoint at
