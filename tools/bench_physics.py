@@ -260,7 +260,8 @@ def crazyflow_worker(n: int, steps: int, threads: int, x64: bool) -> None:
 
 def paper_sil_flight(n: int, mission_seconds: float | None, setpoints: str | None = None):
     """The closed-loop peer: (fly, vehicle-steps of a flight of the batch, the mission's duration s);
-    ``fly(vehicles, threads)`` flies once and returns (wall time s, share of it in the compiled calls)."""
+    ``fly(vehicles, threads)`` flies once and returns (wall time s, share of it in the compiled calls, the
+    process's CPU time s)."""
     from flightops.planning.planner import plan
     from flightops.setpoints import read_setpoints
     from flightops.sim import fast_loop
@@ -285,19 +286,21 @@ def paper_sil_flight(n: int, mission_seconds: float | None, setpoints: str | Non
         finally:
             spent[0] += time.perf_counter() - start
 
-    def fly(vehicles: int, threads: int) -> tuple[float, float]:
+    def fly(vehicles: int, threads: int) -> tuple[float, float, float]:
         spent[0] = 0.0
         fast_loop.CompiledLoop._call = timed_call
         try:
+            cpu = time.process_time()
             start = time.perf_counter()
             fly_tables([table] * vehicles, profile, vehicle_rngs(1, vehicles), uncertainty=UncertaintyModel.table1(),
                        obstacles=spec.obstacles, max_acceleration=spec.vehicle.max_acceleration,
                        arrival_distance=spec.arrival_distance, dwell=spec.dwell_time, max_tilt=spec.vehicle.max_tilt,
                        threads=threads)
             wall = time.perf_counter() - start
+            cpu = time.process_time() - cpu
         finally:
             fast_loop.CompiledLoop._call = call
-        return wall, spent[0] / wall
+        return wall, spent[0] / wall, cpu
 
     return fly, vehicle_steps, table.duration
 
@@ -399,10 +402,11 @@ def main() -> None:
         figures["closed_loop_mission_s"] = duration
         figures["closed_loop_vehicle_steps"] = vehicle_steps
         for threads, runs in closed.items():
-            wall, share = min(runs)
+            wall, share, cpu = min(runs)
             figures[f"closed_loop_t{threads}"] = vehicle_steps / wall
             figures[f"closed_loop_t{threads}_compiled_share"] = share
             figures[f"closed_loop_t{threads}_wall_s"] = wall
+            figures[f"closed_loop_t{threads}_cpu_s"] = cpu  # what a shared machine's load does not inflate as much
         top = max(budgets, key=lambda t: figures[f"closed_loop_t{t}"])
         figures["closed_loop_batch"] = figures[f"closed_loop_t{top}"]
         figures["closed_loop_threads"] = top
@@ -435,10 +439,14 @@ def main() -> None:
         say(f"crazyflow not measured: {error}")
     if "closed_loop_batch" in figures:
         loop = figures["closed_loop_batch"]
+
+        def flown(t):
+            return (f"{t} thread(s) {figures[f'closed_loop_t{t}']:,.0f} in {figures[f'closed_loop_t{t}_wall_s']:.1f} s "
+                    f"({figures[f'closed_loop_t{t}_cpu_s']:.1f} s of CPU), "
+                    f"{100 * figures[f'closed_loop_t{t}_compiled_share']:.0f} % in compiled calls")
+
         say(f"closed loop, paper_sil ({figures['closed_loop_mission_s']:.1f} s + 5 s lead-in), batch of {n}, Table I, "
-            f"NLH∞ at 100 Hz: {loop:,.0f} vehicle-steps/s at its best ("
-            + ", ".join(f"{t} thread(s) {figures[f'closed_loop_t{t}']:,.0f} in {figures[f'closed_loop_t{t}_wall_s']:.1f} s, "
-                        f"{100 * figures[f'closed_loop_t{t}_compiled_share']:.0f} % in compiled calls" for t in budgets)
+            f"NLH∞ at 100 Hz: {loop:,.0f} vehicle-steps/s at its best (" + ", ".join(flown(t) for t in budgets)
             + f"); load {figures['load_after']:.2f} after")
 
 

@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import eigvals, expm
+from threadpoolctl import threadpool_limits
 
 from flightops.control.inner_model import InnerModel
 
@@ -186,9 +187,12 @@ class SpinCompensator:
                      np.zeros((size, order), dtype=complex), np.zeros(size, dtype=bool))
 
     def build(self, indices) -> None:
-        """Build the filters of the grid points ``indices`` (``key + KEYS``, as ``grid`` indexes them)."""
-        for index in np.unique(np.asarray(indices, dtype=int)):
-            self.filter((int(index) - KEYS) * RATE_STEP)
+        """Build the filters of the grid points ``indices`` (``key + KEYS``, as ``grid`` indexes them), on one
+        BLAS thread (6 x 6 matrices: more threads only wait for each other, 5 s instead of 0.9 s for all
+        481 on a loaded 2-core machine; the numbers are the same)."""
+        with threadpool_limits(limits=1):
+            for index in np.unique(np.asarray(indices, dtype=int)):
+                self.filter((int(index) - KEYS) * RATE_STEP)
 
     def filter(self, spin_rate: float) -> tuple:
         """(Phi, Gamma, C, D, steady) of the grid point nearest ``spin_rate`` (clipped to RATE_LIMIT).
