@@ -16,8 +16,8 @@ vehicles are independent, so the numbers do not depend on the thread count eithe
 Why numba, and not numpy alone: the numpy step runs ~60 array operations per RK4 stage, each a
 pass over the batch with its own temporaries; at N = 500 that is memory traffic and interpreter
 overhead, ~2.5 µs per vehicle-step on this machine. Fused per vehicle and written on scalars
-(:func:`vehicle_steps`: the state in registers, the helpers inlined), the step costs ~0.3 µs on one
-core (``tools/bench_physics.py``).
+(:func:`vehicle_steps`: the state in registers, the helpers inlined), the step costs ~0.37 µs on one
+core of this shared machine under load (``tools/bench_physics.py``; 1.2 µs before).
 
 If numba is not importable the module still imports (:data:`AVAILABLE` is False) and
 :class:`~flightops.sim.vehicles.VehicleBatch` uses the numpy reference.
