@@ -197,3 +197,27 @@ def test_many_ticks_per_call_are_one_tick_per_call(monkeypatch):
         for name in ("peak_tilt", "peak_roll", "peak_pitch"):
             assert np.allclose(getattr(a.metrics, name), getattr(b.metrics, name), rtol=1e-14, atol=0.0)
     assert sum(bool(f.metrics.collided[0]) for f in many) >= 6  # the column was flown through
+
+
+def test_crashes_inside_a_call_of_many_ticks_are_those_of_one_tick_per_call(monkeypatch):
+    """A dive through the ground (hard landings mid-period, mid-call): the same events at the same physics
+    steps, and the same figures, with many ticks per call and with one."""
+    from flightops.sim.multi import fly_tables
+
+    dive = waypoint_tour(np.array([[0, 0, 4.0], [0.5, 0, -3.0], [1.0, 0, 2.0]]), max_speed=6.0,
+                         max_acceleration=9.0, hold=0.3, vehicle="paper")
+    tables = [dive.truncated(float(d)) for d in np.linspace(2.0, dive.duration, 6)]
+
+    def flights():
+        return fly_tables(tables, PAPER, vehicle_rngs(3, len(tables)), uncertainty=UncertaintyModel.table1(),
+                          max_acceleration=9.0, lead_in=0.5)
+
+    many = flights()
+    monkeypatch.setattr(closed_loop, "TICKS_PER_CALL", 1)
+    one = flights()
+    assert all(f.metrics.crashed[0] for f in many)
+    events = [e for f in many for e in f.events]
+    assert events and any(round(e.t * 500) % 5 for e in events)  # at physics steps inside a period (500 Hz, 100 Hz)
+    for a, b in zip(many, one):
+        assert a.events == b.events
+        assert np.array_equal(a.metrics.ise, b.metrics.ise) and np.array_equal(a.metrics.distance, b.metrics.distance)
