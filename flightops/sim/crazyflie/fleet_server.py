@@ -6,9 +6,12 @@ and physics core, seeded ``seed + k``), started ``stepped_externally``: one thre
 on one clock, in real time, at the physics rate, and before every step the world
 (:class:`~flightops.sim.fleet_world.FleetWorld`) finds collisions between them (both crash) and sets
 each one's downwash force. The clock and the world are the fleets' shared
-:class:`~flightops.sim.fleet_stepping.SteppedFleet` (the single vehicle's catch-up rule: after a host
-stall of more than ``max_catch_up`` s the physics skips ahead no further, ``overruns`` counts the
-skipped steps).
+:class:`~flightops.sim.fleet_stepping.SteppedFleet` (after a host stall of more than ``max_catch_up`` s
+the physics skips ahead no further, ``overruns`` counts the skipped steps). ``max_catch_up`` is 0.5 s, as
+the PX4 fleet's, not the single vehicle's 0.1 s: stepping three vehicles, a loaded host's stalls of
+0.1-0.5 s made the world skip ~3 s of a 46 s flight (1484 steps, a CI run beside other work), the
+vehicles lagged their references and one tripped its tracking bound; a stall of up to 0.5 s is now
+integrated afterwards (at 0.28 ms a step of three vehicles, ~70 ms of CPU for the whole 0.5 s).
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ class SimulatedCrazyflieFleet(SteppedFleet):
 
     def __init__(self, homes: list[tuple[float, float]], *, port: int = DEFAULT_PORT, host: str = "127.0.0.1",
                  physics_rate_hz: float = 500.0, seed: int = 0, uncertainty: str = "none", faults: dict | None = None,
-                 max_catch_up: float = 0.1, **peer_options):
+                 max_catch_up: float = 0.5, **peer_options):
         if len(homes) < 1:
             raise ValueError("a fleet needs at least one vehicle")
         faults = faults or {}
