@@ -223,3 +223,18 @@ def test_firmware_inverts_the_legacy_commanders_yaw_rate(connected):
     cf.high_level_commander.land(0.0, 2.0)
     time.sleep(3.0)
     assert turned < -15.0  # clockwise seen from above (about 30 deg: the yaw rate takes time to build up)
+
+
+def test_imu_datagram_rounds_half_to_even_and_clamps_as_numpy_would():
+    import struct
+
+    from flightops.sim.crazyflie_firmware import wire
+
+    rng = np.random.default_rng(12)
+    for scale in (1.0, 50.0, 5000.0):  # the last beyond int16: clamped
+        force, rates = rng.normal(0, scale, 3), rng.normal(0, scale / 10, 3)
+        acc = force / wire.FIRMWARE_GRAVITY / wire.G_PER_LSB
+        gyro = np.degrees(rates) / wire.DEG_PER_LSB
+        expected = [int(v) for v in np.clip(np.round(np.concatenate([acc, gyro])), -32768, 32767)]
+        datagram = wire.imu_datagram(force, rates)
+        assert list(struct.unpack("<6h", datagram[-12:])) == expected

@@ -309,3 +309,14 @@ def test_spinning_rotors_up_turns_the_body_the_other_way_at_once():
     pp = dyn.BatchParameters.from_profile(paper)
     xp = dyn.hover_state(paper, [0.0, 0.0, 1.0])
     assert dyn.derivative(xp, xp[:, dyn.ROTORS] * 1.1, pp, zero, zero)[0, dyn.RATES] == pytest.approx([0, 0, 0], abs=1e-9)
+
+
+def test_world_to_body_is_the_transposed_rotation_matrix_of_the_batch_path():
+    from flightops.vehicle.dynamics import rotation_matrices, world_to_body
+
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        v = rng.normal(size=3) * 10.0
+        assert np.allclose(world_to_body(q, v), rotation_matrices(q.reshape(1, 4))[0].T @ v, atol=1e-12)

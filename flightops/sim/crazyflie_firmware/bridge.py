@@ -171,7 +171,6 @@ class FirmwareCrazyflie:
         self._copies: list[tuple[int, int, bytes]] = []  # heap of (step due, order, datagram): commands' copies
         self._copy_order = itertools.count()
         self._stepped_externally = bool(stepped_externally)
-        self.poses_sent = 0  # external poses sent to the firmware
         self.external_force = np.zeros(3)  # N, world: another vehicle's downwash (a fleet world sets it)
 
     # --- lifecycle ---------------------------------------------------------------------------------
@@ -478,7 +477,6 @@ class FirmwareCrazyflie:
         # then got half their poses and did not settle); the Kalman filter fuses no barometer by default
         poses = [d for d in extras if wire.port_of(d) == wire.LOCALIZATION_PORT]
         outgoing = [*readings, *(poses or extras)[-1:]]
-        self.poses_sent += len(poses[-1:])
         queue = self._client_queue
         queue.extend(self._resend.due(now))
         while self._copies and self._copies[0][0] <= self._steps and len(outgoing) < SENDS_PER_STEP:
