@@ -99,6 +99,8 @@ def control_periods(periods, k, x, speed_cmd_out, kind, gains, mix_torque, scala
      collided, first_collision, collision_steps, targets, enter, reached, arrival, dwell_less, distance,
      started_metrics, previous_force, previous_rpt, previous_position) = metrics
     hit_pending = np.zeros((1, 1), dtype=np.bool_)  # not written: every obstacle is fitted (CompiledLoop.periods)
+    measured = n >= 0  # the heading is given: True, but not the literal (one compiled outer_block for all callers)
+    gust_noise = gust_noise[:, :, :]  # a view of any layout, as fast_step.advance passes it (one vehicle_steps)
     for b in numba.prange((n + BLOCK - 1) // BLOCK):
         first = b * BLOCK
         end = min(n, first + BLOCK)
@@ -117,7 +119,7 @@ def control_periods(periods, k, x, speed_cmd_out, kind, gains, mix_torque, scala
             begun = started or p > 0  # (not in the call's arguments: numba takes no control flow there)
             headed = has_yaw or p > 0
             summed = started_metrics or p > 0
-            outer_block(rows, first, end, begun, headed, True, position, velocity, pos_d[p],
+            outer_block(rows, first, end, begun, headed, measured, position, velocity, pos_d[p],
                         vel_d[p], acc_d[p], yaw_d[p], heading, design, control_index, phi, gu, gy0, gy1, gj, fb,
                         integral, xhat, drive_in, u_applied, saturated, excess, released, spin_rate, spin_yaw_rate,
                         prev_yaw, prev_y, prev_acc, comp_state, comp_active, tab_phi, tab_gamma, tab_c, tab_d,
@@ -196,12 +198,12 @@ class CompiledLoop:
     def _call(self, count, steps, setpoints, checker=None, metrics=None, flown=None, tick0=0, dt_c=0.0):
         batch, outer = self.batch, self.outer
         n = batch.n
+        # the draws copied out (C order whatever the batch: one compiled kernel for one vehicle and many)
         if steps:
-            gust_noise = batch.gust_noise.take_exactly(count * steps)
-            noise = batch.measurement_noise.take_exactly(count)
-        else:
-            gust_noise = batch.gust_noise.buffer[:, :1]  # not read: the layout of a view, as take_exactly's
-            noise = batch.measurement_noise.buffer[:, :1]
+            gust_noise = np.ascontiguousarray(batch.gust_noise.take_exactly(count * steps))
+            noise = np.ascontiguousarray(batch.measurement_noise.take_exactly(count))
+        else:  # not read
+            gust_noise, noise = np.zeros((n, 1, 6)), np.zeros((n, 1, 6))
         tally = metrics is not None
         if not tally:  # placeholders of the right types, not read
             checker, metrics, flown = self._idle_tally()

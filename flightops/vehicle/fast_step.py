@@ -176,8 +176,12 @@ def advance(k, x, speed_cmd_out, kind, gains, mix_torque, scalars, att_integral,
     (delay_head + s + 1) % L.
     """
     n = x.shape[0]
+    # one compiled vehicle_steps for every caller: an int64 (not the literal 0), and the draws as a
+    # view of any layout (one vehicle's are contiguous, a batch's not)
+    start = k * 0
+    gust_noise = gust_noise[:, :, :]
     for b in numba.prange((n + BLOCK - 1) // BLOCK):
-        vehicle_steps(b * BLOCK, min(n, (b + 1) * BLOCK), k, 0, x, speed_cmd_out, kind, gains, mix_torque, scalars,
+        vehicle_steps(b * BLOCK, min(n, (b + 1) * BLOCK), k, start, x, speed_cmd_out, kind, gains, mix_torque, scalars,
                       att_integral, rate_integral, prev_rates, has_prev, roll, pitch, yaw, yaw_rate, yaw_absolute,
                       thrust, rotor_thrust, motors_on, crashed, crash_reason, crash_step, on_ground, torque_matrix,
                       spin_reaction, mass, inertia, inertia_inv, drag_t, drag_r, constant_force, constant_torque,
@@ -458,13 +462,20 @@ def vehicle_steps(first, end, k, step0, x, speed_cmd_out, kind, gains, mix_torqu
             # ---- RK4 (inputs held)
             state = (px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, s0, s1, s2, s3)
             cmd = (c0, c1, c2, c3)
-            k1 = _derivative(state, cmd, kf, tm, sr, tau_up, tau_down, m, jm, ji, dtr, drr, force, torque)
-            k2 = _derivative(_stage(state, h, k1), cmd, kf, tm, sr, tau_up, tau_down, m, jm, ji, dtr, drr, force,
-                             torque)
-            k3 = _derivative(_stage(state, h, k2), cmd, kf, tm, sr, tau_up, tau_down, m, jm, ji, dtr, drr, force,
-                             torque)
-            k4 = _derivative(_stage(state, dt, k3), cmd, kf, tm, sr, tau_up, tau_down, m, jm, ji, dtr, drr, force,
-                             torque)
+            k1 = k2 = k3 = k4 = stage_state = state
+            for stage in range(4):  # a loop, not four copies of the derivative: a quarter of the code to compile
+                rate = _derivative(stage_state, cmd, kf, tm, sr, tau_up, tau_down, m, jm, ji, dtr, drr, force, torque)
+                if stage == 0:
+                    k1 = rate
+                    stage_state = _stage(state, h, rate)
+                elif stage == 1:
+                    k2 = rate
+                    stage_state = _stage(state, h, rate)
+                elif stage == 2:
+                    k3 = rate
+                    stage_state = _stage(state, dt, rate)
+                else:
+                    k4 = rate
             px = px + sixth * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0])
             py = py + sixth * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1])
             pz = pz + sixth * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2])
