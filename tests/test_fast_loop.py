@@ -221,3 +221,42 @@ def test_crashes_inside_a_call_of_many_ticks_are_those_of_one_tick_per_call(monk
     for a, b in zip(many, one):
         assert a.events == b.events
         assert np.array_equal(a.metrics.ise, b.metrics.ise) and np.array_equal(a.metrics.distance, b.metrics.distance)
+
+
+def test_the_parallel_variants_are_not_cached():
+    """numba's cache knows a function by its name and line, not by ``parallel``: cached, the serial and the
+    parallel variant of one function would share an entry, and a process would run whichever was compiled
+    first (the serial code when two threads were asked for; OpenMP code in a forked Monte Carlo worker)."""
+    for serial, parallel in ((fast_step.advance_serial, fast_step.advance),
+                             (fast_loop.control_periods_serial, fast_loop.control_periods_parallel)):
+        assert parallel.targetoptions.get("parallel") and not serial.targetoptions.get("parallel")
+        assert type(parallel._cache).__name__ == "NullCache"  # not cached
+        assert serial.py_func is parallel.py_func  # the one body both compile
+
+
+def compare_threads_in_the_loop() -> None:
+    """The compiled closed loop on two threads against one (run in a fresh process: see the test)."""
+    from flightops.sim.multi import fly_tables
+
+    spec = load_mission(ROOT / "missions" / "paper_sil.yaml")
+    table = tour().truncated(4.0)
+
+    def flights(threads):
+        return fly_tables([table] * 40, PAPER, vehicle_rngs(6, 40), uncertainty=UncertaintyModel.table1(),
+                          obstacles=spec.obstacles, max_acceleration=1.0, lead_in=0.5, threads=threads)
+
+    for a, b in zip(flights(2), flights(1)):
+        assert np.array_equal(a.metrics.ise, b.metrics.ise) and np.array_equal(a.metrics.max_error, b.metrics.max_error)
+        assert np.array_equal(a.metrics.peak_tilt, b.metrics.peak_tilt) and a.events == b.events
+
+
+def test_threads_change_no_number_in_the_compiled_loop():
+    """In a process of its own (numba's OpenMP layer makes a later fork unsafe, and the runner's tests fork)."""
+    import os
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", "from tests.test_fast_loop import compare_threads_in_the_loop; "
+                           "compare_threads_in_the_loop()"], cwd=ROOT, capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode == 0, done.stderr[-2000:]

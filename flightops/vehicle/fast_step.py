@@ -68,9 +68,14 @@ def _jit(function):
 
 
 def _jit_parallel(function):
+    """The parallel variant of a function also compiled serially (``_jit(f.py_func)``): not cached. numba's
+    cache knows a function by its name and line, not by ``parallel``, so both variants would share one
+    entry and a process would run whichever another compiled first (the serial code on two threads'
+    request, or OpenMP code in a forked Monte Carlo worker). Its body is a loop over blocks calling
+    cached functions, so compiling it costs a few seconds, once per process that asks for threads."""
     if numba is None:
         return function
-    return numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)(function)
+    return numba.njit(cache=False, fastmath=False, nogil=True, parallel=True)(function)
 
 
 def _inline(function):
