@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 
 
 from flightops.angles import wrap_angle
@@ -52,6 +53,11 @@ def threads(count: int):
     if numba is None or count <= 1:
         yield
         return
+    # Before numba starts its OpenMP threads (the first time): let a thread waiting for the others sleep,
+    # not spin. On a shared machine a busy core deschedules one of them and the other spins its slice
+    # away: 500 vehicles' closed loop took 21 s of wall and 21 s of CPU on two threads, 3.2 s on one,
+    # at load 4 on our 2 cores; passive, 3.5 s against 4.1 s on one (a user's own setting is kept).
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     before = numba.get_num_threads()
     numba.set_num_threads(max(1, min(int(count), numba.config.NUMBA_NUM_THREADS)))
     try:
