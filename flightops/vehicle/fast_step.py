@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 
 
 from flightops.angles import wrap_angle
@@ -52,6 +53,11 @@ def threads(count: int):
     if numba is None or count <= 1:
         yield
         return
+    # Before numba starts its OpenMP threads (the first time): let a thread waiting for the others sleep,
+    # not spin. On a shared machine a busy core deschedules one of them and the other spins its slice
+    # away: 500 vehicles' closed loop took 21 s of wall and 21 s of CPU on two threads, 3.2 s on one,
+    # at load 4 on our 2 cores; passive, 3.5 s against 4.1 s on one (a user's own setting is kept).
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     before = numba.get_num_threads()
     numba.set_num_threads(max(1, min(int(count), numba.config.NUMBA_NUM_THREADS)))
     try:
@@ -68,9 +74,14 @@ def _jit(function):
 
 
 def _jit_parallel(function):
+    """The parallel variant of a function also compiled serially (``_jit(f.py_func)``): not cached. numba's
+    cache knows a function by its name and line, not by ``parallel``, so both variants would share one
+    entry and a process would run whichever another compiled first (the serial code on two threads'
+    request, or OpenMP code in a forked Monte Carlo worker). Its body is a loop over blocks calling
+    cached functions, so compiling it costs a few seconds, once per process that asks for threads."""
     if numba is None:
         return function
-    return numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)(function)
+    return numba.njit(cache=False, fastmath=False, nogil=True, parallel=True)(function)
 
 
 def _inline(function):
@@ -176,8 +187,12 @@ def advance(k, x, speed_cmd_out, kind, gains, mix_torque, scalars, att_integral,
     (delay_head + s + 1) % L.
     """
     n = x.shape[0]
+    # one compiled vehicle_steps for every caller: an int64 (not the literal 0), and the draws as a
+    # view of any layout (one vehicle's are contiguous, a batch's not)
+    start = k * 0
+    gust_noise = gust_noise[:, :, :]
     for b in numba.prange((n + BLOCK - 1) // BLOCK):
-        vehicle_steps(b * BLOCK, min(n, (b + 1) * BLOCK), k, 0, x, speed_cmd_out, kind, gains, mix_torque, scalars,
+        vehicle_steps(b * BLOCK, min(n, (b + 1) * BLOCK), k, start, x, speed_cmd_out, kind, gains, mix_torque, scalars,
                       att_integral, rate_integral, prev_rates, has_prev, roll, pitch, yaw, yaw_rate, yaw_absolute,
                       thrust, rotor_thrust, motors_on, crashed, crash_reason, crash_step, on_ground, torque_matrix,
                       spin_reaction, mass, inertia, inertia_inv, drag_t, drag_r, constant_force, constant_torque,
@@ -458,13 +473,20 @@ def vehicle_steps(first, end, k, step0, x, speed_cmd_out, kind, gains, mix_torqu
             # ---- RK4 (inputs held)
             state = (px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, s0, s1, s2, s3)
             cmd = (c0, c1, c2, c3)
-            k1 = _derivative(state, cmd, kf, tm, sr, tau_up, tau_down, m, jm, ji, dtr, drr, force, torque)
-            k2 = _derivative(_stage(state, h, k1), cmd, kf, tm, sr, tau_up, tau_down, m, jm, ji, dtr, drr, force,
-                             torque)
-            k3 = _derivative(_stage(state, h, k2), cmd, kf, tm, sr, tau_up, tau_down, m, jm, ji, dtr, drr, force,
-                             torque)
-            k4 = _derivative(_stage(state, dt, k3), cmd, kf, tm, sr, tau_up, tau_down, m, jm, ji, dtr, drr, force,
-                             torque)
+            k1 = k2 = k3 = k4 = stage_state = state
+            for stage in range(4):  # a loop, not four copies of the derivative: a quarter of the code to compile
+                rate = _derivative(stage_state, cmd, kf, tm, sr, tau_up, tau_down, m, jm, ji, dtr, drr, force, torque)
+                if stage == 0:
+                    k1 = rate
+                    stage_state = _stage(state, h, rate)
+                elif stage == 1:
+                    k2 = rate
+                    stage_state = _stage(state, h, rate)
+                elif stage == 2:
+                    k3 = rate
+                    stage_state = _stage(state, dt, rate)
+                else:
+                    k4 = rate
             px = px + sixth * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0])
             py = py + sixth * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1])
             pz = pz + sixth * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2])
