@@ -16,9 +16,18 @@ clock) with 3 and 8 vehicles of ``--fly-spec`` (default paper_sil), for ``--fly-
 (then every vehicle is told to land: Ctrl-C's path), the host's wall time over the vehicle cycles run
 (the executors' own cycle counts, from arming to the end: the 1 s of preflight before it is in the wall
 time, so short runs overstate the cost a little): host ms per vehicle cycle, physics and logging
-included, and the loop rate each vehicle kept on the fleet clock. Run with ``nice``::
+included, and the loop rate each vehicle kept on the fleet clock.
 
-    nice .venv/bin/python tools/bench_fleet.py [--vehicles 1 2 4 8] [--fly 3 8] [--json]
+**Flying in real time over cflib** (``--realtime 3 8``): the executor as a user runs it, ``flightops fly
+NAME.fleet.json --link crazyflie:udp://...`` in its own process (stock cflib, one link and one executor
+thread per vehicle, the host's clock), against N simulated Crazyflies in one world in this process
+(:class:`~flightops.sim.crazyflie.fleet_server.SimulatedCrazyflieFleet`), flying the Crazyflie lab scaled
+:data:`REALTIME_LAB_SCALE` times in x and y (an 8 x 8 m room: eight Crazyflies' homes and routes do not
+deconflict in the 2 x 2 m lab) for ``--realtime-seconds`` from the first arming, then Ctrl-C (every vehicle
+lands). Each vehicle's loop rate, jitter (p99, max) and late cycles as its executor counted them on the
+wall clock, the world's skipped steps and the host's load. Run with ``nice``::
+
+    nice .venv/bin/python tools/bench_fleet.py [--vehicles 1 2 4 8] [--fly 3 8] [--realtime 3 8] [--json]
 """
 
 from __future__ import annotations
@@ -38,6 +47,9 @@ import yaml  # noqa: E402
 from flightops.planning.scenes import tiled_document  # noqa: E402
 from flightops.world import load_mission  # noqa: E402
 
+
+#: x and y of the Crazyflie lab scaled by this for the real-time rows (module docstring)
+REALTIME_LAB_SCALE = 4.0
 
 #: the vehicles of a mixed fleet, in turn (``--mixed``)
 MIXED = ({"profile": "paper"}, {"profile": "px4_x500", "max_speed": 3.0, "max_acceleration": 2.5})
@@ -129,6 +141,68 @@ def flying_row(spec_path: Path, vehicles: int, seconds: float, folder: Path) -> 
             "late_cycles": sum(lp["late_cycles"] for lp in loops)}
 
 
+def _realtime_lab(vehicles: int, folder: Path) -> Path:
+    """The Crazyflie lab scaled :data:`REALTIME_LAB_SCALE` times in x and y for ``vehicles``, planned by the CLI."""
+    import subprocess
+
+    k = REALTIME_LAB_SCALE
+    spec = yaml.safe_load((ROOT / "missions" / "crazyflie_lab.yaml").read_text())
+    spec.update(name=f"rtlab{vehicles}", vehicles=vehicles)
+    spec["workspace"]["half_extents"] = [spec["workspace"]["half_extents"][0] * k,
+                                         spec["workspace"]["half_extents"][1] * k, spec["workspace"]["half_extents"][2]]
+    for obstacle in spec["obstacles"]:
+        obstacle["points"] = [[x * k, y * k] for x, y in obstacle["points"]]
+    spec["start"] = [spec["start"][0] * k, spec["start"][1] * k, spec["start"][2]]
+    out = folder / f"realtime-{vehicles}"
+    out.mkdir(exist_ok=True)
+    (out / "spec.yaml").write_text(yaml.safe_dump(spec))
+    done = subprocess.run([sys.executable, "-m", "flightops", "plan", str(out / "spec.yaml"), "-o", str(out)],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"bench_fleet: the {vehicles}-vehicle real-time lab did not plan: {done.stderr.strip()}")
+    return out / f"rtlab{vehicles}.fleet.json"
+
+
+def realtime_row(vehicles: int, seconds: float, folder: Path) -> dict:
+    """``flightops fly`` of a ``vehicles`` fleet over cflib in real time against the imitation's fleet (docstring)."""
+    import os
+    import signal
+    import subprocess
+
+    from flightops.sim.crazyflie.fleet_server import SimulatedCrazyflieFleet
+
+    manifest = _realtime_lab(vehicles, folder)
+    homes = [tuple(v["home"][:2]) for v in json.loads(manifest.read_text())["vehicles"]]
+    with SimulatedCrazyflieFleet(homes, port=0) as fleet:
+        link = "crazyflie:" + ",".join(fleet.uris)
+        command = [sys.executable, "-m", "flightops", "fly", str(manifest), "--link", link, "--log",
+                   str(folder / f"realtime-logs-{vehicles}"), "--json", "--stall-bound", "1.0", "--stale-bound", "0.5"]
+        process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 120.0
+        while not any(v.physics.state.position[2] > 0.05 for v in fleet.vehicles):  # the first take-off
+            if process.poll() is not None or time.monotonic() > deadline:
+                process.kill()
+                raise SystemExit(f"bench_fleet: the {vehicles}-vehicle flight did not take off: "
+                                 f"{process.communicate()[1][-2000:]}")
+            time.sleep(0.05)
+        time.sleep(seconds)
+        load = os.getloadavg()[0]
+        process.send_signal(signal.SIGINT)  # Ctrl-C: every vehicle lands
+        stdout, stderr = process.communicate(timeout=120.0)
+        overruns = fleet.overruns
+    lines = [line for line in stdout.splitlines() if line.startswith("{")]
+    if not lines:
+        raise SystemExit(f"bench_fleet: no report from the {vehicles}-vehicle flight: {stderr[-2000:]}")
+    report = json.loads(lines[-1])
+    loops = [v["loop"][0] for v in report["vehicles"] if v["loop"]]
+    return {"vehicles": vehicles, "flown_s": seconds, "outcome": report["outcome"], "load_1min": load,
+            "loop_rate_hz": [lp["achieved_rate_hz"] for lp in loops],
+            "jitter_p99_ms": [1e3 * lp["jitter_p99_s"] for lp in loops],
+            "jitter_max_ms": [1e3 * lp["jitter_max_s"] for lp in loops],
+            "late_cycles": [lp["late_cycles"] for lp in loops], "cycles": [lp["cycles"] for lp in loops],
+            "world_steps_skipped": overruns}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--vehicles", type=int, nargs="+", default=[1, 2, 4, 8])
@@ -138,6 +212,9 @@ def main() -> int:
     parser.add_argument("--fly-spec", default=str(ROOT / "missions" / "paper_sil.yaml"))
     parser.add_argument("--fly-seconds", type=float, default=20.0, help="fleet time flown before landing all")
     parser.add_argument("--mixed", action="store_true", help="also plan each N as paper and px4_x500 in turn")
+    parser.add_argument("--realtime", type=int, nargs="*", default=[],
+                        help="vehicles of the real-time rows over cflib (e.g. 3 8; none by default)")
+    parser.add_argument("--realtime-seconds", type=float, default=30.0, help="s flown before Ctrl-C")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
 
@@ -149,8 +226,10 @@ def main() -> int:
         plan(load_mission(ROOT / "missions" / "paper_sil.yaml"), seed=0)  # the numba cache, compiled once
         rows = planning_rows(tiled_document(base, args.tiles), args.vehicles, args.repeats, folder, args.mixed)
         flying = [flying_row(Path(args.fly_spec), n, args.fly_seconds, folder) for n in args.fly]
+        realtime = [realtime_row(n, args.realtime_seconds, folder) for n in args.realtime]
     if args.json:
-        print(json.dumps({"scene": f"paper_sil {args.tiles}x", "planning": rows, "flying": flying}))
+        print(json.dumps({"scene": f"paper_sil {args.tiles}x", "planning": rows, "flying": flying,
+                          "realtime": realtime}))
         return 0
     print(f"fleet planning on paper_sil {args.tiles}x (best of {args.repeats}; ratio: the fleet's whole planning "
           f"over the one-vehicle plan, same run)")
@@ -172,6 +251,17 @@ def main() -> int:
         print(f"| {r['vehicles']} | {r['fleet_time_s']:.1f} | {r['wall_s']:.1f} | {r['vehicle_cycles']} | "
               f"{r['host_ms_per_vehicle_cycle']:.2f} | {r['real_time_factor']:.2f} | "
               f"{min(r['loop_rate_hz']):.1f}-{max(r['loop_rate_hz']):.1f} |")
+    if realtime:
+        print(f"real-time fleet flight over cflib ({REALTIME_LAB_SCALE:g}x lab), each vehicle's executor loop on the "
+              "wall clock (min-max over the vehicles)")
+        print("| vehicles | flown s | load | loop Hz | jitter p99 ms | jitter max ms | late cycles | world steps skipped |")
+        print("|---|---|---|---|---|---|---|---|")
+        for r in realtime:
+            def span(values, form="{:.1f}"):
+                return f"{form.format(min(values))}-{form.format(max(values))}"
+            print(f"| {r['vehicles']} | {r['flown_s']:.0f} | {r['load_1min']:.1f} | {span(r['loop_rate_hz'])} | "
+                  f"{span(r['jitter_p99_ms'])} | {span(r['jitter_max_ms'])} | {span(r['late_cycles'], '{}')} | "
+                  f"{r['world_steps_skipped']} |")
     return 0
 
 
