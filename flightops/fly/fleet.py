@@ -296,6 +296,8 @@ class FleetFlight:
         homes = [v.home[:2] for v in manifest.vehicles]
         self.home_tolerance = 0.5 * min(float(np.hypot(*(homes[a] - homes[b]))) for a, b in self._pairs)
         self.target_best = [(math.inf, None)] * len(self.targets)
+        self._target_array = np.array(self.targets, dtype=float).reshape(-1, 3)
+        self._target_best_m = np.full(len(self.targets), math.inf)
         self._epoch_ns = time.time_ns()
         self.wall_s = 0.0
 
@@ -489,11 +491,16 @@ class FleetFlight:
                 m["distance_m"], m["distance_t"] = distance, t
             if vertical < v_sep and horizontal < m["horizontal_m"]:
                 m["horizontal_m"], m["horizontal_t"], m["vertical_at_horizontal_m"] = horizontal, t, vertical
-        for k, target in enumerate(self.targets):
-            for v, p in zip(self.vehicles, positions):
-                d = float(np.linalg.norm(p - target))
-                if d < self.target_best[k][0]:
-                    self.target_best[k] = (d, v.spec.index)
+        if not self.targets:
+            return
+        # every target against every vehicle at once (a Python loop of norms was a sixth of the supervisor's
+        # time with 8 vehicles); argmin takes the first vehicle of a tie, as the loop did
+        distances = np.linalg.norm(self._target_array[:, None, :] - np.asarray(positions, dtype=float)[None], axis=2)
+        nearest = distances.argmin(axis=1)
+        closest = distances[np.arange(len(nearest)), nearest]
+        for k in np.flatnonzero(closest < self._target_best_m):
+            self._target_best_m[k] = closest[k]
+            self.target_best[k] = (float(closest[k]), self.vehicles[nearest[k]].spec.index)
 
     def _stops(self, t: float) -> None:
         """Mark the vehicles that held or landed on their own before their mission's end."""
