@@ -25,7 +25,9 @@ thread per vehicle, the host's clock), against N simulated Crazyflies in one wor
 :data:`REALTIME_LAB_SCALE` times in x and y (an 8 x 8 m room: eight Crazyflies' homes and routes do not
 deconflict in the 2 x 2 m lab) for ``--realtime-seconds`` from the first arming, then Ctrl-C (every vehicle
 lands). Each vehicle's loop rate, jitter (p99, max) and late cycles as its executor counted them on the
-wall clock, the world's skipped steps and the host's load. Run with ``nice``::
+wall clock, the world's skipped steps, the host's load, and the ``fly`` process's CPU time over its wall
+time (``fly_cores``: from start-up to exit, connecting and landing included; less bent by the load than
+the rates). Run with ``nice``::
 
     nice .venv/bin/python tools/bench_fleet.py [--vehicles 1 2 4 8] [--fly 3 8] [--realtime 3 8] [--json]
 """
@@ -166,6 +168,7 @@ def _realtime_lab(vehicles: int, folder: Path) -> Path:
 def realtime_row(vehicles: int, seconds: float, folder: Path) -> dict:
     """``flightops fly`` of a ``vehicles`` fleet over cflib in real time against the imitation's fleet (docstring)."""
     import os
+    import resource
     import signal
     import subprocess
 
@@ -177,6 +180,9 @@ def realtime_row(vehicles: int, seconds: float, folder: Path) -> dict:
         link = "crazyflie:" + ",".join(fleet.uris)
         command = [sys.executable, "-m", "flightops", "fly", str(manifest), "--link", link, "--log",
                    str(folder / f"realtime-logs-{vehicles}"), "--json", "--stall-bound", "1.0", "--stale-bound", "0.5"]
+        children = resource.getrusage(resource.RUSAGE_CHILDREN)
+        before = children.ru_utime + children.ru_stime
+        started = time.monotonic()
         process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 120.0
         while not any(v.physics.state.position[2] > 0.05 for v in fleet.vehicles):  # the first take-off
@@ -189,6 +195,9 @@ def realtime_row(vehicles: int, seconds: float, folder: Path) -> dict:
         load = os.getloadavg()[0]
         process.send_signal(signal.SIGINT)  # Ctrl-C: every vehicle lands
         stdout, stderr = process.communicate(timeout=120.0)
+        wall = time.monotonic() - started
+        children = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = children.ru_utime + children.ru_stime - before
         overruns = fleet.overruns
     lines = [line for line in stdout.splitlines() if line.startswith("{")]
     if not lines:
@@ -200,7 +209,8 @@ def realtime_row(vehicles: int, seconds: float, folder: Path) -> dict:
             "jitter_p99_ms": [1e3 * lp["jitter_p99_s"] for lp in loops],
             "jitter_max_ms": [1e3 * lp["jitter_max_s"] for lp in loops],
             "late_cycles": [lp["late_cycles"] for lp in loops], "cycles": [lp["cycles"] for lp in loops],
-            "world_steps_skipped": overruns}
+            "world_steps_skipped": overruns, "fly_cpu_s": cpu, "fly_wall_s": wall,
+            "fly_cores": cpu / wall}
 
 
 def main() -> int:
@@ -254,14 +264,15 @@ def main() -> int:
     if realtime:
         print(f"real-time fleet flight over cflib ({REALTIME_LAB_SCALE:g}x lab), each vehicle's executor loop on the "
               "wall clock (min-max over the vehicles)")
-        print("| vehicles | flown s | load | loop Hz | jitter p99 ms | jitter max ms | late cycles | world steps skipped |")
-        print("|---|---|---|---|---|---|---|---|")
+        print("| vehicles | flown s | load | loop Hz | jitter p99 ms | jitter max ms | late cycles | world steps skipped "
+              "| fly process cores |")
+        print("|---|---|---|---|---|---|---|---|---|")
         for r in realtime:
             def span(values, form="{:.1f}"):
                 return f"{form.format(min(values))}-{form.format(max(values))}"
             print(f"| {r['vehicles']} | {r['flown_s']:.0f} | {r['load_1min']:.1f} | {span(r['loop_rate_hz'])} | "
                   f"{span(r['jitter_p99_ms'])} | {span(r['jitter_max_ms'])} | {span(r['late_cycles'], '{}')} | "
-                  f"{r['world_steps_skipped']} |")
+                  f"{r['world_steps_skipped']} | {r['fly_cores']:.2f} |")
     return 0
 
 

@@ -21,14 +21,18 @@ class Clock(Protocol):
 
 
 class MonotonicClock:
-    """The host's monotonic clock. Sleeps coarsely, then yields until the deadline (~0.1 ms)."""
+    """The host's monotonic clock. Sleeps to the deadline in one ``time.sleep``.
+
+    It used to sleep to 1 ms before the deadline and yield (``time.sleep(0)``) until it: 0.04 ms late at the
+    median instead of ~0.2 ms, but each loop spun a tenth of its 10 ms period, and a fleet runs one loop per
+    vehicle in one interpreter, where eight spinning loops took ~0.3 of a core and the GIL from the threads
+    with work to do (a 100 Hz loop does not need the 0.15 ms: its jitter budget is milliseconds).
+    """
 
     def now(self) -> float:
         return time.monotonic()
 
     def sleep_until(self, deadline: float) -> None:
         remaining = deadline - time.monotonic()
-        if remaining > 0.002:
-            time.sleep(remaining - 0.001)
-        while time.monotonic() < deadline:
-            time.sleep(0)
+        if remaining > 0:
+            time.sleep(remaining)
