@@ -34,7 +34,8 @@ def test_bench_fleet_runs_in_a_tiny_configuration():
 
     root = Path(__file__).resolve().parents[1]
     done = subprocess.run([sys.executable, str(root / "tools" / "bench_fleet.py"), "--vehicles", "1", "2",
-                           "--tiles", "1", "--repeats", "1", "--fly", "2", "--fly-seconds", "2", "--mixed", "--json"],
+                           "--tiles", "1", "--repeats", "1", "--fly", "2", "--fly-seconds", "2", "--mixed", "--workers", "2",
+                           "--realtime", "2", "--realtime-seconds", "2", "--json"],
                           capture_output=True, text=True, cwd=root)
     assert done.returncode == 0, done.stderr
     result = json.loads(done.stdout)
@@ -42,6 +43,10 @@ def test_bench_fleet_runs_in_a_tiny_configuration():
     assert one["ratio_to_one_vehicle"] == 1.0 and one["fleet_s"] == 0.0 and "mixed_fleet_s" not in one
     assert two["ratio_to_one_vehicle"] > 1.0 and two["makespan_s"] > 0
     assert two["mixed_ratio"] == two["mixed_fleet_s"] / two["fleet_s"] and two["mixed_makespan_s"] > 0
+    assert two["workers"] == 2 and two["parallel_speedup"] == two["fleet_s"] / two["fleet_parallel_s"]
+    (realtime,) = result["realtime"]  # flightops fly over cflib: each vehicle's loop on the wall clock
+    assert realtime["vehicles"] == 2 and len(realtime["loop_rate_hz"]) == 2 and min(realtime["cycles"]) > 100
+    assert all(r > 0 for r in realtime["loop_rate_hz"]) and realtime["fly_cores"] > 0
     (flying,) = result["flying"]
     # each executor's loop runs from arming (1 s of preflight on the fleet clock) past the 2 s, then lands
     assert flying["vehicles"] == 2 and flying["vehicle_cycles"] > 2 * 100 * (2.0 - 1.01)

@@ -4,7 +4,9 @@
 ``flightops.planning.scenes.tiled_document``, as ``tools/bench_scale.py``) planned for N = 1, 2, 4, 8
 vehicles, in this process (the numba cache warmed first): the one-vehicle plan (``planner.plan``) and
 the fleet's share (``planning.fleet.plan_fleet`` on that plan: allocation, routes, deconfliction), each
-the best of ``--repeats``; the ratio is the fleet's whole planning time (one-vehicle plan + fleet) over the
+the best of ``--repeats``, and the fleet's share again with its legs from and to the homes planned in
+``--workers`` processes (:mod:`flightops.planning.fleet_legs`, as ``flightops plan`` does; default: the
+cores), its speed-up over the serial share of the same run; the ratio is the fleet's whole planning time (one-vehicle plan + fleet) over the
 one-vehicle plan's, both measured in the same run. With ``--mixed`` each N > 1 is also planned as a fleet of
 vehicles of their own (a list of vehicles: ``paper`` and ``px4_x500`` at 3 m/s and 2.5 m/s^2 in turn, at the
 default homes), its fleet share beside the same N's ``vehicles: N`` (``mixed_fleet_s``, ``mixed_ratio``):
@@ -77,14 +79,15 @@ def _spec(document: dict, vehicles: int, folder: Path, label: str = "scene", mix
     return load_mission(path)
 
 
-def planning_rows(document: dict, counts, repeats: int, folder: Path, mixed: bool = False) -> list[dict]:
+def planning_rows(document: dict, counts, repeats: int, folder: Path, mixed: bool = False,
+                  workers: int = 1) -> list[dict]:
     from flightops.planning.fleet import plan_fleet, shared_spec
     from flightops.planning.planner import plan
 
     rows = []
     for n in counts:
         spec = _spec(document, n, folder)
-        base_s, fleet_s, fp = [], [], None
+        base_s, fleet_s, parallel_s, fp = [], [], [], None
         for _ in range(repeats):
             start = time.perf_counter()
             p = plan(spec, seed=0)
@@ -93,10 +96,17 @@ def planning_rows(document: dict, counts, repeats: int, folder: Path, mixed: boo
                 start = time.perf_counter()
                 fp = plan_fleet(spec, seed=0, base=p)
                 fleet_s.append(time.perf_counter() - start)
+                if workers > 1:  # the same plan with the legs in worker processes, as flightops plan does
+                    start = time.perf_counter()
+                    plan_fleet(spec, seed=0, base=p, workers=workers)
+                    parallel_s.append(time.perf_counter() - start)
         base, share = min(base_s), (min(fleet_s) if fleet_s else 0.0)
         row = {"vehicles": n, "one_vehicle_plan_s": base, "fleet_s": share, "total_s": base + share,
                "ratio_to_one_vehicle": (base + share) / base,
                "makespan_s": fp.summary.get("makespan_s") if fp is not None else None}
+        if parallel_s:
+            row.update({"workers": workers, "fleet_parallel_s": min(parallel_s),
+                        "parallel_speedup": share / min(parallel_s)})
         if mixed and n > 1:
             spec = _spec(document, n, folder, "mixed", mixed=True)
             p = plan(shared_spec(spec), seed=0)
@@ -225,8 +235,14 @@ def main() -> int:
     parser.add_argument("--realtime", type=int, nargs="*", default=[],
                         help="vehicles of the real-time rows over cflib (e.g. 3 8; none by default)")
     parser.add_argument("--realtime-seconds", type=float, default=30.0, help="s flown before Ctrl-C")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="also plan each fleet with its legs in this many processes (default: the cores)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
+    if args.workers is None:
+        from flightops.planning.fleet_legs import default_workers
+
+        args.workers = default_workers()
 
     base = load_mission(ROOT / "missions" / "paper_sil.yaml").document
     with tempfile.TemporaryDirectory() as folder:
@@ -234,7 +250,8 @@ def main() -> int:
         from flightops.planning.planner import plan
 
         plan(load_mission(ROOT / "missions" / "paper_sil.yaml"), seed=0)  # the numba cache, compiled once
-        rows = planning_rows(tiled_document(base, args.tiles), args.vehicles, args.repeats, folder, args.mixed)
+        rows = planning_rows(tiled_document(base, args.tiles), args.vehicles, args.repeats, folder, args.mixed,
+                             args.workers)
         flying = [flying_row(Path(args.fly_spec), n, args.fly_seconds, folder) for n in args.fly]
         realtime = [realtime_row(n, args.realtime_seconds, folder) for n in args.realtime]
     if args.json:
@@ -243,11 +260,14 @@ def main() -> int:
         return 0
     print(f"fleet planning on paper_sil {args.tiles}x (best of {args.repeats}; ratio: the fleet's whole planning "
           f"over the one-vehicle plan, same run)")
-    print("| vehicles | one-vehicle plan s | fleet share s | total s | ratio |")
-    print("|---|---|---|---|---|")
+    print(f"| vehicles | one-vehicle plan s | fleet share s | total s | ratio | fleet share, legs in {args.workers} "
+          "processes s | its speed-up |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
+        parallel = (f"{r['fleet_parallel_s']:.2f} | {r['parallel_speedup']:.2f}" if "fleet_parallel_s" in r
+                    else "- | -")
         print(f"| {r['vehicles']} | {r['one_vehicle_plan_s']:.2f} | {r['fleet_s']:.2f} | {r['total_s']:.2f} | "
-              f"{r['ratio_to_one_vehicle']:.2f} |")
+              f"{r['ratio_to_one_vehicle']:.2f} | {parallel} |")
     if args.mixed:
         print("mixed fleets (paper and px4_x500 in turn): fleet share s, its ratio to vehicles: N's, makespan s")
         for r in rows:

@@ -52,6 +52,7 @@ import numpy as np
 from flightops.errors import PlanningError
 from flightops.planning import deconfliction as dc
 from flightops.planning import planner as pl
+from flightops.planning.fleet_legs import leg_durations
 from flightops.planning.sorties import budget as sortie_budget
 from flightops.planning.sorties import split_order
 from flightops.planning.targets import _augmented
@@ -186,10 +187,13 @@ def _vehicle_tour(p, targets, home_node: int) -> TourPlan:
     return replace(p.tour, distances=distances, sources=sources, predecessors=predecessors.astype(np.int32))
 
 
-def plan_fleet(spec, seed: int | None = None, progress=None, base=None) -> FleetPlan:
+def plan_fleet(spec, seed: int | None = None, progress=None, base=None, workers: int = 1,
+               leg_progress=None) -> FleetPlan:
     """Plan ``spec`` for its ``vehicles`` (>= 2): allocation, each vehicle's route, deconfliction.
 
     ``base``: the one-vehicle plan of ``shared_spec(spec)`` with the same seed, if already made.
+    ``workers``: processes planning the legs from and to the homes (:mod:`.fleet_legs`; the plan is the
+    same whatever the number); ``leg_progress(done, total)`` is called as they finish.
     Raises InputError / PlanningError before anything is written.
     """
     clock = time.perf_counter()
@@ -213,16 +217,22 @@ def plan_fleet(spec, seed: int | None = None, progress=None, base=None) -> Fleet
     tours = [_vehicle_tour(p, targets, h) for h in home_nodes]
     order = [int(k) + 1 for k in p.tour.result.order]
     between = _between_times(spec, p, members, order)
-    legs: dict = {}
 
-    def leg(v: int, a: int, b: int) -> float:
-        key = (home_nodes[v], _limits_key(members[v]), a, b)
-        if key not in legs:
-            legs[key] = pl.route_plan(vspecs[v], tours[v], nodes, [a, b], config, p.inflated)[1].duration
-        return legs[key]
+    def key(v: int, a: int, b: int) -> tuple:  # vehicles of one home and one set of limits share their legs
+        return home_nodes[v], _limits_key(members[v]), a, b
 
-    out = [np.array([leg(v, 0, k) for k in order]) for v in range(count)]
-    back = [np.array([leg(v, k, 0) for k in order]) for v in range(count)]
+    planner_of = {}
+    for v in range(count):
+        planner_of.setdefault(key(v, 0, 0)[:2], v)
+
+    def plan_leg(k: tuple) -> float:
+        v = planner_of[k[:2]]
+        return pl.route_plan(vspecs[v], tours[v], nodes, [k[2], k[3]], config, p.inflated)[1].duration
+
+    wanted = [key(v, *ends) for v in range(count) for t in order for ends in ((0, t), (t, 0))]
+    legs = leg_durations(wanted, plan_leg, workers, leg_progress)
+    out = [np.array([legs[key(v, 0, t)] for t in order]) for v in range(count)]
+    back = [np.array([legs[key(v, t, 0)] for t in order]) for v in range(count)]
     chunks: dict = {}
 
     def chunk_time(v: int, i: int, j: int) -> float:  # order positions i..j-1, flown by vehicle v

@@ -26,6 +26,7 @@ from flightops.errors import InputError
 from flightops.export.crazyflie import poly7_csv
 from flightops.export.qgc import parse_home, qgc_plan
 from flightops.planning.fleet import plan_fleet, shared_spec
+from flightops.planning.fleet_legs import default_workers
 from flightops.planning.planner import STAGES, Plan, plan, plan_document
 from flightops.setpoints import MANIFEST_FORMAT, format_setpoints
 from flightops.world import load_mission
@@ -55,6 +56,29 @@ class _StageBar:
     def close(self) -> None:
         if self.bar is not None:
             self.bar.update(self.bar.total - self.bar.n)
+            self.bar.close()
+
+
+class _LegBar:
+    """A progress bar over a fleet's legs from and to its homes (:mod:`.fleet_legs`) on a terminal; silent
+    otherwise."""
+
+    def __init__(self, name: str):
+        self.name = name
+        self.bar = None
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.bar is None:
+            if not sys.stderr.isatty():
+                return
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=f"planning {self.name}'s legs from and to the homes", unit="leg",
+                            file=sys.stderr, leave=False)
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
             self.bar.close()
 
 
@@ -172,7 +196,13 @@ def plan_to_files(spec_path, out_dir, seed: int | None = None, exports: tuple[st
         p = plan(shared_spec(spec), seed=seed, progress=bar)  # a fleet's: the one-vehicle plan it shares
     finally:
         bar.close()
-    fleet = plan_fleet(spec, base=p) if spec.vehicles > 1 else None
+    fleet = None
+    if spec.vehicles > 1:
+        legs = _LegBar(spec.name)
+        try:
+            fleet = plan_fleet(spec, base=p, workers=default_workers(), leg_progress=legs)
+        finally:
+            legs.close()
     files, warnings = render_files(p, out_dir, tuple(exports), home_geo, plot, fleet=fleet)
     outputs = AtomicOutputs()
     for path, data in files.values():
