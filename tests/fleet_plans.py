@@ -44,8 +44,9 @@ def plan_lab_fleet(out: Path, vehicles: int = 3) -> Path:
     return plan_fleet(out, spec, "lab3")
 
 
-def plan_x500_lab_fleet(out: Path, vehicles: int = 2) -> Path:
-    """The lab for ``vehicles`` x500s (module docstring), with PX4 SITL's home_geo; the fleet manifest."""
+def plan_x500_lab_fleet(out: Path, vehicles: int = 2, fleet: dict | None = None) -> Path:
+    """The lab for ``vehicles`` x500s (module docstring), with PX4 SITL's home_geo; the fleet manifest. ``fleet``:
+    the spec's ``fleet`` section (lengths as given, not scaled)."""
     s = X500_LAB_SCALE
     spec = _shipped("crazyflie_lab")
     spec.update(name="x500_lab", vehicles=vehicles,
@@ -62,6 +63,8 @@ def plan_x500_lab_fleet(out: Path, vehicles: int = 2) -> Path:
                        "max_tilt_deg": spec["vehicle"]["max_tilt_deg"]}
     for key in ("neighbour_distance", "safety_margin"):
         spec["planner"][key] *= s
+    if fleet is not None:
+        spec["fleet"] = {**spec.get("fleet", {}), **fleet}
     return plan_fleet(out, spec, "x500_lab")
 
 

@@ -146,10 +146,17 @@ def test_a_conflict_not_cleared_in_time_lands_the_others_where_they_hold(planned
     faults = {2: FaultPlan(pushes=(Push((0.15, 0.0, 0.0), 8.0, 1.0),))}
     report = FleetFlight(read_fleet_manifest(planned), FleetOptions(log_dir=None, faults=faults)).run()
     d = report.as_dict()
-    lands = _events(report, "land")
-    assert sorted(e["vehicle"] for e in lands) == [1, 3] and not _events(report, "resume")
+    lands = {e["vehicle"]: e for e in _events(report, "land")}
+    assert {1, 3} <= set(lands) and not _events(report, "resume")
     hold_t = _events(report, "hold")[0]["t"]
-    assert all(1.0 < e["t"] - hold_t < 1.1 for e in lands)
+    landing_all = _events(report, "landing_all")[0]
+    assert 1.0 < landing_all["t"] - hold_t < 1.1  # the hold limit
+    # the landing plan is made once the holds are still: their braking ramp and LANDING_SETTLE after the hold
+    flight = report.flight
+    plan = _events(report, "landing_plan")[0]
+    still = hold_t + flight._braking() + fleet_module.LANDING_SETTLE
+    assert plan["ok"] and max(still, landing_all["t"]) - 1e-6 <= plan["t"] < max(still, landing_all["t"]) + 0.05
+    assert all(lands[k]["t"] >= plan["t"] for k in (1, 3))
     for v in d["vehicles"]:
         assert v["outcome"] == "landed_early" and v["final_position"][2] < 0.05
         assert v["final_armed"] is False  # the simulated vehicle's own word

@@ -48,7 +48,8 @@ from flightops.fly.own_landing import OwnLandingWatch
 from flightops.fly.phases import TRANSITIONS, Commander, Failsafe, Outcome, Phase
 from flightops.fly.preflight import FlightLimits, PreflightRefused, check_vehicle
 from flightops.fly.rate import LoopTiming, RateMonitor
-from flightops.fly.references import HoldReference, LandingReference, MoveReference, tilt_of, yaw_of
+from flightops.fly.references import (AsideLandingReference, HoldReference, LandingReference, MoveReference,
+                                      PathStopReference, braking_advance, tilt_of, yaw_of)
 from flightops.setpoints import Setpoint, SetpointTable
 
 CONTROL_MODES = ("nlhinf", "onboard", "uploaded")
@@ -261,7 +262,10 @@ class FlightExecutor:
         self._fleet_wants_hold = False
         self._fleet_land_why: str | None = None
         self._fleet_hold_why = "fleet hold"
-        self._fleet_holding: tuple[Phase, float] | None = None  # (the phase held, when) while a fleet hold lasts
+        self._fleet_hold_ramp = 0.0  # s: a fleet hold from MISSION brakes along the path over this (0: on the spot)
+        self._fleet_land_spot: tuple[float, float] | None = None  # (x, y) m: land there (moving level first)
+        self._fleet_failsafe: Failsafe | None = None  # recorded when a fleet request is acted on (Ctrl-C's INTERRUPT)
+        self._fleet_holding: tuple[Phase, float, float] | None = None  # (the phase held, when, its ramp s)
 
     # ------------------------------------------------------------------ public
 
@@ -270,25 +274,36 @@ class FlightExecutor:
         with self._interrupt_lock:
             self._interrupts += 1
 
-    def request_hold(self, why: str = "fleet hold") -> None:
+    def request_hold(self, why: str = "fleet hold", ramp: float = 0.0, failsafe: Failsafe | None = None) -> None:
         """A fleet's hold (thread-safe): from TAKEOFF or MISSION the vehicle holds at its current
         *setpoint* (not its measured position) and the mission's time stops, until
         :meth:`request_resume`; unlike a failsafe's hold it does not land by itself after
-        ``hold_before_land``. Asked before take-off, the take-off holds at its first cycle. A vehicle
-        already holding on its own failsafe, or landing, is left to it."""
+        ``hold_before_land``. With ``ramp`` s > 0 a hold from MISSION brakes along the path instead
+        (:class:`~flightops.fly.references.PathStopReference`: the mission's time slows to a stop over
+        ``ramp`` s, advancing ``ramp / 2``), unless the vehicle flies its uploaded trajectory. Asked before
+        take-off, the take-off holds at its first cycle. A vehicle already holding on its own failsafe,
+        or landing, is left to it. ``failsafe`` (Ctrl-C's INTERRUPT) is recorded when the hold begins."""
         with self._interrupt_lock:
             self._fleet_wants_hold = True
             self._fleet_hold_why = why
+            self._fleet_hold_ramp = float(ramp)
+            if failsafe is not None:
+                self._fleet_failsafe = failsafe
 
     def request_resume(self) -> None:
         """End a fleet hold (thread-safe): the take-off or the mission goes on where it stopped."""
         with self._interrupt_lock:
             self._fleet_wants_hold = False
 
-    def request_land(self, why: str = "fleet landing") -> None:
-        """Land now, from wherever the vehicle is (thread-safe; as a failsafe's landing)."""
+    def request_land(self, why: str = "fleet landing", spot=None, failsafe: Failsafe | None = None) -> None:
+        """Land now (thread-safe; as a failsafe's landing): straight down from wherever the vehicle is, or with
+        ``spot`` (x, y) m first level to above it, then down there (a fleet's landing plan,
+        :mod:`flightops.fly.fleet_landing`). ``failsafe`` is recorded when the landing begins."""
         with self._interrupt_lock:
             self._fleet_land_why = why
+            self._fleet_land_spot = None if spot is None else (float(spot[0]), float(spot[1]))
+            if failsafe is not None:
+                self._fleet_failsafe = failsafe
 
     @property
     def fleet_holding(self) -> bool:
@@ -477,33 +492,60 @@ class FlightExecutor:
         """Act on a fleet's requests (:meth:`request_hold`, :meth:`request_resume`, :meth:`request_land`)."""
         with self._interrupt_lock:
             wants_hold, land_why = self._fleet_wants_hold, self._fleet_land_why
-            hold_why = self._fleet_hold_why
+            hold_why, ramp, spot = self._fleet_hold_why, self._fleet_hold_ramp, self._fleet_land_spot
+            failsafe = self._fleet_failsafe
         if self._fleet_holding is not None and self.phase != Phase.HOLD:
             self._fleet_holding = None  # a failsafe or Ctrl-C ended the hold (it lands)
+        acting = ((land_why is not None and self.phase in (Phase.TAKEOFF, Phase.MISSION, Phase.HOLD))
+                  or (wants_hold and self._fleet_holding is None and self.phase in (Phase.TAKEOFF, Phase.MISSION)))
+        if acting and failsafe is not None:
+            with self._interrupt_lock:
+                self._fleet_failsafe = None
+            self._failsafe(failsafe, "the fleet's")
         if land_why is not None and self.phase in (Phase.TAKEOFF, Phase.MISSION, Phase.HOLD):
             self._fleet_holding = None
-            self._start_landing(t, state, land_why)
+            if spot is None:
+                self._start_landing(t, state, land_why)
+            else:
+                self._start_landing_aside(t, state, spot, land_why)
             return
         if wants_hold and self._fleet_holding is None and self.phase in (Phase.TAKEOFF, Phase.MISSION):
             held = self.phase
             current = self._reference_at(t)
-            self._reference = HoldReference(current.position.copy(), yaw=float(current.yaw))
-            self._fleet_holding = (held, t)
+            if held == Phase.MISSION and ramp > 0.0 and self.config.control != "uploaded":
+                self._reference = PathStopReference(self.table, t, self._mission_elapsed(t), ramp)
+            else:
+                self._reference = HoldReference(current.position.copy(), yaw=float(current.yaw))
+                ramp = 0.0
+            self._fleet_holding = (held, t, ramp)
             self._enter(Phase.HOLD, hold_why)
         elif not wants_hold and self._fleet_holding is not None and self.phase == Phase.HOLD:
-            held, since = self._fleet_holding
+            held, since, ramp = self._fleet_holding
             self._fleet_holding = None
             where = self._reference.at(t)
             if held == Phase.MISSION:
-                self._mission_start += t - since  # the mission's time stood still while it held
+                # the mission's time stood still while it held, less what it advanced braking along the path
+                pause = (t - since) - braking_advance(t - since, ramp)
+                self._mission_start += pause
                 if self._mission_start_vehicle is not None:
-                    self._mission_start_vehicle += t - since
+                    self._mission_start_vehicle += pause
                 self._enter(Phase.MISSION, f"fleet hold over after {t - since:.2f} s")
             else:
                 self._reference = MoveReference.between(t, where.position, self.table.position[0],
                                                         self.limits.takeoff_speed, min_duration=1.0,
                                                         yaw=float(self.table.yaw[0]))
                 self._enter(Phase.TAKEOFF, f"fleet hold over after {t - since:.2f} s")
+
+    def _start_landing_aside(self, t: float, state: LinkState | None, spot, why: str) -> None:
+        """Land at ``spot`` (x, y) m: level from where the vehicle is (its reference while holding) to above it,
+        then straight down (at the take-off's speed level, the landing's down)."""
+        if self.phase in (Phase.LAND, Phase.DISARM, Phase.DONE, Phase.ABORT):
+            return
+        current = self._reference_at(t)
+        start = current.position.copy() if self.phase == Phase.HOLD or state is None else state.position.copy()
+        self._reference = AsideLandingReference.via(t, start, spot, self.limits.takeoff_speed,
+                                                    self.limits.landing_speed, yaw=float(current.yaw))
+        self._enter(Phase.LAND, why)
 
     def _abort(self, why: str) -> None:
         if self.phase in (Phase.ABORT, Phase.DONE):
@@ -659,6 +701,8 @@ class FlightExecutor:
                 self._mission_completed = True
                 self._start_landing(t, state if fresh else None, "mission complete")
         elif self.phase == Phase.HOLD:
+            if isinstance(self._reference, PathStopReference):
+                self._mission_time = self._reference.mission_time(t)  # braking along the path
             if self._fleet_holding is None and t - self._phase_start >= self.limits.hold_before_land:
                 self._start_landing(t, state if fresh else None, "hold time over")
         elif self.phase == Phase.LAND:
@@ -687,7 +731,7 @@ class FlightExecutor:
             return False
         # No state: trust the reference once it has reached the floor, with a margin.
         ref = self._reference
-        return isinstance(ref, LandingReference) and t - ref.t0 > ref.expected_duration + 3.0
+        return isinstance(ref, (LandingReference, AsideLandingReference)) and t - ref.t0 > ref.expected_duration + 3.0
 
     def _finish_landing(self, t: float) -> None:
         if self.config.control == "nlhinf":

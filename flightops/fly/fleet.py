@@ -71,6 +71,7 @@ import numpy as np
 from flightops.errors import FlightopsError, InputError
 from flightops.fly.manifest_file import load_manifest
 from flightops.fly.phases import Outcome, Phase
+from flightops.fly.references import braking_advance
 from flightops.setpoints import read_setpoints
 
 #: the fleet manifest's format (written by flightops.planning.fleet; spelled here so fly imports nothing of planning)
@@ -81,6 +82,8 @@ SAMPLE_PERIOD = 0.01
 FLEET_HOLD_LIMIT = 30.0
 #: m: a stopped vehicle this close to its home (horizontally) is at home
 AT_HOME = 0.3
+#: s after the braking of a fleet's hold before its landing plan is made from where the vehicles are
+LANDING_SETTLE = 0.5
 
 logger = logging.getLogger(__name__)
 
@@ -101,6 +104,7 @@ class FleetVehicle:
     offset: float
     sorties: tuple[FleetSortie, ...]
     swap_time: float | None = None  # s between its sorties; None: the manifest's swap_time_s
+    braking_s: float = 0.0  # s: its setpoint files' max_speed / max_acceleration (a fleet hold's braking)
 
 
 @dataclass(frozen=True)
@@ -115,6 +119,18 @@ class FleetManifest:
     document: dict
     planned_closest: dict | None
     pair_separations: np.ndarray | None = None  # m, (V, V): each pair's (a fleet of different vehicles)
+    pair_vertical_separations: np.ndarray | None = None  # m, (V, V): each pair's vertical separation
+
+    @property
+    def vertical_separations(self):
+        """m: the pairs' vertical separations, a (V, V) matrix, or the one number for every pair."""
+        return (self.pair_vertical_separations if self.pair_vertical_separations is not None
+                else self.vertical_separation)
+
+    def pair_vertical_separation(self, a: int, b: int) -> float:
+        """m, the planned vertical separation of vehicles ``a`` and ``b`` (0-based)."""
+        return (float(self.pair_vertical_separations[a, b]) if self.pair_vertical_separations is not None
+                else self.vertical_separation)
 
     def pair_separation(self, a: int, b: int) -> float:
         """m, the planned separation of vehicles ``a`` and ``b`` (0-based)."""
@@ -166,6 +182,7 @@ def read_fleet_manifest(path: str | Path) -> FleetManifest:
         if not isinstance(sorties_in, list) or not sorties_in:
             raise InputError(source, f"{where}.sorties", "a non-empty list of sorties", sorties_in)
         sorties = []
+        braking = 0.0
         for j, sortie in enumerate(sorties_in):
             sfield = f"{where}.sorties[{j}].setpoints"
             if not isinstance(sortie, dict) or not isinstance(sortie.get("setpoints"), str):
@@ -187,18 +204,23 @@ def read_fleet_manifest(path: str | Path) -> FleetManifest:
                 raise InputError(source, f"{where}.home", f"the point below {file.name}'s first setpoint "
                                  f"({first[0]:.2f}, {first[1]:.2f})", f"{home} ({off:.2f} m away)")
             sorties.append(FleetSortie(j + 1, file, float(table.duration), first))
+            if table.meta.max_speed and table.meta.max_acceleration:
+                braking = max(braking, float(table.meta.max_speed) / float(table.meta.max_acceleration))
         own_swap = (_number(source, f"{where}.swap_time_s", entry["swap_time_s"])
                     if entry.get("swap_time_s") is not None else None)
-        vehicles.append(FleetVehicle(k + 1, np.array(home, dtype=float), profile, offset, tuple(sorties), own_swap))
+        vehicles.append(FleetVehicle(k + 1, np.array(home, dtype=float), profile, offset, tuple(sorties), own_swap,
+                                     braking))
     closest = document.get("closest_approach") if isinstance(document.get("closest_approach"), dict) else None
     pairs = _pair_separations(source, document.get("pair_separations_m"), len(vehicles))
+    verticals = _pair_separations(source, document.get("pair_vertical_separations_m"), len(vehicles),
+                                  "pair_vertical_separations_m")
     return FleetManifest(path, str(document.get("mission", "")), plan_hash, separation, vertical, swap,
-                         tuple(vehicles), document, closest, pairs)
+                         tuple(vehicles), document, closest, pairs, verticals)
 
 
-def _pair_separations(source: str, value, count: int) -> np.ndarray | None:
-    """``pair_separations_m``: absent (every pair ``separation_m``), or a symmetric count x count matrix, > 0 off
-    the diagonal."""
+def _pair_separations(source: str, value, count: int, name: str = "pair_separations_m") -> np.ndarray | None:
+    """``pair_separations_m`` (or ``pair_vertical_separations_m``): absent (every pair ``separation_m``, or
+    ``vertical_separation_m``), or a symmetric count x count matrix, > 0 off the diagonal."""
     if value is None:
         return None
     expectation = f"a symmetric {count} x {count} matrix of separations in m (> 0 off the diagonal)"
@@ -206,11 +228,11 @@ def _pair_separations(source: str, value, count: int) -> np.ndarray | None:
             isinstance(row, list) and len(row) == count and all(
                 isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in row)
             for row in value)):
-        raise InputError(source, "pair_separations_m", expectation, value)
+        raise InputError(source, name, expectation, value)
     matrix = np.array(value, dtype=float)
     off = ~np.eye(count, dtype=bool)
     if not np.allclose(matrix, matrix.T) or np.any(matrix[off] <= 0):
-        raise InputError(source, "pair_separations_m", expectation, value)
+        raise InputError(source, name, expectation, value)
     return matrix
 
 
@@ -284,6 +306,9 @@ class FleetFlight:
         self.holding_since: float | None = None
         self.paused = 0.0  # s of fleet hold so far: the fleet's timeline moved by it
         self.landing_all: str | None = None
+        self._landing_started: float | None = None  # fleet time the landing of all began (Ctrl-C, or the rule's)
+        self._landing_plan = None  # its LandingPlan, once every vehicle holds still
+        self._landing_told: set[int] = set()
         self.events: list[dict] = []
         self.log = None
         self.log_dir: Path | None = None
@@ -302,12 +327,16 @@ class FleetFlight:
     # ---------------------------------------------------------------- public
 
     def request_stop(self) -> None:
-        """Ctrl-C: every vehicle in the air lands, none takes off; the second stops the motors. Signal-safe."""
+        """Ctrl-C: every vehicle in the air lands by the fleet's landing plan (the supervisor's next sample), none
+        takes off; the second stops every vehicle's motors. Signal-safe (it only sets flags)."""
         with self._lock:
             self._interrupts += 1
-        for v in self.vehicles:
-            if v.executor is not None:
-                v.executor.request_stop()
+            second = self._interrupts >= 2
+        if second:
+            for v in self.vehicles:
+                if v.executor is not None:
+                    v.executor.request_stop()
+                    v.executor.request_stop()
 
     def run(self) -> "FleetReport":
         self._prepare_all()
@@ -479,8 +508,8 @@ class FleetFlight:
             lockstep.leave(pid)
 
     def _measure(self, t: float, positions) -> None:
-        v_sep = self.manifest.vertical_separation
         for a, b in self._pairs:
+            v_sep = self.manifest.pair_vertical_separation(a, b)
             d = positions[a] - positions[b]
             horizontal, vertical = float(math.hypot(d[0], d[1])), float(abs(d[2]))
             m = self.pair_min[(a, b)]
@@ -518,6 +547,7 @@ class FleetFlight:
     def _fleet_rule(self, t: float, positions) -> None:
         self._stops(t)
         if self._interrupted() or self.landing_all:
+            self._land_all(t, positions)
             return
         stopped = [v for v in self.vehicles if v.stopped]
         if not stopped:
@@ -531,7 +561,8 @@ class FleetFlight:
             self.holding_since = t
             for v in self.vehicles:
                 if not v.stopped and not v.done and v.executor is not None:
-                    v.executor.request_hold(f"fleet hold: vehicle {uncleared[0].spec.index} {uncleared[0].stopped}")
+                    v.executor.request_hold(f"fleet hold: vehicle {uncleared[0].spec.index} {uncleared[0].stopped}",
+                                            ramp=self._braking())
                     self._event("hold", t, vehicle=v.spec.index, because=uncleared[0].spec.index)
             self.say(f"fleet: the others hold at {t:.2f} s")
             return
@@ -540,7 +571,9 @@ class FleetFlight:
         down_in_the_way = [v for v in uncleared if v.cleared is False]
         if not uncleared:
             held = t - self.holding_since
-            self.paused += held
+            # the held vehicles' missions advanced while braking along their paths: the fleet's timeline moves
+            # by the rest (references.braking_advance; the same ramp for every vehicle)
+            self.paused += held - braking_advance(held, self._braking())
             self.holding_since = None
             for v in self.vehicles:
                 if not v.stopped and not v.done and v.executor is not None:
@@ -554,9 +587,78 @@ class FleetFlight:
             for v in self.vehicles:
                 if not v.stopped and not v.done and v.executor is not None:
                     v.fleet_landing = True
-                    v.executor.request_land(f"fleet landing: {why}")
-                    self._event("land", t, vehicle=v.spec.index, why=why)
-            self.say(f"fleet: {why}: the others land at {t:.2f} s")
+            self.say(f"fleet: {why}: the others land at {t:.2f} s, by the fleet's landing plan")
+            self._land_all(t, positions)
+
+    # ---------------------------------------------------------------- landing all (flightops.fly.fleet_landing)
+
+    def _braking(self) -> float:
+        """s: the fleet hold's braking ramp, the same for every vehicle (the slowest to stop of the fleet)."""
+        return max((v.spec.braking_s for v in self.vehicles), default=0.0)
+
+    def _down(self, v: _Vehicle) -> bool:
+        ex = v.executor
+        return v.done or not v.flying or ex is None or ex.phase in (Phase.DISARM, Phase.DONE, Phase.ABORT)
+
+    def _land_all(self, t: float, positions) -> None:
+        """Land every vehicle in the air by a deconflicted landing plan: first every one holds (braking along its
+        path), then, once they are still, the plan is made from where they are and checked
+        (:func:`flightops.fly.fleet_landing.plan_landing`), and each is told to land at its spot when those it
+        waits for are down. Ctrl-C's or the rule's; no vehicle takes off (``_wait_for``)."""
+        from flightops.fly.fleet_landing import AIR, GROUND, LANDING, plan_landing
+        from flightops.fly.phases import Failsafe
+
+        interrupt = self._interrupted()
+        why = "interrupted" if interrupt else self.landing_all
+        failsafe = Failsafe.INTERRUPT if interrupt else None
+        ramp = self._braking()
+        if self._landing_started is None:
+            self._landing_started = t
+            for v in self.vehicles:
+                ex = v.executor
+                if v.done or ex is None:
+                    continue
+                if ex.phase in (Phase.CONNECT, Phase.PREFLIGHT, Phase.ARM):
+                    if interrupt:
+                        ex.request_stop()  # not in the air: it does not take off
+                elif ex.phase in (Phase.TAKEOFF, Phase.MISSION):
+                    ex.request_hold(f"fleet landing: {why}: holding for the landing plan", ramp=ramp,
+                                    failsafe=failsafe)
+            self._event("landing_all", t, why=why)
+            return
+        settled = self.holding_since is not None and t - self.holding_since >= ramp + LANDING_SETTLE
+        if self._landing_plan is None:
+            if not settled and t - self._landing_started < ramp + LANDING_SETTLE:
+                return
+            states = []
+            for v in self.vehicles:
+                ex = v.executor
+                if self._down(v) or ex.phase in (Phase.CONNECT, Phase.PREFLIGHT, Phase.ARM):
+                    states.append(GROUND)
+                elif ex.phase == Phase.LAND:
+                    states.append(LANDING)
+                else:
+                    states.append(AIR)
+            matrix = (self.manifest.pair_separations if self.manifest.pair_separations is not None
+                      else self.manifest.separation)
+            self._landing_plan = plan_landing(np.array(positions), states, matrix, self.manifest.vertical_separations,
+                                              self.limits.takeoff_speed, self.limits.landing_speed)
+            self._landing_told = set()
+            self._event("landing_plan", t, **self._landing_plan.document())
+            if not self._landing_plan.ok:
+                self.say(f"fleet: WARNING: the landing plan breaks the separation rule "
+                         f"({self._landing_plan.approach.describe()}); landing by it anyway")
+        plan = self._landing_plan
+        for k in plan.order:
+            v = self.vehicles[k]
+            if k in self._landing_told or plan.spots[k] is None or v.executor is None:
+                continue
+            if all(self._down(self.vehicles[j]) for j in plan.waits[k]):
+                self._landing_told.add(k)
+                v.fleet_landing = True
+                v.executor.request_land(f"fleet landing: {why}", spot=plan.spots[k], failsafe=failsafe)
+                self._event("land", t, vehicle=v.spec.index, why=why, spot=[float(c) for c in plan.spots[k]],
+                            waited_for=[j + 1 for j in plan.waits[k]])
 
     def _on_the_ground(self, v: _Vehicle) -> bool:
         return v.done or (v.executor is not None and v.executor.phase in (Phase.DONE, Phase.ABORT))
@@ -566,11 +668,11 @@ class FleetFlight:
         p = positions[v.pid]
         if math.hypot(p[0] - v.spec.home[0], p[1] - v.spec.home[1]) <= AT_HOME:
             return True
-        vs = self.manifest.vertical_separation
         for u in self.vehicles:
             if u is v or u.stopped or u.done:
                 continue
             s = self.manifest.pair_separation(v.pid, u.pid)
+            vs = self.manifest.pair_vertical_separation(v.pid, u.pid)
             track = [np.array([[u.spec.home[0], u.spec.home[1], z] for z in np.linspace(0.0, u.spec.home[2], 5)])]
             done_sorties = len(u.reports)
             for sortie in u.spec.sorties[done_sorties:]:

@@ -116,3 +116,73 @@ def tilt_of(quaternion) -> float:
     w, x, y, z = (float(v) for v in quaternion)
     cos_tilt = 1.0 - 2.0 * (x * x + y * y)
     return math.acos(min(1.0, max(-1.0, cos_tilt)))
+
+
+def braking_advance(held: float, ramp: float) -> float:
+    """Mission time (s) a :class:`PathStopReference` of ``ramp`` s advances in its first ``held`` s.
+
+    The mission's time runs at the rate 1 - t/ramp: it advances t - t^2 / (2 ramp), ramp / 2 once stopped.
+    """
+    if ramp <= 0.0:
+        return 0.0
+    u = min(max(float(held), 0.0), float(ramp))
+    return u - u * u / (2.0 * ramp)
+
+
+@dataclass(frozen=True)
+class PathStopReference:
+    """Brake to a stop *along the mission's path* (a fleet hold), not at the current setpoint.
+
+    Holding at the current setpoint with zero velocity asks a vehicle at speed v to stop on the spot:
+    it overshoots by about v^2 / (2 a) (0.5 m for an x500 from 1 m/s) off its path and comes back,
+    where the plan's deconfliction did not put it. Here the mission's time ``mission_t0`` s at ``t0``
+    slows at a constant rate to a stop over ``ramp`` s, so the reference stays on the path and its
+    speed falls linearly to 0; it stops :func:`braking_advance` (ramp / 2) s of mission time further
+    on. With ``ramp`` at least v_max / a_max the braking asks at most a_max more than the path's own
+    acceleration. A fleet gives every vehicle the same ``ramp``: their mission times advance alike,
+    so the held fleet stops in a configuration of its plan (one common, later time), which the plan's
+    check has already kept apart.
+    """
+
+    table: object  # the SetpointTable flown (its .at(mission time))
+    t0: float
+    mission_t0: float
+    ramp: float
+
+    def mission_time(self, t: float) -> float:
+        return self.mission_t0 + braking_advance(t - self.t0, self.ramp)
+
+    def at(self, t: float) -> Setpoint:
+        u = t - self.t0
+        rate = max(0.0, 1.0 - u / self.ramp) if self.ramp > 0.0 else 0.0
+        slowing = 1.0 / self.ramp if 0.0 <= u < self.ramp else 0.0
+        sp = self.table.at(self.mission_time(t))
+        return Setpoint(t, np.array(sp.position, dtype=float), sp.velocity * rate,
+                        sp.acceleration * rate * rate - sp.velocity * slowing, sp.yaw, -1)
+
+
+@dataclass(frozen=True)
+class AsideLandingReference:
+    """Move level from ``start`` to above ``spot`` (x, y) m, then land straight down there (a fleet's landing
+    plan: the column below ``start`` is another vehicle's). ``move``: the level move; the landing follows it."""
+
+    move: MoveReference
+    landing: LandingReference
+
+    @classmethod
+    def via(cls, t0: float, start, spot, max_speed: float, landing_speed: float, yaw: float = 0.0):
+        start = np.asarray(start, dtype=float)
+        goal = np.array([spot[0], spot[1], start[2]], dtype=float)
+        move = MoveReference.between(t0, start, goal, max_speed, min_duration=1.0, yaw=yaw)
+        return cls(move, LandingReference(move.end_time, goal, landing_speed, yaw=yaw))
+
+    @property
+    def t0(self) -> float:
+        return self.move.t0
+
+    @property
+    def expected_duration(self) -> float:
+        return self.move.duration + self.landing.expected_duration
+
+    def at(self, t: float) -> Setpoint:
+        return self.move.at(t) if t < self.move.end_time else self.landing.at(t)
