@@ -27,7 +27,8 @@ class Approach:
     distance among the samples where the two are vertically closer than ``vertical_separation``
     (inf if there is none: then ``pair`` is the pair closest in 3D). required: m, that pair's
     separation; with pairs of different separations the pair reported is the one with the least
-    ``horizontal - required``; ``required_vertical`` is that pair's vertical separation. min_distance: m, the smallest 3D distance of any pair at any sample.
+    ``horizontal - required``; ``required_vertical`` is that pair's vertical separation. min_distance: m,
+    the smallest 3D distance of any pair at any sample.
     conflicts: samples (pair x time) that break the rule.
     """
 

@@ -159,7 +159,9 @@ class FleetParams:
     separation: m, the least horizontal distance between two vehicles' centres (unless vertically
     apart): ``fleet.separation`` when given (every pair), else the largest pair's default;
     vertical_separation: m, how far below another a vehicle must be to pass under it
-    horizontally closer than its pair's separation (a Crazyflie's downwash); homes: m, shape (N, 2), each
+    horizontally closer than its pair's separation: ``fleet.vertical_separation`` when given (every pair),
+    else the largest pair's default (:func:`default_vertical_separation`); vertical_separations: m, shape
+    (N, N), each pair's; homes: m, shape (N, 2), each
     vehicle's home (x, y) on the ground; it takes off to the spec's start height above it.
     members: each vehicle's profile and limits (``vehicles: N``: N times the spec's ``vehicle``; a list of
     vehicles: each entry's, its defaults the spec's ``vehicle``). separations: m, shape (N, N), each pair's
@@ -173,6 +175,11 @@ class FleetParams:
     members: tuple = ()
     separations: np.ndarray | None = None
     listed: bool = False
+    vertical_separations: np.ndarray | None = None
+
+    def verticals(self):
+        """m: the pairs' vertical separations ((N, N) matrix), or the one number."""
+        return self.vertical_separations if self.vertical_separations is not None else self.vertical_separation
 
     def pair_separation(self, a: int, b: int) -> float:
         """m, the separation of vehicles ``a`` and ``b`` (0-based)."""
@@ -183,8 +190,26 @@ class FleetParams:
 MAX_VEHICLES = 16
 #: m added to the two vehicles' body radii for the default ``fleet.separation``
 SEPARATION_MARGIN = 0.3
-#: m, the default ``fleet.vertical_separation`` (below a Crazyflie's downwash)
+#: m, the least default ``fleet.vertical_separation``: below a Crazyflie's downwash (Crazyswarm's downwash
+#: ellipsoid, Preiss et al. ICRA 2017: 0.3 m half-height, so 0.5 m with room)
 DEFAULT_VERTICAL_SEPARATION = 0.5
+
+
+def default_vertical_separation(radii) -> np.ndarray:
+    """m, (N, N): each pair's default vertical separation, from the two bodies' radii (m, (N,)).
+
+    At least :data:`DEFAULT_VERTICAL_SEPARATION` (the Crazyflie's downwash), and at least the two body radii
+    plus :data:`SEPARATION_MARGIN`, as the horizontal default: a vehicle passing right above another must
+    clear its body as one passing beside it does (the simulated worlds' collision is at the sum of the radii;
+    0.5 m is less than one x500's 0.82 m width, so the 0.5 m rule let two x500s pass 0.5 m apart vertically,
+    a collision). Two Crazyflies 0.5 m (0.44 m by their bodies), paper + paper 0.894 m, x500 + x500
+    1.122 m. No profile carries a downwash figure; an x500's downwash reaches further below than this (the
+    rule is a body's clearance, not a downwash-free zone for large vehicles).
+    """
+    radii = np.asarray(radii, dtype=float)
+    pairs = np.maximum(DEFAULT_VERTICAL_SEPARATION, radii[:, None] + radii[None, :] + SEPARATION_MARGIN)
+    np.fill_diagonal(pairs, 0.0)
+    return pairs
 
 
 @dataclass(frozen=True)
@@ -357,7 +382,7 @@ def _parse_fleet(top: _Reader, workspace: Workspace, start: np.ndarray, vehicle:
     fl = top.child("fleet", ("separation", "vertical_separation", "homes"), required=False)
     separation = fl.number("separation", 2.0 * body_radius + SEPARATION_MARGIN, low=0.0, low_open=True, high=100.0,
                            what="a horizontal separation > 0 and <= 100 m")
-    vertical = _vertical_separation(fl)
+    vertical, verticals = _vertical_separation(fl, [body_radius] * vehicles)
     raw = fl.mapping.get("homes")
     if raw is None:
         homes = default_homes(workspace, start, vehicles, separation, source)
@@ -372,7 +397,8 @@ def _parse_fleet(top: _Reader, workspace: Workspace, start: np.ndarray, vehicle:
     pairs = np.full((vehicles, vehicles), separation)
     np.fill_diagonal(pairs, 0.0)
     return vehicles, FleetParams(separation=separation, vertical_separation=vertical, homes=_frozen(homes),
-                                 members=(vehicle,) * vehicles, separations=_frozen(pairs))
+                                 members=(vehicle,) * vehicles, separations=_frozen(pairs),
+                                 vertical_separations=_frozen(verticals))
 
 
 #: the fields of one entry of a list of vehicles
@@ -390,9 +416,18 @@ def _home_inside(source: str, field_name: str, home, workspace: Workspace, start
         raise InputError(source, field_name, "a home inside the workspace's x-y extents", [float(v) for v in home])
 
 
-def _vertical_separation(fl: _Reader) -> float:
-    return fl.number("vertical_separation", DEFAULT_VERTICAL_SEPARATION, low=0.0, high=100.0,
-                     what="a vertical separation >= 0 and <= 100 m")
+def _vertical_separation(fl: _Reader, radii) -> tuple[float, np.ndarray]:
+    """``fleet.vertical_separation`` for every pair, else each pair's default (:func:`default_vertical_separation`)
+    -> (the largest pair's, the (N, N) matrix). The spec's echo holds the largest (0.5 m for Crazyflies, as before)."""
+    pairs = default_vertical_separation(radii)
+    if fl.mapping.get("vertical_separation") is not None:
+        pairs[:] = fl.number("vertical_separation", _REQUIRED, low=0.0, high=100.0,
+                             what="a vertical separation >= 0 and <= 100 m")
+        np.fill_diagonal(pairs, 0.0)
+        return float(pairs.max()), pairs
+    largest = float(pairs.max())
+    fl.document["vertical_separation"] = largest
+    return largest, pairs
 
 
 def _listed_fleet(top: _Reader, workspace: Workspace, start: np.ndarray, vehicle: VehicleLimits):
@@ -420,10 +455,10 @@ def _listed_fleet(top: _Reader, workspace: Workspace, start: np.ndarray, vehicle
         pairs[:] = fl.number("separation", _REQUIRED, low=0.0, low_open=True, high=100.0,
                              what="a horizontal separation > 0 and <= 100 m")
     np.fill_diagonal(pairs, 0.0)
-    vertical = _vertical_separation(fl)
+    vertical, verticals = _vertical_separation(fl, radii)
     return len(members), FleetParams(separation=float(pairs.max()), vertical_separation=vertical,
                                      homes=_frozen(homes), members=tuple(members), separations=_frozen(pairs),
-                                     listed=True)
+                                     listed=True, vertical_separations=_frozen(verticals))
 
 
 def _fleet_member(source: str, entry, path: str, vehicle: VehicleLimits, workspace: Workspace, start: np.ndarray):

@@ -64,10 +64,13 @@ def test_ctrl_c_with_one_x500_under_the_others_path_lands_both_apart(x500_lab):
     0.822 m); by the landing plan the true separation stays above the bound."""
     manifest = read_fleet_manifest(x500_lab)
     bound = manifest.pair_separation(0, 1)
-    seen = {}
+    seen, held = {}, []
 
     def interrupt(t, flight):
         if flight._interrupted():
+            if flight._landing_plan is None:  # holding: braking along the path, then still
+                stops = [v.executor._reference.at(1e9).position.copy() for v in flight.vehicles]
+                held.append((t, [flight.links.position(v).copy() for v in flight.vehicles], stops))
             return
         a, b = (flight.links.position(v) for v in flight.vehicles)
         horizontal, vertical = float(np.hypot(*(a - b)[:2])), float(abs(a[2] - b[2]))
@@ -87,6 +90,24 @@ def test_ctrl_c_with_one_x500_under_the_others_path_lands_both_apart(x500_lab):
     for v in d["vehicles"]:
         assert v["outcome"] == "landed_early" and v["final_position"][2] < 0.05 and v["final_armed"] is False
         assert any(f["failsafe"] == "interrupt" for f in v["flights"][0]["failsafes"])
+    # the hold braked along the path and stopped where its reference did (from ~1 m/s an x500 held on the spot
+    # overshot it by 0.5 m): once the braking ramp is over, each is within 0.1 m of its stop point
+    ramp = report.flight._braking()
+    assert ramp > 0 and plan["t"] >= seen["t"] + ramp
+    settled = [(positions, stops) for t, positions, stops in held if t >= seen["t"] + ramp]
+    assert settled
+    off = max(float(np.linalg.norm(p - q)) for positions, stops in settled for p, q in zip(positions, stops))
+    assert off < 0.1, off
     finals = [np.array(v["final_position"]) for v in d["vehicles"]]
     assert np.hypot(*(finals[0] - finals[1])[:2]) >= bound - 0.05
-    print(json.dumps({"interrupted": seen, "pair": pair, "plan": plan["spots"], "order": plan["order"]}))
+    print(json.dumps({"interrupted": seen, "ramp_s": ramp, "off_stop_m": off, "pair": pair, "plan": plan["spots"], "order": plan["order"]}))
+
+
+def test_the_default_vertical_separation_clears_the_pairs_bodies_and_a_crazyflies_downwash():
+    from flightops.world import default_vertical_separation
+
+    pairs = default_vertical_separation([0.069, 0.069, X500_RADIUS, X500_RADIUS])
+    assert pairs[0, 1] == pytest.approx(0.5)  # two Crazyflies: the downwash figure (their bodies ask 0.44 m)
+    assert pairs[2, 3] == pytest.approx(2 * X500_RADIUS + 0.3) and pairs[2, 3] > 2 * X500_RADIUS  # two x500s
+    assert pairs[0, 2] == pytest.approx(0.069 + X500_RADIUS + 0.3)
+    assert np.allclose(pairs, pairs.T) and np.all(np.diag(pairs) == 0)

@@ -136,16 +136,23 @@ def test_the_independent_check_finds_no_pair_within_its_own_separation(sil3):
     spec = sil3.base.spec
     times, tracks = _tracks_of(sil3, 200.0)  # twice the planned rate: between the planned samples too
     matrix = np.array(sil3.summary["pair_separations_m"])
+    verticals = np.array(sil3.summary["pair_vertical_separations_m"])
+    # each pair's default vertical separation: its two bodies' radii plus 0.3 m, at least 0.5 m
+    from flightops.vehicle.profiles import PROFILES
+
+    radii = [PROFILES[name].body_radius for name in ("paper", "px4_x500", "paper")]
+    assert verticals[0, 1] == pytest.approx(radii[0] + radii[1] + 0.3) and verticals[0, 2] == pytest.approx(0.894)
+    assert spec.fleet.vertical_separation == pytest.approx(verticals.max())
     slack = np.inf
     for a in range(3):  # plain numpy, every pair at every sample, each pair by its own bound
         for b in range(a + 1, 3):
             d = tracks[a] - tracks[b]
-            close = np.abs(d[:, 2]) < spec.fleet.vertical_separation
+            close = np.abs(d[:, 2]) < verticals[a, b]
             horizontal = np.hypot(d[:, 0], d[:, 1])[close]
             assert not np.any(horizontal < matrix[a, b]), (a, b, horizontal.min())
             if len(horizontal):
                 slack = min(slack, float(horizontal.min() - matrix[a, b]))
-    checked = dc.closest_approach(times, tracks, matrix, spec.fleet.vertical_separation)
+    checked = dc.closest_approach(times, tracks, matrix, verticals)
     assert checked.ok() and checked.conflicts == 0
     assert checked.horizontal - checked.required == pytest.approx(slack)
 

@@ -82,6 +82,10 @@ SAMPLE_PERIOD = 0.01
 FLEET_HOLD_LIMIT = 30.0
 #: m: a stopped vehicle this close to its home (horizontally) is at home
 AT_HOME = 0.3
+#: a fleet hold brakes over this many times v_max / a_max: its deceleration is at most a_max / this, so with the
+#: path's own acceleration the reference asks at most 1.5 a_max (at 1x, 0.8 s for the x500 lab, an x500 overshot
+#: its stop point by 0.28 m)
+BRAKING_FACTOR = 2.0
 #: s after the braking of a fleet's hold before its landing plan is made from where the vehicles are
 LANDING_SETTLE = 0.5
 
@@ -593,8 +597,9 @@ class FleetFlight:
     # ---------------------------------------------------------------- landing all (flightops.fly.fleet_landing)
 
     def _braking(self) -> float:
-        """s: the fleet hold's braking ramp, the same for every vehicle (the slowest to stop of the fleet)."""
-        return max((v.spec.braking_s for v in self.vehicles), default=0.0)
+        """s: the fleet hold's braking ramp, the same for every vehicle: :data:`BRAKING_FACTOR` times the slowest
+        to stop of the fleet (v_max / a_max)."""
+        return BRAKING_FACTOR * max((v.spec.braking_s for v in self.vehicles), default=0.0)
 
     def _down(self, v: _Vehicle) -> bool:
         ex = v.executor

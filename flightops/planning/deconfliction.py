@@ -142,8 +142,9 @@ def deconflict(flights, separation, vertical_separation: float, rate_hz: float, 
     """
     count = len(flights)
     pairs = pair_separations(separation, count)
+    verticals = pair_separations(vertical_separation, count)
     margin = max_speed * (1.0 / rate_hz)  # 2 v_max dt / 2: what the distance may lose between samples
-    need_h, need_v = pairs + margin, vertical_separation + margin
+    need_h, need_v = pairs + margin, verticals + margin
     horizon = sum(f.span() + takeoff_time(f.first_height()) + landing_time(f.first_height()) + f.gap
                   for f in flights) + step
     longest = [0.0] + [horizon] * (count - 1)
@@ -154,7 +155,8 @@ def deconflict(flights, separation, vertical_separation: float, rate_hz: float, 
         chosen, least_bad = None, None
         for offset in np.arange(0.0, horizon + step, step):
             candidate = vehicle_track(flights[k], float(offset), times)
-            approach = closest_approach(times, np.stack(tracks + [candidate]), need_h[:k + 1, :k + 1], need_v)
+            approach = closest_approach(times, np.stack(tracks + [candidate]), need_h[:k + 1, :k + 1],
+                                        need_v[:k + 1, :k + 1])
             if approach.ok():
                 chosen = float(offset)
                 break
@@ -164,12 +166,12 @@ def deconflict(flights, separation, vertical_separation: float, rate_hz: float, 
             a, b = least_bad.pair
             raise PlanningError(
                 f"{source}: the fleet cannot be deconflicted by delaying vehicle {k + 1}'s start: closest, "
-                f"{least_bad.describe()} (their separation {pairs[a, b]:g} m, fleet.vertical_separation "
-                f"{vertical_separation:g} m); move their homes apart (fleet.homes, or vehicles[k].home) or lower the "
+                f"{least_bad.describe()} (their separation {pairs[a, b]:g} m, vertical separation "
+                f"{verticals[a, b]:g} m); move their homes apart (fleet.homes, or vehicles[k].home) or lower the "
                 "separations")
         offsets.append(chosen)
         tracks.append(vehicle_track(flights[k], chosen, times))
-    final = check_fleet(flights, offsets, pairs, vertical_separation, rate_hz)
+    final = check_fleet(flights, offsets, pairs, verticals, rate_hz)
     if not final.ok():  # cannot happen unless the search above is wrong: never hand it out
         raise PlanningError(f"{source}: the deconflicted fleet fails its check ({final.describe()}); "
                             "report this as a bug")
@@ -225,6 +227,7 @@ def paths_apart(points, separation, vertical_separation: float, step: float) -> 
 
     count = len(points)
     pairs = pair_separations(separation, count)
+    verticals = pair_separations(vertical_separation, count)
     worst = None
     for a in range(count):
         for b in range(a + 1, count):
@@ -235,7 +238,7 @@ def paths_apart(points, separation, vertical_separation: float, step: float) -> 
                 continue
             i, j, horizontal = near["i"], near["j"], near["v"]
             vertical = np.abs(pa[i, 2] - pb[j, 2])
-            close = vertical < vertical_separation + step
+            close = vertical < verticals[a, b] + step
             if not close.any():
                 continue
             k = int(np.argmin(np.where(close, horizontal, np.inf)))

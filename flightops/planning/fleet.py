@@ -268,7 +268,7 @@ def plan_fleet(spec, seed: int | None = None, progress=None, base=None) -> Fleet
     flights = [dc.Flight(home=fleet.homes[v], sorties=tuple((s.t, s.position) for s in plans[v].setpoints),
                          gap=gaps[v]) for v in range(count)]
     separations = fleet.separations if fleet.separations is not None else fleet.separation
-    offsets, approach = dc.deconflict(flights, separations, fleet.vertical_separation, spec.setpoint_rate,
+    offsets, approach = dc.deconflict(flights, separations, fleet.verticals(), spec.setpoint_rate,
                                       max(m.max_speed for m in members), source=spec.source)
     plans = [replace(vp, offset=float(o)) for vp, o in zip(plans, offsets)]
     makespan = max(vp.offset + vp.span for vp in plans)
@@ -291,6 +291,7 @@ def plan_fleet(spec, seed: int | None = None, progress=None, base=None) -> Fleet
         "separation_m": float(fleet.separation),
         "pair_separations_m": _pair_matrix(fleet, count),
         "vertical_separation_m": float(fleet.vertical_separation),
+        "pair_vertical_separations_m": np.asarray(dc.pair_separations(fleet.verticals(), count)).tolist(),
         "closest_approach": approach.document(),
         "fleet_planning_s": float(time.perf_counter() - started),
         "planning_s": float(time.perf_counter() - clock),

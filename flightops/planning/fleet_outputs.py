@@ -65,7 +65,7 @@ def fleet_document(fp, exports: tuple[str, ...] = ()) -> dict:
     """The fleet manifest (``NAME.fleet.json``, format ``FLEET_FORMAT``).
 
     Keys: format, mission, plan_hash, clock (what fleet time 0 is), separation_m (the largest pair's),
-    pair_separations_m (V x V), vertical_separation_m, swap_time_s (vehicle 1's), vehicles (each: index,
+    pair_separations_m (V x V), vertical_separation_m (the largest pair's), pair_vertical_separations_m (V x V), swap_time_s (vehicle 1's), vehicles (each: index,
     home [x, y, z] -- z the take-off height --, profile, its limits (max_speed_mps, max_acceleration_mps2,
     max_tilt_deg, radius_m), endurance_s, reserve, sortie_budget_s, swap_time_s, gap_s (setpoints to
     setpoints between its sorties), start_offset_s, targets, sorties: setpoints file, setpoints_start_s,
@@ -103,6 +103,7 @@ def fleet_document(fp, exports: tuple[str, ...] = ()) -> dict:
                      "waits on the ground at home for its offset, then takes off",
             "separation_m": s["separation_m"], "pair_separations_m": s["pair_separations_m"],
             "vertical_separation_m": s["vertical_separation_m"],
+            "pair_vertical_separations_m": s["pair_vertical_separations_m"],
             "swap_time_s": float(fp.vehicles[0].vehicle.swap_time), "vehicles": vehicles,
             "makespan_s": s["makespan_s"], "total_distance_m": s["total_distance_m"], "one_vehicle": s["one_vehicle"],
             "closest_approach": s["closest_approach"]}
@@ -162,7 +163,7 @@ def _qgc_exports(fp, out_dir: Path, files: dict, home) -> None:
     height = float(spec.start[2])
     points = [dc.path_points(vp.home, [w for w, _ in vp.routes], height, PATH_STEP) for vp in fp.vehicles]
     separations = fleet.separations if fleet.separations is not None else fleet.separation
-    meeting = dc.paths_apart(points, separations, fleet.vertical_separation, PATH_STEP)
+    meeting = dc.paths_apart(points, separations, fleet.verticals(), PATH_STEP)
     if meeting is not None:
         raise InputError("command line", "--export qgc", "a fleet whose vehicles' paths keep their separations "
                          "whatever the timing, since a QGroundControl .plan carries none (PX4 flies its own speed "
