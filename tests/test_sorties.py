@@ -156,3 +156,29 @@ def test_plan_writes_the_sortie_files_and_manifest_and_fly_flies_them_in_turn(tm
                           str(tmp_path / "logs2")], capture_output=True, text=True, cwd=ROOT)
     assert bad.returncode == 2 and other.name in bad.stderr and "plan_hash" in bad.stderr
     assert not (tmp_path / "logs2").exists()
+
+
+def test_a_split_plans_exports_are_one_per_sortie_each_flying_its_own_setpoints(split_plan, tmp_path):
+    """``flightops plan --export crazyflie --export qgc`` of a plan split into sorties: one poly7 and one .plan per
+    sortie, named as its setpoint file and listed in the mission manifest (it wrote the whole trajectory)."""
+    import json
+
+    from flightops.export.crazyflie import evaluate_poly7, read_poly7_csv
+    from flightops.planning.outputs import render_files
+
+    files, _ = render_files(split_plan, tmp_path, ("crazyflie", "qgc"), home=(47.4, 8.5, 488.0))
+    assert len(split_plan.sorties) > 1
+    names = {path.name for path, _ in files.values()}
+    assert f"{split_plan.spec.name}.poly7.csv" not in names and f"{split_plan.spec.name}.plan" not in names
+    manifest = json.loads(dict(files.values())[tmp_path / f"{split_plan.spec.name}.mission.json"])
+    contents = {path.name: data for path, data in files.values()}
+    for sortie, entry in zip(split_plan.sorties, manifest["sorties"]):
+        poly = entry["exports"]["crazyflie"]
+        assert poly == entry["setpoints"].replace(".setpoints.csv", ".poly7.csv")
+        durations, coeffs = read_poly7_csv(contents[poly].decode())
+        table = sortie.setpoints
+        assert durations.sum() == pytest.approx(sortie.trajectory.duration, rel=1e-9)
+        assert np.abs(evaluate_poly7(durations, coeffs, table.t) - table.position).max() < 1e-6
+        mission = json.loads(contents[entry["exports"]["qgc"]])["mission"]["items"]
+        waypoints = [item for item in mission if item.get("command") == 16]  # MAV_CMD_NAV_WAYPOINT
+        assert len(waypoints) >= len(sortie.targets)

@@ -28,11 +28,12 @@ from pathlib import Path
 
 from flightops.errors import InputError, PlanningError
 from flightops.planning import deconfliction as dc
+from flightops.planning.outputs import EXPORT_SUFFIXES
 
 #: the fleet manifest's format (``NAME.fleet.json``)
 FLEET_FORMAT = "flightops-fleet-manifest/1"
 #: the exports a fleet plan can have, and each one's file suffix
-EXPORT_SUFFIX = {"crazyflie": ".poly7.csv", "qgc": ".plan"}
+EXPORT_SUFFIX = EXPORT_SUFFIXES  # the same names as a single vehicle's sortie exports
 #: m between two points of a path in the QGroundControl export's timing-free check
 PATH_STEP = 0.02
 

@@ -89,7 +89,10 @@ def render_files(p: Plan, out_dir: Path, exports: tuple[str, ...] = (), home: tu
         for sortie in p.sorties:
             files[f"sortie{sortie.index}"] = (out_dir / sortie_file_name(name, sortie.index),
                                               format_setpoints(sortie.setpoints).encode())
-        files["manifest"] = (out_dir / f"{name}.mission.json", (to_json(manifest_document(p), indent=1) + "\n").encode())
+        warnings.extend(_sortie_exports(p, out_dir, exports, home, files))
+        files["manifest"] = (out_dir / f"{name}.mission.json",
+                             (to_json(manifest_document(p, exports), indent=1) + "\n").encode())
+        exports = ()  # one per sortie, as the setpoint files (a whole-mission export would fly every sortie at once)
     else:
         files["setpoints"] = (out_dir / f"{name}.setpoints.csv", format_setpoints(p.setpoints).encode())
     if "crazyflie" in exports:
@@ -109,25 +112,57 @@ def render_files(p: Plan, out_dir: Path, exports: tuple[str, ...] = (), home: tu
     return files, warnings
 
 
-def sortie_file_name(name: str, index: int) -> str:
-    """``NAME.s01.setpoints.csv``: the setpoint file of sortie ``index`` (1-based)."""
-    return f"{name}.s{index:02d}.setpoints.csv"
+def sortie_file_name(name: str, index: int, suffix: str = ".setpoints.csv") -> str:
+    """``NAME.s01.setpoints.csv``: the setpoint file of sortie ``index`` (1-based); with ``suffix`` its export's."""
+    return f"{name}.s{index:02d}{suffix}"
 
 
-def manifest_document(p: Plan) -> dict:
+#: each export's file suffix (a sortie's export is named as its setpoint file)
+EXPORT_SUFFIXES = {"crazyflie": ".poly7.csv", "qgc": ".plan"}
+
+
+def _sortie_exports(p: Plan, out_dir: Path, exports, home, files: dict) -> list[str]:
+    """One export per sortie (``NAME.sNN.poly7.csv``, ``NAME.sNN.plan``) into ``files``; the warnings, per file.
+
+    Each sortie's own trajectory (poly7) or its own waypoints from the start and back (a .plan): a battery
+    is swapped between them, so no export may fly the whole mission at once."""
+    spec = p.spec
+    warnings = []
+    for sortie in p.sorties:
+        if "crazyflie" in exports:
+            file = sortie_file_name(spec.name, sortie.index, EXPORT_SUFFIXES["crazyflie"])
+            text, more = poly7_csv(sortie.trajectory.segments)
+            warnings.extend(f"{file}: {w}" for w in more)
+            files[f"crazyflie.sortie{sortie.index}"] = (out_dir / file, text.encode())
+        if "qgc" in exports:
+            file = sortie_file_name(spec.name, sortie.index, EXPORT_SUFFIXES["qgc"])
+            text = qgc_plan(sortie.tour.waypoints, sortie.tour.waypoint_targets, home, spec.start,
+                            spec.workspace.lower, spec.workspace.upper, spec.hold_time, spec.arrival_distance,
+                            spec.vehicle.max_speed, True)
+            files[f"qgc.sortie{sortie.index}"] = (out_dir / file, text.encode())
+    return warnings
+
+
+def manifest_document(p: Plan, exports: tuple[str, ...] = ()) -> dict:
     """The mission manifest (``NAME.mission.json``, format ``MANIFEST_FORMAT``) of a split plan.
 
     Keys: format, mission, plan_hash, endurance_s, reserve, budget_s, swap_time_s, sorties (each:
-    index, setpoints -- the file name, beside the manifest --, targets, duration_s), and
-    mission_flight_time_s, the sum of the sorties' durations.
+    index, setpoints -- the file name, beside the manifest --, targets, duration_s, and with ``exports``
+    ``exports`` {kind: file}), and mission_flight_time_s, the sum of the sorties' durations.
     """
     vehicle = p.spec.vehicle
+    kinds = [kind for kind in EXPORT_SUFFIXES if kind in exports]
+    sorties = [{"index": s.index, "setpoints": sortie_file_name(p.spec.name, s.index), "targets": s.targets,
+                "duration_s": s.duration} for s in p.sorties]
+    if kinds:
+        for entry in sorties:
+            entry["exports"] = {kind: sortie_file_name(p.spec.name, entry["index"], EXPORT_SUFFIXES[kind])
+                                for kind in kinds}
     return {
         "format": MANIFEST_FORMAT, "mission": p.spec.name, "plan_hash": p.plan_hash,
         "endurance_s": vehicle.endurance, "reserve": vehicle.reserve, "budget_s": p.summary["sortie_budget_s"],
         "swap_time_s": vehicle.swap_time,
-        "sorties": [{"index": s.index, "setpoints": sortie_file_name(p.spec.name, s.index), "targets": s.targets,
-                     "duration_s": s.duration} for s in p.sorties],
+        "sorties": sorties,
         "mission_flight_time_s": p.summary["mission_flight_time_s"],
     }
 
