@@ -30,8 +30,9 @@ the fleet rule and the report use each pair's own separation (``pair_separations
 holds or lands on its own (a failsafe, a crash, a tracking error, an error in its loop) before its
 mission's end. Then:
 
-1. every other vehicle in the air holds where it is, at its current setpoint (a fleet hold: its
-   mission's time stands still; it does not land by itself after ``hold_before_land``); a vehicle on
+1. every other vehicle in the air holds (a fleet hold: from MISSION it brakes to a stop along its path,
+   its mission's time slowing to a stop over the fleet's common ramp, :meth:`FleetFlight._braking`, then
+   standing still; it does not land by itself after ``hold_before_land``); a vehicle on
    the ground waiting for its start or its next sortie waits; a vehicle landing at the end of its
    mission lands (straight down at its home, as planned).
 2. The conflict is cleared when every stopped vehicle is on the ground, disarmed (its flight over),
@@ -41,11 +42,12 @@ mission's end. Then:
    and the fleet's remaining timeline (waiting starts, next sorties) moves by the hold's length, so their
    offsets relative to each other are kept. The stopped vehicle's remaining sorties are not flown.
 3. If a stopped vehicle comes down in another's way, or the conflict is not cleared within
-   :data:`FLEET_HOLD_LIMIT` s of fleet time, every held vehicle lands straight down where it holds (the
-   hold kept the plan's horizontal separations) and no waiting vehicle takes off.
+   :data:`FLEET_HOLD_LIMIT` s of fleet time, every vehicle in the air lands by the fleet's landing plan
+   (:mod:`flightops.fly.fleet_landing`: in order, a vehicle above another's column moving aside first,
+   checked pair by pair) and no waiting vehicle takes off.
 
-Ctrl-C (:meth:`FleetFlight.request_stop`) lands every vehicle in the air and starts no other; a second
-stops the motors (each executor's own interrupt path). A vehicle that never took off (refused
+Ctrl-C (:meth:`FleetFlight.request_stop`) lands every vehicle in the air by the same landing plan and
+starts no other; a second stops the motors (each executor's own interrupt path). A vehicle that never took off (refused
 preflight) stands at its home: not a conflict.
 
 **Separation flown** is measured (``--link sim``) from the simulated vehicles' *true* positions (not their estimates;
