@@ -273,7 +273,9 @@ def test_the_crazyflie_export_is_one_poly7_per_vehicle_and_sortie_that_flies_its
     first, then = second["sorties"]
     assert first["setpoints_start_s"] == pytest.approx(second["start_offset_s"])
     assert then["setpoints_start_s"] == pytest.approx(first["setpoints_start_s"] + first["duration_s"] + second["gap_s"])
-    assert second["gap_s"] == pytest.approx(5.0) and second["sortie_budget_s"] == pytest.approx(12.0)
+    # a 5 s swap is less than the turnaround: landing 2 s, its tail, detection and the next preflight 2.2 s,
+    # take-off 3 s (deconfliction.gap_between)
+    assert second["gap_s"] == pytest.approx(7.2) and second["sortie_budget_s"] == pytest.approx(12.0)
 
 
 def test_a_qgc_export_of_paths_that_cross_is_refused_saying_why_and_nothing_is_written(tmp_path):
@@ -409,3 +411,24 @@ def test_the_review_counts_near_misses_by_each_pairs_own_bound():
     assert [p["planned_bound_m"] for p in flown["pairs"]] == [0.5, 0.8, 0.5]
     one_bound = separation_flown(grid, positions, 0.8, 0.5)  # one bound for every pair: 1-2 (0.6 m) misses too
     assert [m["vehicles"] for m in one_bound["near_misses"]] == [[1, 2], [1, 3]]
+
+
+def test_after_the_shortest_swap_a_later_sortie_begins_at_its_planned_time_on_the_fleet_clock(tmp_path):
+    """swap_time 0: the gap is the turnaround alone (landing, its detection, the next preflight, take-off). It
+    counted no preflight nor landing detection, so the second sortie began 1.1 s late (6.1 s flown in a 5.0 s
+    gap); every sortie's setpoints now begin at its planned ``setpoints_start_s`` (10 ms steps)."""
+    from flightops.fly.fleet import FleetFlight, FleetOptions, read_fleet_manifest
+
+    spec_path = _lab_mixed(tmp_path, endurance=15.0, swap_time=0.0)
+    run = _plan_cli(spec_path, tmp_path / "out")
+    assert run.returncode == 0, run.stderr
+    path = tmp_path / "out" / "crazyflie_lab.fleet.json"
+    planned = json.loads(path.read_text())["vehicles"]
+    report = FleetFlight(read_fleet_manifest(path), FleetOptions(log_dir=None, seed=0)).run()
+    d = report.as_dict()
+    assert d["outcome"] == "completed", report.summary_lines()
+    zero = d["vehicles"][0]["mission_starts_s"][0]  # fleet time 0 of the plan: vehicle 1's setpoints begin
+    assert len(planned[1]["sorties"]) == 2 and planned[1]["gap_s"] < 8.0  # the turnaround, not a swap
+    for v, plan in zip(d["vehicles"], planned):
+        flown = [t - zero for t in v["mission_starts_s"]]
+        assert flown == pytest.approx([s["setpoints_start_s"] for s in plan["sorties"]], abs=0.1)

@@ -111,6 +111,7 @@ class FleetVehicle:
     sorties: tuple[FleetSortie, ...]
     swap_time: float | None = None  # s between its sorties; None: the manifest's swap_time_s
     braking_s: float = 0.0  # s: its setpoint files' max_speed / max_acceleration (a fleet hold's braking)
+    gap: float | None = None  # s from a sortie's last setpoint to the next one's first (the manifest's gap_s)
 
 
 @dataclass(frozen=True)
@@ -214,8 +215,9 @@ def read_fleet_manifest(path: str | Path) -> FleetManifest:
                 braking = max(braking, float(table.meta.max_speed) / float(table.meta.max_acceleration))
         own_swap = (_number(source, f"{where}.swap_time_s", entry["swap_time_s"])
                     if entry.get("swap_time_s") is not None else None)
+        gap = _number(source, f"{where}.gap_s", entry["gap_s"]) if entry.get("gap_s") is not None else None
         vehicles.append(FleetVehicle(k + 1, np.array(home, dtype=float), profile, offset, tuple(sorties), own_swap,
-                                     braking))
+                                     braking, gap))
     closest = document.get("closest_approach") if isinstance(document.get("closest_approach"), dict) else None
     pairs = _pair_separations(source, document.get("pair_separations_m"), len(vehicles))
     verticals = _pair_separations(source, document.get("pair_vertical_separations_m"), len(vehicles),
@@ -243,9 +245,10 @@ def _pair_separations(source: str, value, count: int, name: str = "pair_separati
 
 
 def _gap(swap_time: float, height: float) -> float:
-    """s from one sortie's last setpoint to the next one's first: the plan's rule (planning/deconfliction.py,
-    written again here from the executor's defaults: up 0.5 m/s, down 0.3 m/s, at least 2 s each, 1 s settling)."""
-    return max(float(swap_time), max(2.0, height / 0.3) + max(2.0, height / 0.5) + 1.0)
+    """s from one sortie's last setpoint to the next one's first, for a manifest without ``gap_s``: the plan's rule
+    (planning/deconfliction.py, written again here from the executor's defaults: up 0.5 m/s, down 0.3 m/s, at
+    least 2 s each, 1 s settling; 2.2 s for the landing's tail, its detection and the next preflight)."""
+    return max(float(swap_time), max(2.0, height / 0.3) + 2.2 + max(2.0, height / 0.5) + 1.0)
 
 
 @dataclass
@@ -478,7 +481,8 @@ class FleetFlight:
                 pre = mission if mission is not None else 0.0
                 end = now + (ended if ended is not None else mission + sortie.duration)
                 swap = v.spec.swap_time if v.spec.swap_time is not None else self.manifest.swap_time
-                planned = end + _gap(swap, float(v.spec.home[2])) - pre - self.paused
+                gap = v.spec.gap if v.spec.gap is not None else _gap(swap, float(v.spec.home[2]))
+                planned = end + gap - pre - self.paused
         except BaseException as exc:  # a bug in a vehicle's flight: it is stopped (its executor landed it)
             if not isinstance(exc, FlightopsError):  # a bug, not a refusal or a lost link: its traceback, to stderr
                 logger.error("fleet: vehicle %d's flight failed", v.spec.index, exc_info=True)

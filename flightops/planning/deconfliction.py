@@ -80,9 +80,17 @@ class Flight:
         return float(self.sorties[0][1][0, 2]) if self.sorties else 0.0
 
 
+#: s a turnaround takes beyond :func:`landing_time` and :func:`takeoff_time` (the executor's defaults, written from
+#: them): the landing's tail (its 0.5 s speed ramp and the 5 cm below the ground it aims at, 0.67 s), its landed
+#: detection (still for 0.3 s), the next flight's preflight before it arms (1.0 s of state), and 0.23 s of room.
+#: Without it a sortie after a short swap began 1.1 s late (the crazyflie lab: 6.1 s flown against a 5.0 s gap).
+TURNAROUND = 2.2
+
+
 def gap_between(swap_time: float, height: float) -> float:
-    """The time between two sorties: the swap time, but never less than a landing and a take-off."""
-    return max(float(swap_time), landing_time(height) + takeoff_time(height))
+    """The time between two sorties (s, from one's last setpoint to the next one's first): the swap time, but never
+    less than a landing, its detection, the next preflight and a take-off (:data:`TURNAROUND`)."""
+    return max(float(swap_time), landing_time(height) + TURNAROUND + takeoff_time(height))
 
 
 def vehicle_track(flight: Flight, offset: float, times: np.ndarray) -> np.ndarray:
