@@ -348,3 +348,15 @@ def test_the_mission_waits_for_a_vehicle_that_leaves_the_ground_late():
     phases = dict((p, t) for t, p in report.phases)
     assert phases["MISSION"] - phases["TAKEOFF"] > 6.0  # it leaves the ground 6 s after arming
     assert report.tracking_rms < 0.1
+
+
+def test_the_reports_final_state_is_read_after_the_disarm():
+    """The loop's last state was taken before the disarm (armed True in this double, and on links that stream);
+    the report's final state is the first one after it: disarmed, on the ground."""
+    report, vehicle, link, recorder, executor = _fly()
+    assert report.outcome == Outcome.COMPLETED
+    final = report.final_state
+    assert final is not None and final.armed is False and bool(final.landed)
+    disarm_t = next(t for t, p in report.phases if p == "DISARM")
+    assert final.received >= disarm_t + executor._t_zero - 1e-9
+    assert report.as_dict()["final_state"]["armed"] is False

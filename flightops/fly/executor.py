@@ -68,6 +68,8 @@ LINK_WATCH_PERIOD = 0.1
 RATE_WINDOW = 1.0
 #: s between two reconnect attempts of a link that reports its connection gone
 RECONNECT_PERIOD = 2.0
+#: s the executor waits after the disarm for a state that says so (the report's final state)
+FINAL_STATE_WAIT = 1.0
 
 
 class OuterLoopLike(Protocol):
@@ -746,7 +748,29 @@ class FlightExecutor:
                 # on the ground by the vehicle's own land detector, and still armed: stop the motors there
                 self._event("warning", "disarm", "the vehicle is on the ground and still armed: motors stopped")
                 self.link.emergency_stop()
+        self._read_final_state()
         self._enter(Phase.DONE, "disarmed")
+
+    def _read_final_state(self) -> None:
+        """The report's ``final_state`` is the vehicle's word *after* the disarm: the newest state received once
+        the disarm returned, waited for up to :data:`FINAL_STATE_WAIT` s (the loop's last state was taken
+        before the disarm, and said armed). A link whose stream stops at the disarm keeps the last one
+        (logged as a warning)."""
+        since = self.clock.now()
+        period = 1.0 / self.config.rate_hz
+        while True:
+            state = self.link.latest_state()
+            if state is not None and state.received >= since - 1e-9 and state.received != self._last_state_seen:
+                self._last_state_seen = state.received
+                self._record_state(state)
+                self._final_state = state
+                if state.armed is not True:
+                    return
+            if self.clock.now() - since >= FINAL_STATE_WAIT:
+                self._event("warning", "disarm", f"no disarmed state within {FINAL_STATE_WAIT:g} s of the disarm: "
+                                                 "the report's final state is the last one received")
+                return
+            self.clock.sleep_until(self.clock.now() + period)
 
     def _reference_at(self, t: float) -> Setpoint:
         if self.phase == Phase.MISSION:
