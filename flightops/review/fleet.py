@@ -252,17 +252,10 @@ def write_fleet_recording(review: FleetReview, rrd_path=None, *, spawn: bool = F
     import rerun as rr
 
     from flightops.review.blueprint import build_blueprint
-    from flightops.review.recording import FLIGHT_COLORS, TIMELINE, entity_name, log_flight, log_plan
+    from flightops.review.recording import (FLIGHT_COLORS, TIMELINE, entity_name, log_flight, log_plan,
+                                            open_recording)
 
-    rec = rr.RecordingStream("flightops_review", send_properties=False)
-    sinks = []
-    if spawn:
-        rec.spawn(connect=False)
-        sinks.append(rr.GrpcSink())
-    if rrd_path is not None:
-        sinks.append(rr.FileSink(str(rrd_path)))
-    rec.set_sinks(*sinks, default_blueprint=build_blueprint(has_link=False, has_separation=True))
-    rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec = open_recording(build_blueprint(has_link=False, has_separation=True), rrd_path, spawn=spawn)
     geometry = next((f.geometry for f in review.flights if f.geometry is not None), None)
     if geometry is not None:
         log_plan(rec, geometry, "world")

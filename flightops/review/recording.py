@@ -172,12 +172,11 @@ def log_flight(rec: rr.RecordingStream, flight: FlightAnalysis, color) -> None:
             level=[levels.get(int(v), "INFO") for v in log.events.level]))
 
 
-def write_recording(flights: list[FlightAnalysis], rrd_path=None, *, spawn: bool = False,
-                    recording_id: str | None = None, viewer: str | None = None) -> None:
-    """Send the flights and their plans, with the review blueprint, to an ``.rrd`` file and/or a
-    viewer started for them (``spawn``) and/or a viewer already open (``viewer``: HOST:PORT or a
-    rerun gRPC URL). The file is complete when this returns."""
-    from flightops.review.blueprint import build_blueprint
+def open_recording(blueprint, rrd_path=None, *, spawn: bool = False, recording_id: str | None = None,
+                   viewer: str | None = None) -> "rr.RecordingStream":
+    """A review's recording stream (a single flight's or a fleet's) with ``blueprint``, sending to an ``.rrd``
+    file and/or a viewer started for it (``spawn``) and/or one already open (``viewer``: HOST:PORT or a rerun
+    gRPC URL), its world ENU (z up)."""
     from flightops.review.live import grpc_url
 
     rec = rr.RecordingStream("flightops_review", recording_id=recording_id, send_properties=False)
@@ -189,9 +188,20 @@ def write_recording(flights: list[FlightAnalysis], rrd_path=None, *, spawn: bool
         sinks.append(rr.GrpcSink(grpc_url(viewer)))
     if rrd_path is not None:
         sinks.append(rr.FileSink(str(rrd_path)))
-    rec.set_sinks(*sinks, default_blueprint=build_blueprint(
-        has_link=any(len(f.log.link) or f.state_delay is not None for f in flights)))
+    rec.set_sinks(*sinks, default_blueprint=blueprint)
     rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    return rec
+
+
+def write_recording(flights: list[FlightAnalysis], rrd_path=None, *, spawn: bool = False,
+                    recording_id: str | None = None, viewer: str | None = None) -> None:
+    """Send the flights and their plans, with the review blueprint, to an ``.rrd`` file and/or a
+    viewer started for them (``spawn``) and/or a viewer already open (``viewer``: HOST:PORT or a
+    rerun gRPC URL). The file is complete when this returns."""
+    from flightops.review.blueprint import build_blueprint
+
+    rec = open_recording(build_blueprint(has_link=any(len(f.log.link) or f.state_delay is not None for f in flights)),
+                         rrd_path, spawn=spawn, recording_id=recording_id, viewer=viewer)
     seen: dict[str, str] = {}
     for flight in flights:
         if flight.geometry is None:
