@@ -632,6 +632,8 @@ class FleetFlight:
                 if ex.phase in (Phase.CONNECT, Phase.PREFLIGHT, Phase.ARM):
                     if interrupt:
                         ex.request_stop()  # not in the air: it does not take off
+                    else:
+                        ex.request_land(f"fleet landing: {why}")  # down at its home at its first cycle up
                 elif ex.phase in (Phase.TAKEOFF, Phase.MISSION):
                     ex.request_hold(f"fleet landing: {why}: holding for the landing plan", ramp=ramp,
                                     failsafe=failsafe)
