@@ -136,16 +136,23 @@ def test_the_independent_check_finds_no_pair_within_its_own_separation(sil3):
     spec = sil3.base.spec
     times, tracks = _tracks_of(sil3, 200.0)  # twice the planned rate: between the planned samples too
     matrix = np.array(sil3.summary["pair_separations_m"])
+    verticals = np.array(sil3.summary["pair_vertical_separations_m"])
+    # each pair's default vertical separation: its two bodies' radii plus 0.3 m, at least 0.5 m
+    from flightops.vehicle.profiles import PROFILES
+
+    radii = [PROFILES[name].body_radius for name in ("paper", "px4_x500", "paper")]
+    assert verticals[0, 1] == pytest.approx(radii[0] + radii[1] + 0.3) and verticals[0, 2] == pytest.approx(0.894)
+    assert spec.fleet.vertical_separation == pytest.approx(verticals.max())
     slack = np.inf
     for a in range(3):  # plain numpy, every pair at every sample, each pair by its own bound
         for b in range(a + 1, 3):
             d = tracks[a] - tracks[b]
-            close = np.abs(d[:, 2]) < spec.fleet.vertical_separation
+            close = np.abs(d[:, 2]) < verticals[a, b]
             horizontal = np.hypot(d[:, 0], d[:, 1])[close]
             assert not np.any(horizontal < matrix[a, b]), (a, b, horizontal.min())
             if len(horizontal):
                 slack = min(slack, float(horizontal.min() - matrix[a, b]))
-    checked = dc.closest_approach(times, tracks, matrix, spec.fleet.vertical_separation)
+    checked = dc.closest_approach(times, tracks, matrix, verticals)
     assert checked.ok() and checked.conflicts == 0
     assert checked.horizontal - checked.required == pytest.approx(slack)
 
@@ -266,7 +273,9 @@ def test_the_crazyflie_export_is_one_poly7_per_vehicle_and_sortie_that_flies_its
     first, then = second["sorties"]
     assert first["setpoints_start_s"] == pytest.approx(second["start_offset_s"])
     assert then["setpoints_start_s"] == pytest.approx(first["setpoints_start_s"] + first["duration_s"] + second["gap_s"])
-    assert second["gap_s"] == pytest.approx(5.0) and second["sortie_budget_s"] == pytest.approx(12.0)
+    # a 5 s swap is less than the turnaround: landing 2 s, its tail, detection and the next preflight 2.2 s,
+    # take-off 3 s (deconfliction.gap_between)
+    assert second["gap_s"] == pytest.approx(7.2) and second["sortie_budget_s"] == pytest.approx(12.0)
 
 
 def test_a_qgc_export_of_paths_that_cross_is_refused_saying_why_and_nothing_is_written(tmp_path):
@@ -402,3 +411,24 @@ def test_the_review_counts_near_misses_by_each_pairs_own_bound():
     assert [p["planned_bound_m"] for p in flown["pairs"]] == [0.5, 0.8, 0.5]
     one_bound = separation_flown(grid, positions, 0.8, 0.5)  # one bound for every pair: 1-2 (0.6 m) misses too
     assert [m["vehicles"] for m in one_bound["near_misses"]] == [[1, 2], [1, 3]]
+
+
+def test_after_the_shortest_swap_a_later_sortie_begins_at_its_planned_time_on_the_fleet_clock(tmp_path):
+    """swap_time 0: the gap is the turnaround alone (landing, its detection, the next preflight, take-off). It
+    counted no preflight nor landing detection, so the second sortie began 1.1 s late (6.1 s flown in a 5.0 s
+    gap); every sortie's setpoints now begin at its planned ``setpoints_start_s`` (10 ms steps)."""
+    from flightops.fly.fleet import FleetFlight, FleetOptions, read_fleet_manifest
+
+    spec_path = _lab_mixed(tmp_path, endurance=15.0, swap_time=0.0)
+    run = _plan_cli(spec_path, tmp_path / "out")
+    assert run.returncode == 0, run.stderr
+    path = tmp_path / "out" / "crazyflie_lab.fleet.json"
+    planned = json.loads(path.read_text())["vehicles"]
+    report = FleetFlight(read_fleet_manifest(path), FleetOptions(log_dir=None, seed=0)).run()
+    d = report.as_dict()
+    assert d["outcome"] == "completed", report.summary_lines()
+    zero = d["vehicles"][0]["mission_starts_s"][0]  # fleet time 0 of the plan: vehicle 1's setpoints begin
+    assert len(planned[1]["sorties"]) == 2 and planned[1]["gap_s"] < 8.0  # the turnaround, not a swap
+    for v, plan in zip(d["vehicles"], planned):
+        flown = [t - zero for t in v["mission_starts_s"]]
+        assert flown == pytest.approx([s["setpoints_start_s"] for s in plan["sorties"]], abs=0.1)

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightops.errors import PlanningError
+from flightops.separation import Approach, closest_approach, pair_separations  # noqa: F401 (the check)
 
 #: the executor's defaults (flightops/fly/preflight.py, executor.py), written from them
 TAKEOFF_SPEED = 0.5  # m/s
@@ -79,9 +80,17 @@ class Flight:
         return float(self.sorties[0][1][0, 2]) if self.sorties else 0.0
 
 
+#: s a turnaround takes beyond :func:`landing_time` and :func:`takeoff_time` (the executor's defaults, written from
+#: them): the landing's tail (its 0.5 s speed ramp and the 5 cm below the ground it aims at, 0.67 s), its landed
+#: detection (still for 0.3 s), the next flight's preflight before it arms (1.0 s of state), and 0.23 s of room.
+#: Without it a sortie after a short swap began 1.1 s late (the crazyflie lab: 6.1 s flown against a 5.0 s gap).
+TURNAROUND = 2.2
+
+
 def gap_between(swap_time: float, height: float) -> float:
-    """The time between two sorties: the swap time, but never less than a landing and a take-off."""
-    return max(float(swap_time), landing_time(height) + takeoff_time(height))
+    """The time between two sorties (s, from one's last setpoint to the next one's first): the swap time, but never
+    less than a landing, its detection, the next preflight and a take-off (:data:`TURNAROUND`)."""
+    return max(float(swap_time), landing_time(height) + TURNAROUND + takeoff_time(height))
 
 
 def vehicle_track(flight: Flight, offset: float, times: np.ndarray) -> np.ndarray:
@@ -116,101 +125,6 @@ def vehicle_track(flight: Flight, offset: float, times: np.ndarray) -> np.ndarra
     return out
 
 
-@dataclass(frozen=True)
-class Approach:
-    """The closest approach of a fleet (:func:`closest_approach`): the pair nearest to breaking its rule.
-
-    pair: the two vehicles (0-based); time: s on the fleet clock; positions: m, shape (2, 3);
-    horizontal, vertical: m, their distances there. ``horizontal`` is the smallest horizontal
-    distance among the samples where the two are vertically closer than ``vertical_separation``
-    (inf if there is none: then ``pair`` is the pair closest in 3D). required: m, that pair's
-    separation; with pairs of different separations the pair reported is the one with the least
-    ``horizontal - required``. min_distance: m, the smallest 3D distance of any pair at any sample.
-    conflicts: samples (pair x time) that break the rule.
-    """
-
-    pair: tuple[int, int]
-    time: float
-    positions: np.ndarray
-    horizontal: float
-    vertical: float
-    min_distance: float
-    conflicts: int
-    required: float = 0.0
-
-    def ok(self, separation: float | None = None) -> bool:
-        """Whether the closest pair keeps ``separation`` (default: its own separation, ``required``)."""
-        return not self.horizontal < (self.required if separation is None else separation)
-
-    def describe(self) -> str:
-        a, b = self.pair
-        pa, pb = (", ".join(f"{v:.2f}" for v in p) for p in self.positions)
-        return (f"vehicles {a + 1} and {b + 1} at t = {self.time:.2f} s: {self.horizontal:.3f} m apart horizontally, "
-                f"{self.vertical:.3f} m vertically, at ({pa}) and ({pb})")
-
-    def document(self) -> dict:
-        a, b = self.pair
-        return {"vehicles": [a + 1, b + 1], "time_s": float(self.time), "positions": self.positions.tolist(),
-                "horizontal_m": None if math.isinf(self.horizontal) else float(self.horizontal),
-                "vertical_m": float(self.vertical), "separation_m": float(self.required),
-                "min_distance_3d_m": float(self.min_distance), "conflicting_samples": int(self.conflicts)}
-
-
-def pair_separations(separation, count: int) -> np.ndarray:
-    """``separation`` (m: one number, or a (count, count) matrix) as the (count, count) matrix of the pairs'."""
-    matrix = np.asarray(separation, dtype=float)
-    if matrix.ndim == 0:
-        return np.full((count, count), float(matrix))
-    if matrix.shape != (count, count):
-        raise ValueError(f"separation: expected a number or a ({count}, {count}) matrix, got shape {matrix.shape}")
-    return matrix
-
-
-def closest_approach(times: np.ndarray, tracks: np.ndarray, separation, vertical_separation: float) -> Approach:
-    """The check: every pair of vehicles at every sample, brute force.
-
-    times: s, shape (S,); tracks: m, shape (V, S, 3), every vehicle's position at each time (V >= 2);
-    separation: m, one number or a (V, V) matrix of the pairs' separations.
-    """
-    tracks = np.asarray(tracks, dtype=float)
-    count = tracks.shape[0]
-    if count < 2:
-        raise ValueError("closest_approach needs at least two vehicles")
-    pairs = pair_separations(separation, count)
-    best = None  # (slack or inf, 3D distance), pair, sample
-    nearest = math.inf
-    conflicts = 0
-    for a in range(count):
-        for b in range(a + 1, count):
-            need = float(pairs[a, b])
-            d = tracks[a] - tracks[b]
-            horizontal = np.hypot(d[:, 0], d[:, 1])
-            vertical = np.abs(d[:, 2])
-            nearest = min(nearest, float(np.min(np.sqrt(horizontal ** 2 + vertical ** 2))))
-            close = vertical < vertical_separation
-            conflicts += int(np.count_nonzero(close & (horizontal < need)))
-            if close.any():
-                masked = np.where(close, horizontal, np.inf)
-                k = int(np.argmin(masked))
-                key = (float(masked[k]) - need, 0.0)
-            else:
-                k = int(np.argmin(horizontal ** 2 + vertical ** 2))
-                key = (math.inf, float(np.hypot(horizontal[k], vertical[k])))
-            if best is None or key < best[0]:
-                best = (key, (a, b), k)
-    (_, _), (a, b), k = best
-    d = tracks[a, k] - tracks[b, k]
-    horizontal = float(np.hypot(d[0], d[1]))
-    vertical = float(abs(d[2]))
-    if not vertical < vertical_separation:
-        horizontal_report = math.inf
-    else:
-        horizontal_report = horizontal
-    return Approach(pair=(a, b), time=float(times[k]), positions=np.array([tracks[a, k], tracks[b, k]]),
-                    horizontal=horizontal_report, vertical=vertical, min_distance=nearest, conflicts=conflicts,
-                    required=float(pairs[a, b]))
-
-
 def fleet_clock(flights, offsets, rate_hz: float) -> np.ndarray:
     """The sample times (s) covering every vehicle from its first take-off to its last landing."""
     first = min(float(o) - takeoff_time(f.first_height()) for f, o in zip(flights, offsets)) - 1.0
@@ -236,8 +150,9 @@ def deconflict(flights, separation, vertical_separation: float, rate_hz: float, 
     """
     count = len(flights)
     pairs = pair_separations(separation, count)
+    verticals = pair_separations(vertical_separation, count)
     margin = max_speed * (1.0 / rate_hz)  # 2 v_max dt / 2: what the distance may lose between samples
-    need_h, need_v = pairs + margin, vertical_separation + margin
+    need_h, need_v = pairs + margin, verticals + margin
     horizon = sum(f.span() + takeoff_time(f.first_height()) + landing_time(f.first_height()) + f.gap
                   for f in flights) + step
     longest = [0.0] + [horizon] * (count - 1)
@@ -248,7 +163,8 @@ def deconflict(flights, separation, vertical_separation: float, rate_hz: float, 
         chosen, least_bad = None, None
         for offset in np.arange(0.0, horizon + step, step):
             candidate = vehicle_track(flights[k], float(offset), times)
-            approach = closest_approach(times, np.stack(tracks + [candidate]), need_h[:k + 1, :k + 1], need_v)
+            approach = closest_approach(times, np.stack(tracks + [candidate]), need_h[:k + 1, :k + 1],
+                                        need_v[:k + 1, :k + 1])
             if approach.ok():
                 chosen = float(offset)
                 break
@@ -258,12 +174,12 @@ def deconflict(flights, separation, vertical_separation: float, rate_hz: float, 
             a, b = least_bad.pair
             raise PlanningError(
                 f"{source}: the fleet cannot be deconflicted by delaying vehicle {k + 1}'s start: closest, "
-                f"{least_bad.describe()} (their separation {pairs[a, b]:g} m, fleet.vertical_separation "
-                f"{vertical_separation:g} m); move their homes apart (fleet.homes, or vehicles[k].home) or lower the "
+                f"{least_bad.describe()} (their separation {pairs[a, b]:g} m, vertical separation "
+                f"{verticals[a, b]:g} m); move their homes apart (fleet.homes, or vehicles[k].home) or lower the "
                 "separations")
         offsets.append(chosen)
         tracks.append(vehicle_track(flights[k], chosen, times))
-    final = check_fleet(flights, offsets, pairs, vertical_separation, rate_hz)
+    final = check_fleet(flights, offsets, pairs, verticals, rate_hz)
     if not final.ok():  # cannot happen unless the search above is wrong: never hand it out
         raise PlanningError(f"{source}: the deconflicted fleet fails its check ({final.describe()}); "
                             "report this as a bug")
@@ -319,6 +235,7 @@ def paths_apart(points, separation, vertical_separation: float, step: float) -> 
 
     count = len(points)
     pairs = pair_separations(separation, count)
+    verticals = pair_separations(vertical_separation, count)
     worst = None
     for a in range(count):
         for b in range(a + 1, count):
@@ -329,7 +246,7 @@ def paths_apart(points, separation, vertical_separation: float, step: float) -> 
                 continue
             i, j, horizontal = near["i"], near["j"], near["v"]
             vertical = np.abs(pa[i, 2] - pb[j, 2])
-            close = vertical < vertical_separation + step
+            close = vertical < verticals[a, b] + step
             if not close.any():
                 continue
             k = int(np.argmin(np.where(close, horizontal, np.inf)))
