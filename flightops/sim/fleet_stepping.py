@@ -93,12 +93,16 @@ class SteppedFleet:
             for v in started:
                 v.stop()
             raise
+        self._start_clock()
+        return self
+
+    def _start_clock(self) -> None:
+        """Start the world's thread (stepping from now on, in real time)."""
         self._stopping.clear()
         self._origin = time.monotonic() - self._steps * self._dt
         name = self.what.replace(" ", "-")
         self._thread = threading.Thread(target=self._loop, name=f"{name}-fleet-world", daemon=True)
         self._thread.start()
-        return self
 
     def stop(self) -> None:
         self._stopping.set()

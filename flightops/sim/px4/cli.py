@@ -121,8 +121,13 @@ def config_from(args) -> tuple[Px4PeerConfig, tuple[float, float, float]]:
 def serve_px4(args, console=None) -> int:
     """Run the simulated PX4 the options describe until --duration or Ctrl-C."""
     if getattr(args, "firmware", None):
-        from flightops.sim.px4_firmware.serve import serve_firmware_px4
+        from flightops.sim.px4_firmware.serve import serve_firmware_px4, serve_firmware_px4_fleet
 
+        if getattr(args, "count", None) is not None:
+            return serve_firmware_px4_fleet(args, console)
+        for option in ("homes", "fleet"):
+            if getattr(args, option, None) is not None:
+                raise InputError(f"--{option}", "", "given with --count N", getattr(args, option))
         return serve_firmware_px4(args, console)
     faults = fault_plan_from(args)
     if getattr(args, "count", None) is not None:
@@ -176,9 +181,9 @@ def serve_px4_fleet(args, faults: FaultPlan, console=None) -> int:
     Ctrl-C, SIGTERM or ``--duration``."""
     from flightops.sim.px4.fleet_server import DEFAULT_SPACING, SimulatedPx4Fleet
 
-    for option, value in (("--firmware", getattr(args, "firmware", None)), ("--record-setpoints", args.record_setpoints)):
-        if value:
-            raise InputError(option, "", "not given with --count (a single vehicle's option)", value)
+    if args.record_setpoints:
+        raise InputError("--record-setpoints", "", "not given with --count (a single vehicle's option)",
+                         args.record_setpoints)
     homes = fleet_homes(args, MAX_FLEET, "PX4 SITL's onboard ports 14540-14549", spacing=DEFAULT_SPACING)
     config, _ = config_from(args)
     if args.port + len(homes) - 1 > 65535:
@@ -186,8 +191,7 @@ def serve_px4_fleet(args, faults: FaultPlan, console=None) -> int:
     if not 1 <= args.system_id <= 255 - len(homes):
         raise InputError("--system-id", "", f"a MAVLink system id 1..{255 - len(homes)} (vehicle k is --system-id + k)",
                          args.system_id)
-    if args.fleet is not None and not (args.origin or args.mission):
-        config = replace(config, origin=_fleet_origin(args.fleet, config.origin))
+    config = replace(config, origin=fleet_origin(args, config.origin))
     duration = check_duration(args)
     _check_physics_rate(args)
     profile = get_profile(args.profile, "--profile")
@@ -216,6 +220,14 @@ def serve_px4_fleet(args, faults: FaultPlan, console=None) -> int:
     if getattr(args, "json", False):
         print(json.dumps(summary))
     return 0
+
+
+def fleet_origin(args, default: GeoOrigin) -> GeoOrigin:
+    """The fleet world's origin on Earth: ``--origin`` or ``--mission``'s (already in ``default``), else a
+    ``--fleet`` manifest's plan frame's."""
+    if args.fleet is not None and not (args.origin or args.mission):
+        return _fleet_origin(args.fleet, default)
+    return default
 
 
 def _fleet_origin(manifest: str, default: GeoOrigin) -> GeoOrigin:

@@ -29,6 +29,13 @@ DEFAULT_PORT = 14540
 DEFAULT_SPACING = 3.0
 
 
+def fleet_link_spec(ports: list[int], kind: str = "px4", host: str = "127.0.0.1") -> str:
+    """The ``flightops fly --link`` value that reaches a PX4 fleet's vehicles in order: MAVSDK's (``px4``) or
+    pymavlink's (``mavlink``), listening on each vehicle's port."""
+    joined = ",".join(str(p) for p in ports)
+    return f"px4:udpin://{host}:{joined}" if kind == "px4" else f"mavlink:udpin:{host}:{joined}"
+
+
 class SimulatedPx4Fleet(SteppedFleet):
     """``homes`` (x, y m, world ENU) -> one simulated PX4 at each, sending to ``config.port`` + k.
 
@@ -74,10 +81,7 @@ class SimulatedPx4Fleet(SteppedFleet):
         self.max_merged = max(1, int(self.MAX_TICK * config.tick_hz))
 
     def link_spec(self, kind: str = "px4", host: str = "127.0.0.1") -> str:
-        """The ``flightops fly --link`` value that reaches every vehicle in order: MAVSDK's (``px4``) or
-        pymavlink's (``mavlink``), listening on each vehicle's port."""
-        ports = ",".join(str(p) for p in self.ports)
-        return f"px4:udpin://{host}:{ports}" if kind == "px4" else f"mavlink:udpin:{host}:{ports}"
+        return fleet_link_spec(self.ports, kind, host)
 
     def _physics_of(self, vehicle: SimulatedPx4):
         return vehicle.model

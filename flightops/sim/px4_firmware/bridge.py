@@ -160,13 +160,21 @@ class FirmwarePx4:
         PX4's start-up variables (:data:`DEFAULT_ENVIRONMENT`).
     noise
         The sensors' noise (:class:`~.sensors.HilNoise`; None: none).
+    stepped_externally
+        No lockstep thread of its own: a fleet's world (:mod:`.fleet`) steps the physics and sends PX4 its
+        sensors (:meth:`step_once`, with :attr:`external_force`), then waits for its motor outputs
+        (:meth:`await_outputs`), for every vehicle on one clock, from before PX4 connects (its boot needs
+        sensors) to after :meth:`stop`.
+    avoid_ports
+        UDP ports PX4's instance must not use as its onboard port (the fleet's other ground ports).
     """
 
     def __init__(self, build, *, port: int = 14540, host: str = "127.0.0.1", listen: bool = False,
                  profile="px4_x500", seed: int = 0, uncertainty: str = "none", start=(0.0, 0.0), heading: float = 0.0,
                  origin: GeoOrigin = GeoOrigin(), faults: FaultPlan | None = None, params: dict | None = None,
                  environment: dict | None = None, noise: hil.HilNoise | None = hil.HilNoise(),
-                 boot_timeout: float = 120.0, max_catch_up: float = 0.05):
+                 boot_timeout: float = 120.0, max_catch_up: float = 0.05, stepped_externally: bool = False,
+                 avoid_ports=()):
         from flightops.sim.quadrotor import build_quadrotor
 
         self.build = find_build(build)
@@ -204,15 +212,25 @@ class FirmwarePx4:
         self._armed = False
         self._armed_at: float | None = None
         self.instance: int | None = None
+        self._stepped_externally = bool(stepped_externally)
+        self._avoid_ports = frozenset(int(p) for p in avoid_ports) | {self._port}
+        self.external_force = np.zeros(3)  # N, world: another vehicle's downwash (a fleet world sets it)
+        self._lockstep = False  # PX4 answered a step with its motor outputs: every step waits for them now
+        self._time_zero = 0.0  # s of physics time when PX4 connected (its clock starts there, stepped externally)
 
     # --- lifecycle ---------------------------------------------------------------------------------
     def start(self) -> "FirmwarePx4":
         """Bind the ports, boot PX4, run the lockstep loop and wait until PX4 is ready for take-off."""
+        self.launch()
+        return self.wait_ready()
+
+    def launch(self) -> "FirmwarePx4":
+        """Bind the ports and boot PX4 (and, not stepped externally, start the lockstep loop); returns at once."""
         from pymavlink.dialects.v20 import common as mavlink2
 
         if self._process is not None:
             raise RuntimeError("this PX4 is already running")
-        self.instance = free_instance(avoid_port=self._port)
+        self.instance = free_instance(avoid_ports=self._avoid_ports)
         ports = instance_ports(self.instance)
         self._mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=51)
         self._stopping.clear()
@@ -221,24 +239,36 @@ class FirmwarePx4:
             self._server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             self._server.bind(("127.0.0.1", ports["simulator_tcp"]))
             self._server.listen(1)
-            self._server.settimeout(0.2)
+            self._server.settimeout(0.0 if self._stepped_externally else 0.2)
             self._ground = GroundLink(ports["onboard_remote"], ports["onboard_local"], self._host, self._port,
                                       self._listen, self.faults, self._rng, self.fault_time)
-            with self._lock:  # the first step loads the compiled physics: not inside the real-time loop
-                self._physics.advance(self._dt)
+            if not self._stepped_externally:  # (a fleet's world steps it, and warms it before its clock starts)
+                with self._lock:  # the first step loads the compiled physics: not inside the real-time loop
+                    self._physics.advance(self._dt)
             self._process = Px4Process(self.build, self.instance, self._environment, self._params)
-            self._thread = threading.Thread(target=self._run, name="px4-firmware-lockstep", daemon=True)
-            self._thread.start()
+            if not self._stepped_externally:
+                self._thread = threading.Thread(target=self._run, name="px4-firmware-lockstep", daemon=True)
+                self._thread.start()
+        except BaseException as exc:
+            self._failed_to_start(exc)
+        return self
+
+    def wait_ready(self) -> "FirmwarePx4":
+        """Block until PX4 (launched) is ready for take-off; FlightopsError with its last words if it is not."""
+        try:
             self._process.wait_ready(self._boot_timeout, self._check_bridge)
         except BaseException as exc:
-            tail = self._process.console_tail() if self._process is not None else ""
-            self.stop()
-            if isinstance(exc, RuntimeError):
-                raise FlightopsError(f"PX4 SITL ({self.build}) did not boot on our physics: {exc}") from None
-            if isinstance(exc, OSError):
-                raise FlightopsError(f"PX4 SITL on our physics: could not open its ports ({exc}); {tail}") from None
-            raise
+            self._failed_to_start(exc)
         return self
+
+    def _failed_to_start(self, exc: BaseException):
+        tail = self._process.console_tail() if self._process is not None else ""
+        self.stop()
+        if isinstance(exc, RuntimeError):
+            raise FlightopsError(f"PX4 SITL ({self.build}) did not boot on our physics: {exc}") from None
+        if isinstance(exc, OSError):
+            raise FlightopsError(f"PX4 SITL on our physics: could not open its ports ({exc}); {tail}") from None
+        raise exc
 
     def _check_bridge(self) -> None:
         if self._errors:
@@ -271,6 +301,11 @@ class FirmwarePx4:
         """Seconds since PX4 first armed (the fault plan's clock; None before)."""
         armed_at = self._armed_at
         return None if armed_at is None else time.monotonic() - armed_at
+
+    @property
+    def physics(self):
+        """The physics core (:class:`~flightops.sim.quadrotor.SimulatedQuadrotor`; a fleet's world reads it)."""
+        return self._physics
 
     @property
     def ports(self) -> dict[str, int]:
@@ -311,7 +346,9 @@ class FirmwarePx4:
         while not self._stopping.is_set():
             try:
                 connection, _ = self._server.accept()
-            except socket.timeout:
+            except (socket.timeout, BlockingIOError):
+                if self._stepped_externally:
+                    return False
                 if self._process is not None and not self._process.alive():
                     return False
                 continue
@@ -329,7 +366,6 @@ class FirmwarePx4:
             if not self._accept():
                 return
             origin = time.monotonic()
-            lockstep = False
             while not self._stopping.is_set():
                 due = origin + self._steps * self._dt
                 now = time.monotonic()
@@ -339,9 +375,8 @@ class FirmwarePx4:
                     skipped = int((now - due) / self._dt)
                     self.overruns += skipped
                     origin += skipped * self._dt
-                self._send_sensors()
-                if self._receive(wait=lockstep):
-                    lockstep = True
+                self._send_sensors(self._advance())
+                self._await_outputs()
         except (ConnectionError, OSError) as exc:
             if not self._stopping.is_set():
                 self._record_error(f"the simulator link to PX4 failed: {exc}")
@@ -349,16 +384,47 @@ class FirmwarePx4:
             logger.exception("PX4 on our physics: the lockstep loop failed")
             self._record_error(f"the lockstep loop failed: {type(exc).__name__}: {exc}")
 
-    def _send_sensors(self) -> None:
-        mav = self._mav
+    # --- stepped by a fleet's world (stepped_externally) ------------------------------------------
+    def step_once(self) -> None:
+        """One step: the physics (with :attr:`external_force` added to the fault plan's push), then, once PX4
+        is connected, its sensors sent. A failed simulator link is recorded and PX4 fed no more."""
+        truth = self._advance()
+        if self._connection is None and self._server is not None and not self._errors:
+            if self._accept():
+                self._time_zero = truth.t - self._dt
+        if self._connection is not None and not self._errors:
+            self._guarded(self._send_sensors, truth)
+
+    def await_outputs(self) -> None:
+        """After :meth:`step_once`: PX4's motor outputs for that step (waited for, once in lockstep)."""
+        if self._connection is not None and not self._errors:
+            self._guarded(self._await_outputs)
+
+    def _guarded(self, action, *args) -> None:
+        try:
+            action(*args)
+        except (ConnectionError, OSError) as exc:
+            if not self._stopping.is_set():
+                self._record_error(f"the simulator link to PX4 failed: {exc}")
+
+    # --- one step ------------------------------------------------------------------------------------
+    def _advance(self):
+        """Advance the physics one sensor interval; its true state."""
         with self._lock:
             push = self.faults.push_at(self.fault_time())
-            self._physics.set_disturbance(push)
+            self._physics.set_disturbance(push + self.external_force)
             self._physics.advance(self._dt)
             self._steps += 1
-            truth = self._physics.state
+            return self._physics.state
+
+    def _await_outputs(self) -> None:
+        if self._receive(wait=self._lockstep):
+            self._lockstep = True
+
+    def _send_sensors(self, truth) -> None:
+        mav = self._mav
         k = self._steps
-        t_usec = int(round(truth.t * 1e6))
+        t_usec = int(round((truth.t - self._time_zero) * 1e6))
         reading = self._sensors.imu(truth.t, self._dt, truth.position, truth.velocity, truth.quaternion,
                                     truth.body_rates)
         fields = hil.ACCEL_BITS | hil.GYRO_BITS

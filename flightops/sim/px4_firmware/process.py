@@ -64,13 +64,25 @@ def _free(instance: int) -> bool:
     return True
 
 
-def free_instance(avoid_port: int | None = None) -> int:
-    """The first PX4 instance 1-9 whose ports are all free (and whose onboard port is not ``avoid_port``)."""
-    for instance in range(1, 10):
-        if instance_ports(instance)["onboard_remote"] != avoid_port and _free(instance):
-            return instance
-    raise InputError("PX4 instance", "", "a free PX4 SITL instance 1-9 (their TCP 4560+i and UDP 14540+i ports)",
-                     "all taken")
+#: the instances whose onboard ports are their own (from 10 on PX4 sends every instance's to 14549)
+INSTANCES = range(0, 10)
+
+
+def free_instances(avoid_ports=(), first: int = 1) -> list[int]:
+    """The PX4 instances ``first``-9 whose ports are all free and whose onboard port (``14540 + i``, which our
+    relay to the ground takes) is none of ``avoid_ports`` (the ground station's)."""
+    avoid = set(avoid_ports)
+    return [i for i in INSTANCES if i >= first and instance_ports(i)["onboard_remote"] not in avoid and _free(i)]
+
+
+def free_instance(avoid_port: int | None = None, avoid_ports=()) -> int:
+    """The first PX4 instance 1-9 whose ports are all free (and whose onboard port is not ``avoid_port`` nor
+    one of ``avoid_ports``)."""
+    found = free_instances({avoid_port, *avoid_ports})
+    if not found:
+        raise InputError("PX4 instance", "", "a free PX4 SITL instance 1-9 (their TCP 4560+i and UDP 14540+i ports)",
+                         "all taken")
+    return found[0]
 
 
 class Px4Process:

@@ -16,15 +16,19 @@ _IMITATION_ONLY = (("refuse_arming", "--refuse-arming", False), ("refuse_mode", 
                    ("system_id", "--system-id", 1))
 
 
+def _check_firmware_options(args) -> None:
+    for attribute, option, default in _IMITATION_ONLY:
+        if getattr(args, attribute, default) != default:
+            raise InputError(option, "", "an option of the imitation only (real PX4 has its own pre-arm checks, "
+                             "modes, rates and system id: set its parameters with --param)", getattr(args, attribute))
+
+
 def build_firmware_px4(args):
     """The :class:`~.bridge.FirmwarePx4` the ``sim px4`` options describe (not yet started)."""
     from flightops.sim.px4.cli import config_from, fault_plan_from
     from flightops.sim.px4_firmware.bridge import FirmwarePx4
 
-    for attribute, option, default in _IMITATION_ONLY:
-        if getattr(args, attribute, default) != default:
-            raise InputError(option, "", "an option of the imitation only (real PX4 has its own pre-arm checks, "
-                             "modes, rates and system id: set its parameters with --param)", getattr(args, attribute))
+    _check_firmware_options(args)
     config, start = config_from(args)
     return FirmwarePx4(args.firmware, port=config.port, host=config.host, listen=config.listen, profile=args.profile,
                        seed=args.seed, uncertainty=args.uncertainty, start=start[:2],
@@ -64,6 +68,64 @@ def serve_firmware_px4(args, console=None) -> int:
                "crashed": snapshot.crashed, "errors": peer.errors()}
     if counters is not None:
         summary["wire"] = vars(counters)
+    if console is not None:
+        console.result(summary)
+    else:
+        say(str(summary))
+    return 0
+
+
+def build_firmware_px4_fleet(args):
+    """The :class:`~.fleet.FirmwarePx4Fleet` the ``sim px4 --count N --firmware BUILD`` options describe (not yet
+    started; InputError for a missing build, bad homes or too few free PX4 instances)."""
+    from flightops.sim.px4.cli import MAX_FLEET, config_from, fault_plan_from, fleet_origin
+    from flightops.sim.px4.fleet_server import DEFAULT_SPACING
+    from flightops.sim.px4_firmware.fleet import FirmwarePx4Fleet
+    from flightops.sim.peer_options import fleet_homes
+
+    _check_firmware_options(args)
+    from flightops.sim.px4_firmware.process import find_build
+
+    build = find_build(args.firmware)
+    homes = fleet_homes(args, MAX_FLEET // 2, "PX4 SITL's instances 1-9 (one for each vehicle's relay, whose onboard "
+                                              "port is not a ground port)", spacing=DEFAULT_SPACING)
+    config, _ = config_from(args)
+    if args.port + len(homes) - 1 > 65535:
+        raise InputError("--port", "", f"a first port with {len(homes) - 1} ports above it", args.port)
+    plan = fault_plan_from(args)
+    return FirmwarePx4Fleet(build, homes, port=config.port, host=config.host, listen=config.listen,
+                            profile=args.profile, seed=args.seed, uncertainty=args.uncertainty,
+                            origin=fleet_origin(args, config.origin), faults={k: plan for k in range(len(homes))},
+                            params=dict(config.params), heading=math.radians(args.heading))
+
+
+def serve_firmware_px4_fleet(args, console=None) -> int:
+    """``flightops sim px4 --count N --firmware BUILD``: N real PX4s in one world until ``--duration``, Ctrl-C or
+    SIGTERM."""
+    from flightops.sim.peer_options import check_duration, serve_fleet_until_stopped
+
+    duration = check_duration(args)
+    fleet = build_firmware_px4_fleet(args)
+    say = console.say if console is not None else print
+    say(f"booting {len(fleet.vehicles)} PX4 SITL instances ({fleet.build}, instances "
+        f"{', '.join(map(str, fleet.instances))}) on our physics ({fleet.profile.name}); ready in about 20-40 s")
+
+    def introduce():
+        for k, (v, home) in enumerate(zip(fleet.vehicles, fleet.homes)):
+            yield (f"PX4 instance {v.instance} (vehicle {k + 1} of {len(fleet.vehicles)}, MAVLink system "
+                   f"{v.instance + 1}) ready for take-off at home ({home[0]:g}, {home[1]:g}), sending to "
+                   f"{args.host}:{fleet.ports[k]}; its console: {v.console_path}")
+        yield (f"fly it with --link {fleet.link_spec('px4', '0.0.0.0')} (MAVSDK) or --link "
+               f"{fleet.link_spec('mavlink', '0.0.0.0')} (pymavlink)")
+
+    served = serve_fleet_until_stopped(fleet, duration, say, f"{args.host}:{fleet.ports[0]}..{fleet.ports[-1]}",
+                                       introduce)
+    summary = {"firmware": str(fleet.build), "instances": fleet.instances, "ports": fleet.ports,
+               "homes": [list(h) for h in fleet.homes], **served, "boot_overruns": fleet.boot_overruns,
+               "vehicles": [{"steps": s.steps, "actuator_messages": s.actuator_messages,
+                             "lockstep_misses": s.lockstep_misses, "crashed": s.crashed}
+                            for s in (v.snapshot() for v in fleet.vehicles)],
+               "errors": fleet.errors + fleet.errors_of_vehicles()}
     if console is not None:
         console.result(summary)
     else:
