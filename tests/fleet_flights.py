@@ -12,13 +12,16 @@ from __future__ import annotations
 
 import json
 import math
+import signal
+import subprocess
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from crazyflie_flights import QUIET_FLIGHT, fly_command, run_fly
+from crazyflie_flights import QUIET_FLIGHT, REPO, _environment, fly_command, run_fly
 
 #: the real-time fleet flights (Crazyflie imitation and firmware, PX4) share one group: never two beside each other
 REALTIME_FLEET = pytest.mark.xdist_group("realtime_fleet")
@@ -126,3 +129,112 @@ def assert_one_stop_held_the_others(result, stopped: int, count: int) -> None:
     others = sorted(set(range(1, count + 1)) - {stopped})
     assert sorted({e["vehicle"] for e in holds}) == others and all(e["t"] >= stop["t"] for e in holds), holds
     assert result.returncode != 0 and report["vehicles"][stopped - 1]["outcome"] != "completed"
+
+
+def assert_the_px4_fleet_flew_the_mission(manifest: Path, kind: str, result, finals, truth: FleetTruth,
+                                          body_radius: float, separation_tolerance: float, at_home: float) -> dict:
+    """A PX4 fleet's flight over ``kind`` (``px4``: MAVSDK, ``mavlink``: pymavlink) completed: every vehicle
+    landed within ``at_home`` m of its home (``finals``: each one's TRUE state at the end), each plan anchored at
+    its vehicle's GPS origin, every target passed, the TRUE separation flown within ``separation_tolerance`` of
+    the planned bound, never touching; the fleet log and one MCAP log per vehicle. The figures measured."""
+    document = json.loads(manifest.read_text())
+    homes = manifest_homes(manifest)
+    report = result.report
+    assert report["outcome"] == "completed" and report["link"] == kind
+    offsets = []
+    for v, final, home in zip(report["vehicles"], finals, homes):
+        assert v["outcome"] == "completed"
+        offsets.append(math.hypot(final.position[0] - home[0], final.position[1] - home[1]))
+        assert offsets[-1] < at_home and final.position[2] < 0.05 and not final.crashed, (v["index"], final.position)
+        assert v["loop"][0]["cycles"] > 1000
+        anchor = v["flights"][0]["link"]["extra"]
+        assert anchor["anchor"] == "start" and anchor["anchor_geo_disagreement_m"] < 0.3  # its GPS origin agreed
+    assert all(t["closest_m"] <= 0.5 for t in report["targets"])  # every target passed (arrival distance 0.3-0.6 m)
+    assert min(truth.max_heights) > 1.5  # each flew its route (above the take-off height)
+    bound = document["separation_m"]
+    assert truth.min_horizontal >= bound - separation_tolerance, (truth.min_horizontal, truth.min_at, bound)
+    kinds = [json.loads(line)["kind"] for line in (Path(report["log_dir"]) / "fleet.jsonl").read_text().splitlines()]
+    assert kinds[0] == "manifest" and kinds[-1] == "end" and kinds.count("landed") == len(homes)
+    assert sorted(p.parent.name for p in Path(report["log_dir"]).glob("v*/*.mcap")) == [f"v{k + 1}"
+                                                                                         for k in range(len(homes))]
+    assert truth.min_distance > 2 * body_radius  # never touched (the world would have crashed both)
+    return {"separation_true_m": round(truth.min_horizontal, 3), "at": truth.min_at, "bound_m": round(bound, 3),
+            "distance_3d_true_m": round(truth.min_distance, 3),
+            "planned_closest_m": round(document["closest_approach"]["horizontal_m"], 3),
+            "estimated_m": round(report["separation"]["flown_min_horizontal_m"], 3),
+            "landed_from_home_m": [round(d, 3) for d in offsets],
+            "loops": [(round(v["loop"][0]["achieved_rate_hz"], 1), round(v["loop"][0]["jitter_p99_s"] * 1e3, 1),
+                       v["loop"][0]["late_cycles"]) for v in report["vehicles"]],
+            "wall_s": round(result.elapsed, 1)}
+
+
+#: s after a fleet hold over which the held vehicle's TRUE position must stay within HELD_DRIFT m of where it was: it
+#: brakes from up to 2.4 m/s towards its held setpoint and overshoots it (0.5 m measured at 1 m/s, docs/fleet.md)
+#: before it comes back, where its plan would have carried it on at its speed
+HELD_FOR, HELD_DRIFT = 2.5, 1.0
+
+
+def _fleet_events(log_root: Path) -> list[dict]:
+    logs = sorted(log_root.glob("*/fleet.jsonl"))
+    if not logs:
+        return []
+    return [json.loads(line) for line in logs[-1].read_text().splitlines() if line.strip()]
+
+
+def assert_a_cut_holds_the_other_and_ctrl_c_lands_both(lab: Path, fleet, tmp_path: Path, fly_options, final_states,
+                                                      cut_when: tuple[float, float] = (2.35, 1.5)):
+    """A PX4 fleet of two flying the x500 lab (``fleet``, started): vehicle 1's link is cut for 3 s while it dwells at
+    its second target (test_fleet_px4.py says why then): it stops on its own failsafe, vehicle 2 holds where it is
+    (its TRUE position stays within HELD_DRIFT m for HELD_FOR s, where its plan moves it on), then Ctrl-C lands both.
+    ``final_states()``: every vehicle's TRUE state, after the flight; ``cut_when``: (m, s) the cut comes this long
+    after vehicle 1 first climbs this high (its executor stops it on ``link_lost`` 1.5-2.6 s into the cut)."""
+    from flightops.setpoints import read_setpoints
+
+    truth = FleetTruth(fleet, 0.5)
+    # the imitation's vehicle 1 passes 2.35 m ~4.3 s into its mission, on its way to the target it dwells at from 5 s
+    # to 7 s
+    truth.up_callbacks[0] = (cut_when[0], lambda: threading.Timer(cut_when[1], fleet.vehicles[0].cut_link,
+                                                                  (3.0,)).start())
+    command = fly_command(lab, fleet.link_spec("px4"), tmp_path / "logs", *fly_options)
+    process = subprocess.Popen(command, cwd=REPO, env=_environment(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120.0
+        hold = None
+        while hold is None and process.poll() is None and time.monotonic() < deadline:
+            hold = next((e for e in _fleet_events(tmp_path / "logs") if e["kind"] == "hold" and e["vehicle"] == 2),
+                        None)
+            time.sleep(0.05)
+        assert hold is not None, f"no fleet hold (exit {process.poll()})"
+        held_at, drift = np.array(truth.latest[1]), 0.0
+        end = time.monotonic() + HELD_FOR
+        while time.monotonic() < end:
+            drift = max(drift, float(np.linalg.norm(np.array(truth.latest[1]) - held_at)))
+            time.sleep(0.02)
+        process.send_signal(signal.SIGINT)
+        stdout, stderr = process.communicate(timeout=90.0)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
+    finals = final_states()
+    collisions = list(fleet.world.collisions)
+    events = _fleet_events(tmp_path / "logs")
+    stop = next(e for e in events if e["kind"] == "stop")
+    assert stop["vehicle"] == 1 and hold["t"] >= stop["t"]
+    assert process.returncode == 5, stderr[-3000:]  # landed early
+    report = json.loads(stdout.strip().splitlines()[-1])
+    assert [v["outcome"] for v in report["vehicles"]] == ["landed_early", "landed_early"]
+    # how far vehicle 2's plan would have taken it meanwhile: the bound tells a hold from flying on
+    plan = read_setpoints(lab.parent / json.loads(lab.read_text())["vehicles"][1]["sorties"][0]["setpoints"])
+    at = hold["t"] - report["vehicles"][1]["mission_starts_s"][0]
+    window = plan.position[(plan.t >= at) & (plan.t <= at + HELD_FOR)]
+    planned = float(np.max(np.linalg.norm(window - window[0], axis=1)))
+    assert planned > 1.5 * HELD_DRIFT and drift < HELD_DRIFT, (drift, planned, at, stop, hold, report["vehicles"][0]["stopped"])
+    assert not collisions
+    for final in finals:
+        assert final.position[2] < 0.05 and not final.crashed
+    print(f"vehicle 1 stopped at {stop['t']:.2f} s, vehicle 2 held at {hold['t']:.2f} s ({at:.2f} s into its "
+          f"mission): it moved {drift:.3f} m in {HELD_FOR:g} s where its plan moves {planned:.2f} m")
+    return {"stopped_s": stop["t"], "held_s": hold["t"], "drift_m": round(drift, 3), "planned_m": round(planned, 2)}
+
+

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import math
-import signal
 import subprocess
 import sys
 import time
@@ -24,7 +23,8 @@ import pytest
 
 from crazyflie_flights import fly_command, run_fly
 from fleet_plans import plan_short_paper_sil_fleet, plan_x500_lab_fleet
-from fleet_flights import REALTIME_FLEET, FleetTruth, manifest_homes
+from fleet_flights import (REALTIME_FLEET, FleetTruth, assert_a_cut_holds_the_other_and_ctrl_c_lands_both,
+                           assert_the_px4_fleet_flew_the_mission, manifest_homes)
 from flightops.sim.faults import FaultPlan
 from flightops.sim.px4 import modes
 from flightops.sim.px4.fleet_server import SimulatedPx4Fleet
@@ -42,10 +42,6 @@ FLY_OPTIONS = ("--px4-param", "COM_OBL_RC_ACT=4", "--stall-bound", "1.0", "--sta
 SEPARATION_TOLERANCE = 0.15
 #: m from home (horizontally) a landed vehicle's TRUE position may be
 AT_HOME = 0.3
-#: s after a fleet hold over which the held vehicle's TRUE position must stay within HELD_DRIFT m of where it was: it
-#: brakes from up to 2.4 m/s towards its held setpoint and overshoots it (0.5 m measured at 1 m/s, docs/fleet.md)
-#: before it comes back, where its plan would have carried it on at its speed
-HELD_FOR, HELD_DRIFT = 2.5, 1.0
 
 realtime = REALTIME_FLEET
 pytestmark = pytest.mark.timeout(240)
@@ -112,7 +108,6 @@ def _fly(manifest, fleet, kind, tmp_path, *options):
 def _flies_to_the_end(manifest: Path, kind: str, tmp_path) -> dict:
     """Fly ``manifest`` over ``kind`` against a fleet at its homes; the figures measured."""
     document = json.loads(manifest.read_text())
-    homes = manifest_homes(manifest)
     with _fleet(manifest) as fleet:
         truth = FleetTruth(fleet, document["vertical_separation_m"])
         result = _fly(manifest, fleet, kind, tmp_path)
@@ -121,32 +116,9 @@ def _flies_to_the_end(manifest: Path, kind: str, tmp_path) -> dict:
         overruns = fleet.overruns
         assert not fleet.world.collisions and not fleet.errors and not any(v.error for v in fleet.vehicles)
         assert not any(v.armed for v in fleet.vehicles)
-    report = result.report
-    assert report["outcome"] == "completed" and report["link"] == kind
-    offsets = []
-    for v, final, home in zip(report["vehicles"], finals, homes):
-        assert v["outcome"] == "completed"
-        offsets.append(math.hypot(final.position[0] - home[0], final.position[1] - home[1]))
-        assert offsets[-1] < AT_HOME and final.position[2] < 0.05 and not final.crashed, (v["index"], final.position)
-        assert v["loop"][0]["cycles"] > 1000
-        anchor = v["flights"][0]["link"]["extra"]
-        assert anchor["anchor"] == "start" and anchor["anchor_geo_disagreement_m"] < 0.3  # its GPS origin agreed
-    assert all(t["closest_m"] <= 0.5 for t in report["targets"])  # every target passed (arrival distance 0.3-0.6 m)
-    assert min(truth.max_heights) > 1.5  # each flew its route (above the take-off height)
-    bound = document["separation_m"]
-    assert truth.min_horizontal >= bound - SEPARATION_TOLERANCE, (truth.min_horizontal, truth.min_at, bound)
-    kinds = [json.loads(line)["kind"] for line in (Path(report["log_dir"]) / "fleet.jsonl").read_text().splitlines()]
-    assert kinds[0] == "manifest" and kinds[-1] == "end" and kinds.count("landed") == len(homes)
-    assert sorted(p.parent.name for p in Path(report["log_dir"]).glob("v*/*.mcap")) == ["v1", "v2"]
-    assert truth.min_distance > 2 * fleet.profile.body_radius  # never touched (the world would have crashed both)
-    figures = {"separation_true_m": round(truth.min_horizontal, 3), "at": truth.min_at, "bound_m": round(bound, 3),
-               "distance_3d_true_m": round(truth.min_distance, 3),
-               "planned_closest_m": round(document["closest_approach"]["horizontal_m"], 3),
-               "estimated_m": round(report["separation"]["flown_min_horizontal_m"], 3),
-               "landed_from_home_m": [round(d, 3) for d in offsets], "physics_overruns": overruns,
-               "loops": [(round(v["loop"][0]["achieved_rate_hz"], 1), round(v["loop"][0]["jitter_p99_s"] * 1e3, 1),
-                          v["loop"][0]["late_cycles"]) for v in report["vehicles"]],
-               "wall_s": round(result.elapsed, 1)}
+    figures = assert_the_px4_fleet_flew_the_mission(manifest, kind, result, finals, truth, fleet.profile.body_radius,
+                                                    SEPARATION_TOLERANCE, AT_HOME)
+    figures["physics_overruns"] = overruns
     print(f"{manifest.name} over {kind}: {figures}")
     return figures
 
@@ -161,13 +133,6 @@ def test_two_px4s_fly_a_paper_sil_sized_fleet_end_to_end_over_pymavlink(paper_si
     _flies_to_the_end(paper_sil, "mavlink", tmp_path)
 
 
-def _fleet_events(log_root: Path) -> list[dict]:
-    logs = sorted(log_root.glob("*/fleet.jsonl"))
-    if not logs:
-        return []
-    return [json.loads(line) for line in logs[-1].read_text().splitlines() if line.strip()]
-
-
 @realtime
 def test_a_link_cut_on_one_px4_holds_the_other_and_ctrl_c_lands_both(lab, tmp_path):
     """Vehicle 1's link is cut (3 s) while it dwells at its second target (5-7 s into the lab mission) and vehicle 2
@@ -178,54 +143,9 @@ def test_a_link_cut_on_one_px4_holds_the_other_and_ctrl_c_lands_both(lab, tmp_pa
     Earlier in the mission the two routes cross 0.6-0.9 m apart vertically (the plan's 0.5 m rule); a vehicle stopped
     there lands below the other's held column, and the other, landing straight down (Ctrl-C, or the fleet's landing),
     came down 0.81 m beside it: two x500s (0.41 m radius) collided. Not what this test is about: see docs/fleet.md."""
-    import threading
-
-    from flightops.setpoints import read_setpoints
-
     with _fleet(lab) as fleet:
-        truth = FleetTruth(fleet, 0.5)
-        # vehicle 1 passes 2.35 m ~4.3 s into its mission, on its way to the target it dwells at from 5 s to 7 s
-        truth.up_callbacks[0] = (2.35, lambda: threading.Timer(1.5, fleet.vehicles[0].cut_link, (3.0,)).start())
-        command = fly_command(lab, fleet.link_spec("px4"), tmp_path / "logs", *FLY_OPTIONS)
-        process = subprocess.Popen(command, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        try:
-            deadline = time.monotonic() + 120.0
-            hold = None
-            while hold is None and process.poll() is None and time.monotonic() < deadline:
-                hold = next((e for e in _fleet_events(tmp_path / "logs") if e["kind"] == "hold" and e["vehicle"] == 2),
-                            None)
-                time.sleep(0.05)
-            assert hold is not None, f"no fleet hold (exit {process.poll()})"
-            held_at, drift = np.array(truth.latest[1]), 0.0
-            end = time.monotonic() + HELD_FOR
-            while time.monotonic() < end:
-                drift = max(drift, float(np.linalg.norm(np.array(truth.latest[1]) - held_at)))
-                time.sleep(0.02)
-            process.send_signal(signal.SIGINT)
-            stdout, stderr = process.communicate(timeout=90.0)
-        finally:
-            if process.poll() is None:
-                process.kill()
-                process.communicate()
-        finals = [v.true_state() for v in fleet.vehicles]
-        collisions = list(fleet.world.collisions)
-    events = _fleet_events(tmp_path / "logs")
-    stop = next(e for e in events if e["kind"] == "stop")
-    assert stop["vehicle"] == 1 and hold["t"] >= stop["t"]
-    assert process.returncode == 5, stderr[-3000:]  # landed early
-    report = json.loads(stdout.strip().splitlines()[-1])
-    assert [v["outcome"] for v in report["vehicles"]] == ["landed_early", "landed_early"]
-    # how far vehicle 2's plan would have taken it meanwhile: the bound tells a hold from flying on
-    plan = read_setpoints(lab.parent / json.loads(lab.read_text())["vehicles"][1]["sorties"][0]["setpoints"])
-    at = hold["t"] - report["vehicles"][1]["mission_starts_s"][0]
-    window = plan.position[(plan.t >= at) & (plan.t <= at + HELD_FOR)]
-    planned = float(np.max(np.linalg.norm(window - window[0], axis=1)))
-    assert planned > 1.5 * HELD_DRIFT and drift < HELD_DRIFT, (drift, planned)
-    assert not collisions
-    for final in finals:
-        assert final.position[2] < 0.05 and not final.crashed
-    print(f"vehicle 1 stopped at {stop['t']:.2f} s, vehicle 2 held at {hold['t']:.2f} s ({at:.2f} s into its "
-          f"mission): it moved {drift:.3f} m in {HELD_FOR:g} s where its plan moves {planned:.2f} m")
+        assert_a_cut_holds_the_other_and_ctrl_c_lands_both(lab, fleet, tmp_path, FLY_OPTIONS,
+                                                           lambda: [v.true_state() for v in fleet.vehicles])
 
 
 @realtime

@@ -226,11 +226,11 @@ def fleet_origin(args, default: GeoOrigin) -> GeoOrigin:
     """The fleet world's origin on Earth: ``--origin`` or ``--mission``'s (already in ``default``), else a
     ``--fleet`` manifest's plan frame's."""
     if args.fleet is not None and not (args.origin or args.mission):
-        return _fleet_origin(args.fleet, default)
+        return manifest_origin(args.fleet, default)
     return default
 
 
-def _fleet_origin(manifest: str, default: GeoOrigin) -> GeoOrigin:
+def manifest_origin(manifest: str, default: GeoOrigin) -> GeoOrigin:
     """The world's origin on Earth for a fleet manifest: its setpoint files' home_geo (the plan frame's), if
     they carry one (the vehicles' GPS origins are then their homes on Earth as planned)."""
     from flightops.setpoints import read_setpoints

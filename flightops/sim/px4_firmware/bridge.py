@@ -318,6 +318,12 @@ class FirmwarePx4:
     def console_tail(self, lines: int = 20) -> str:
         return "" if self._process is None else self._process.console_tail(lines)
 
+    def cut_link(self, duration: float) -> None:
+        """Cut the ground link from now for ``duration`` s (both ways, as the fault plan's cuts)."""
+        if self._ground is None:
+            raise RuntimeError("this PX4 is not running")
+        self._ground.cut_for(duration)
+
     @property
     def ground_counters(self):
         return None if self._ground is None else self._ground.counters

@@ -22,6 +22,7 @@ from __future__ import annotations
 import logging
 import socket
 import threading
+import time
 from typing import Callable
 
 import numpy as np
@@ -76,6 +77,7 @@ class GroundLink:
                  faults: FaultPlan, rng: np.random.Generator, fault_time: Callable[[], float | None]):
         self._faults = faults
         self._fault_time = fault_time
+        self._cut_until = 0.0  # monotonic s: cut until then (cut_for)
         self._firmware = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._firmware.bind(("127.0.0.1", onboard_remote))
         self._firmware.settimeout(0.05)
@@ -98,8 +100,12 @@ class GroundLink:
         """Our socket towards the ground station (host, port)."""
         return self._ground.local_address
 
+    def cut_for(self, duration: float) -> None:
+        """Cut the link from now for ``duration`` s (on top of the fault plan's cuts)."""
+        self._cut_until = max(self._cut_until, time.monotonic() + float(duration))
+
     def _is_cut(self) -> bool:
-        return self._faults.is_cut(self._fault_time())
+        return time.monotonic() < self._cut_until or self._faults.is_cut(self._fault_time())
 
     def _to_firmware(self, datagram: bytes, _address) -> None:
         try:
