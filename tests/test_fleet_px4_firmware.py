@@ -117,12 +117,14 @@ def _disarmed(fleet) -> bool:
     return not any(v.snapshot().armed for v in fleet.vehicles)
 
 
-def test_two_real_px4s_fly_the_lab_fleet_end_to_end_over_mavsdk(px4_sitl_path, lab, tmp_path):
+@pytest.mark.parametrize("kind", ["px4", "mavlink"])
+def test_two_real_px4s_fly_the_lab_fleet_end_to_end(px4_sitl_path, lab, tmp_path, kind):
+    """Over MAVSDK (``px4``) and pymavlink (``mavlink``)."""
     document = json.loads(lab.read_text())
     with _fleet(px4_sitl_path, lab) as fleet:
         truth = FleetTruth(fleet, document["vertical_separation_m"])
         boot_overruns, steps0 = fleet.overruns, fleet.time
-        result = _fly(lab, fleet, "px4", tmp_path)
+        result = _fly(lab, fleet, kind, tmp_path)
         overruns = fleet.overruns - boot_overruns
         assert result.returncode == 0, (f"world overruns {overruns}\n" + result.stderr[-3000:]
                                         + "\n--- PX4 1:\n" + fleet.vehicles[0].console_tail())
@@ -133,11 +135,11 @@ def test_two_real_px4s_fly_the_lab_fleet_end_to_end_over_mavsdk(px4_sitl_path, l
         assert all(v.snapshot().firmware_alive for v in fleet.vehicles)
         world_s = fleet.time - steps0
     assert _disarmed(fleet)
-    figures = assert_the_px4_fleet_flew_the_mission(lab, "px4", result, finals, truth, fleet.profile.body_radius,
+    figures = assert_the_px4_fleet_flew_the_mission(lab, kind, result, finals, truth, fleet.profile.body_radius,
                                                     SEPARATION_TOLERANCE, AT_HOME)
     figures.update(world_overruns=overruns, world_pace=round(world_s / result.elapsed, 3), lockstep=lockstep,
                    tracking_rms_m=[round(v["flights"][0]["tracking_rms_m"], 3) for v in result.report["vehicles"]])
-    print(f"two real PX4s, {lab.name} over MAVSDK: {figures}")
+    print(f"two real PX4s, {lab.name} over {kind}: {figures}; load {os.getloadavg()[0]:.1f}")
 
 
 def test_a_link_cut_on_one_real_px4_holds_the_other_and_ctrl_c_lands_both(px4_sitl_path, lab, tmp_path):

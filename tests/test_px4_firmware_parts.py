@@ -243,3 +243,57 @@ def test_sim_px4_firmware_refuses_the_imitations_own_options(stand_in_build):
     bad = subprocess.run([sys.executable, "-m", "flightops", "sim", "px4", "--firmware", str(stand_in_build),
                           "--param", "lower=1", "--duration", "1"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--param" in bad.stderr, bad.stderr
+
+
+def test_a_fleet_keeps_every_px4_in_lockstep_on_one_clock_and_they_collide_in_its_one_world(stand_in_build):
+    """Two stand-ins (each climbing at 0.1 g after 1 s) side by side 0.6 m apart, closer than two x500 radii (0.82
+    m): on the ground they stand, both answer every step of the one clock, and once up the world crashes both."""
+    from flightops.sim.px4_firmware.fleet import FirmwarePx4Fleet
+    from flightops.sim.vehicles import CrashReason
+
+    fleet = FirmwarePx4Fleet(stand_in_build, [(0.0, 0.0), (0.6, 0.0)], port=_free_ground_port(), noise=None,
+                             boot_timeout=20.0)
+    with fleet:
+        deadline = time.monotonic() + 20.0
+        while not fleet.world.collisions and time.monotonic() < deadline:
+            time.sleep(0.05)
+        snapshots = [v.snapshot() for v in fleet.vehicles]
+        collisions = list(fleet.world.collisions)
+    assert not fleet.errors and not fleet.errors_of_vehicles()
+    assert len(set(fleet.instances)) == 2
+    assert len(collisions) == 1 and collisions[0].vehicles == (0, 1) and collisions[0].t > 1.0
+    for v, s in zip(fleet.vehicles, snapshots):
+        assert s.steps == snapshots[0].steps  # one clock
+        assert s.sensor_steps > 250 and s.actuator_messages >= s.sensor_steps - 1  # every step answered: lockstep
+        assert v.physics.state.crash_reason == CrashReason.COLLISION
+
+
+def test_a_fleet_is_refused_before_anything_starts_without_enough_free_instances(stand_in_build):
+    from flightops.sim.px4_firmware.fleet import FirmwarePx4Fleet
+    from flightops.sim.px4_firmware.process import free_instances, instance_ports
+
+    port = _free_ground_port()
+    holders = []
+    try:
+        for instance in free_instances((port, port + 1))[1:]:  # all but one instance taken
+            holder = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            holder.bind(("127.0.0.1", instance_ports(instance)["simulator_tcp"]))
+            holders.append(holder)
+        with pytest.raises(InputError, match="--count.*2 free PX4 SITL instances"):
+            FirmwarePx4Fleet(stand_in_build, [(0.0, 0.0), (3.0, 0.0)], port=port)
+    finally:
+        for holder in holders:
+            holder.close()
+
+
+def _free_ground_port() -> int:
+    """A UDP port with the next one free too, well away from PX4's instance ports."""
+    for base in range(34540, 40000, 10):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as a, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as b:
+            try:
+                a.bind(("127.0.0.1", base))
+                b.bind(("127.0.0.1", base + 1))
+                return base
+            except OSError:
+                continue
+    raise RuntimeError("no free UDP ports")

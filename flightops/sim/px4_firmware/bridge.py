@@ -130,6 +130,7 @@ class Px4FirmwareSnapshot:
     crashed: bool
     motor_outputs: tuple[float, ...]
     steps: int
+    sensor_steps: int  # the steps whose sensors PX4 was sent (from the one it connected on)
     actuator_messages: int
     lockstep_misses: int
     overruns: int
@@ -206,6 +207,7 @@ class FirmwarePx4:
         self._mav = None
         self._steps = 0
         self._actuator_messages = 0
+        self._sensor_steps = 0
         self._lockstep_misses = 0
         self.overruns = 0
         self._outputs: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
@@ -338,6 +340,7 @@ class FirmwarePx4:
             return Px4FirmwareSnapshot(time=truth.t, position=truth.position, velocity=truth.velocity,
                                        quaternion=truth.quaternion, armed=self._armed, crashed=truth.crashed,
                                        motor_outputs=self._outputs, steps=self._steps,
+                                       sensor_steps=self._sensor_steps,
                                        actuator_messages=self._actuator_messages,
                                        lockstep_misses=self._lockstep_misses, overruns=self.overruns,
                                        firmware_alive=self._process is not None and self._process.alive())
@@ -454,6 +457,7 @@ class FirmwarePx4:
                 int(round(v[0] * 100)), int(round(v[1] * 100)), int(round(v[2] * 100)),
                 hil.course_over_ground_cdeg(v), hil.GNSS_SATELLITES, 0, 0).pack(mav))
         self._connection.sendall(b"".join(frames))
+        self._sensor_steps += 1
 
     def _receive(self, wait: bool) -> bool:
         """Read PX4's messages; with ``wait``, block (up to LOCKSTEP_PATIENCE) for its motor outputs.
