@@ -22,7 +22,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from crazyflie_flights import fly_command
@@ -192,15 +191,3 @@ def test_the_fleet_command_line_boots_n_px4s_and_refuses_a_missing_build_or_take
     finally:
         for holder in holders:
             holder.close()
-
-
-def test_the_fleet_keeps_each_px4_clear_of_the_ground_ports(px4_sitl_path):
-    """PX4 instance i's onboard port 14540 + i is its relay's: no instance may take a fleet's ground port."""
-    from flightops.sim.px4_firmware.fleet import FirmwarePx4Fleet
-    from flightops.sim.px4_firmware.process import instance_ports
-
-    fleet = FirmwarePx4Fleet(px4_sitl_path, [(0.0, 0.0), (3.0, 0.0)], port=14541)
-    onboard = [instance_ports(i)["onboard_remote"] for i in fleet.instances]
-    assert not set(onboard) & {14541, 14542} and len(set(fleet.instances)) == 2 and min(fleet.instances) >= 1
-    assert fleet.link_spec("px4", "0.0.0.0") == "px4:udpin://0.0.0.0:14541,14542"
-    assert np.allclose([v.physics.state.position[:2] for v in fleet.vehicles], [(0.0, 0.0), (3.0, 0.0)])

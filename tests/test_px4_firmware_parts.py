@@ -286,6 +286,18 @@ def test_a_fleet_is_refused_before_anything_starts_without_enough_free_instances
             holder.close()
 
 
+def test_the_fleet_keeps_each_px4_clear_of_the_ground_ports(stand_in_build):
+    """PX4 instance i's onboard port 14540 + i is its relay's: no instance may take a fleet's ground port."""
+    from flightops.sim.px4_firmware.fleet import FirmwarePx4Fleet
+    from flightops.sim.px4_firmware.process import instance_ports
+
+    fleet = FirmwarePx4Fleet(stand_in_build, [(0.0, 0.0), (3.0, 0.0)], port=14541)
+    onboard = [instance_ports(i)["onboard_remote"] for i in fleet.instances]
+    assert not set(onboard) & {14541, 14542} and len(set(fleet.instances)) == 2 and min(fleet.instances) >= 1
+    assert fleet.link_spec("px4", "0.0.0.0") == "px4:udpin://0.0.0.0:14541,14542"
+    assert np.allclose([v.physics.state.position[:2] for v in fleet.vehicles], [(0.0, 0.0), (3.0, 0.0)])
+
+
 def _free_ground_port() -> int:
     """A UDP port with the next one free too, well away from PX4's instance ports."""
     for base in range(34540, 40000, 10):

@@ -70,7 +70,7 @@ class FirmwarePx4Fleet(SteppedFleet):
     def __init__(self, build, homes: list[tuple[float, float]], *, port: int = DEFAULT_PORT, host: str = "127.0.0.1",
                  listen: bool = False, profile="px4_x500", seed: int = 0, uncertainty: str = "none",
                  origin: GeoOrigin = GeoOrigin(), faults: dict | None = None, params: dict | None = None,
-                 heading: float = 0.0, max_catch_up: float = 0.05, **bridge_options):
+                 heading: float = 0.0, max_catch_up: float = 0.5, **bridge_options):
         if len(homes) < 1:
             raise ValueError("a fleet needs at least one vehicle")
         self.build = find_build(build)
@@ -96,6 +96,7 @@ class FirmwarePx4Fleet(SteppedFleet):
         try:
             for v in self.vehicles:
                 v.launch()
+            self.instances = [v.instance for v in self.vehicles]  # as they were free now (checked when built)
             for v in self.vehicles:
                 v.wait_ready()
             self.boot_overruns = self.overruns
