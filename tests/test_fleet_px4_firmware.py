@@ -37,10 +37,11 @@ QUICK_LANDING = {"LNDMC_TRIG_TIME": 0.3, "COM_DISARM_LAND": 0.3}
 #: what every flight is given: PX4's offboard loss must land, and the loaded machine's bounds (test_fleet_px4.py)
 FLY_OPTIONS = ("--px4-param", "COM_OBL_RC_ACT=4", "--stall-bound", "1.0", "--stale-bound", "0.5")
 #: m the TRUE separation flown may fall below the planned bound: two vehicles' tracking error (each PX4's position
-#: is its EKF2's, from GNSS: measured in docs/fleet.md, "Real PX4 fleets")
+#: is its EKF2's, from GNSS; measured 0.024-0.028 m below it twice in 7 flights under load: docs/fleet.md, "A fleet of
+#: real PX4s")
 SEPARATION_TOLERANCE = 0.15
-#: s a fleet flight may take before the test stops it (the lab flies 58 s of fleet time; a loaded host slows the
-#: world, and every PX4 with it, to 0.5-0.75 of real time: docs/fleet.md)
+#: s a fleet flight may take before the test stops it (52-80 s measured: a loaded host slows the world, and every PX4
+#: with it, to 0.64-0.99 of real time over a flight: docs/fleet.md)
 FLIGHT_BOUND = 240.0
 #: (m, s): vehicle 1's link is cut this long after it first climbs this high. With the imitation's (2.35 m, 1.5 s)
 #: vehicle 2 held 8.6 s into its mission in one run, where its plan moves only 1.4 m in 2.5 s (real PX4 climbs later,

@@ -8,8 +8,9 @@ bridge's lockstep on one clock, in real time at the sensor rate (250 Hz). Each s
 every vehicle's physics advances 4 ms and its PX4 gets that instant's sensors, and then the world waits
 for every PX4's motor outputs (up to ``LOCKSTEP_PATIENCE`` each), as the single bridge's loop does for one.
 The PX4s compute their steps side by side (sensors go to all before any answer is awaited), and the
-slowest sets the pace: a world behind the wall clock by more than ``max_catch_up`` skips ahead
-(:attr:`~SteppedFleet.overruns`), and every PX4, its clock the sensors' timestamps, then lags real time.
+slowest sets the pace: a world behind the wall clock runs its steps back to back, and more than ``max_catch_up``
+behind gives the difference up (:attr:`~SteppedFleet.overruns`, in steps); every PX4, its clock the sensors'
+timestamps, then lags real time with it (and never misses a step).
 
 The ports. PX4 instance ``i`` sends its onboard link to UDP ``14540 + i``, which the vehicle's relay
 (:class:`~.ground_link.GroundLink`: the fault plan's loss, cuts and stalls) takes, so the ground station
