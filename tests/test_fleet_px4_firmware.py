@@ -43,11 +43,13 @@ SEPARATION_TOLERANCE = 0.15
 #: s a fleet flight may take before the test stops it (52-80 s measured: a loaded host slows the world, and every PX4
 #: with it, to 0.64-0.99 of real time over a flight: docs/fleet.md)
 FLIGHT_BOUND = 240.0
-#: (m, s): vehicle 1's link is cut this long after it first climbs this high. With the imitation's (2.35 m, 1.5 s)
-#: vehicle 2 held 8.6 s into its mission in one run, where its plan moves only 1.4 m in 2.5 s (real PX4 climbs later,
-#: its position loop lagging, and its executor stopped it on link_lost 2.6 s into the cut); at 2.0 m, at once, the
-#: hold comes ~6 s in, where vehicle 2's plan moves 2.6 m
-CUT_WHEN = (2.0, 0.0)
+#: (m, s): vehicle 1's link is cut this long after it first climbs this high (TRUE height). The hold must come
+#: 4.6-7.5 s into vehicle 2's mission, where its plan moves more than 1.5 m in the 2.5 s after it. Measured on real
+#: PX4: the executor stops a vehicle 1.5-2.6 s into a cut on link_lost, but within 0.5 s on tracking_error when the cut
+#: catches it fast (1.7 m/s: its state, no longer measured, drifts from the plan); so the imitation's (2.35 m, 1.5 s)
+#: held once 8.6 s in (1.4 m), and (2.0 m, 0 s) twice 3.4-3.5 s in (0.3 m). Vehicle 1 passes 2.35 m ~4.3 s in,
+#: slowing to its dwell at 5 s: cut 0.2 s after, the hold comes 4.8-7.4 s in
+CUT_WHEN = (2.35, 0.2)
 #: m from home (horizontally) a landed vehicle's TRUE position may be (its estimate is GNSS-grade)
 AT_HOME = 0.3
 
