@@ -309,3 +309,27 @@ def _free_ground_port() -> int:
             except OSError:
                 continue
     raise RuntimeError("no free UDP ports")
+
+
+def test_a_stopped_px4s_ulogs_are_deleted_unless_kept(tmp_path):
+    """Px4Process deletes its working folder's log/ (PX4's ULogs, tens of MB a flight) when it stops, unless
+    keep_log; the console stays. A stand-in bin/px4 writes a ULog and waits to be stopped."""
+    from flightops.sim.px4_firmware.process import Px4Process
+
+    build = tmp_path / "build"
+    (build / "bin").mkdir(parents=True)
+    (build / "etc" / "init.d-posix").mkdir(parents=True)
+    (build / "etc" / "init.d-posix" / "rcS").write_text("")
+    px4 = build / "bin" / "px4"
+    px4.write_text("#!/bin/sh\nmkdir -p log/2026-12-25 && echo ulog > log/2026-12-25/flight.ulg\n"
+                   "echo 'Ready for takeoff'\nexec sleep 60\n")
+    px4.chmod(0o755)
+    kept = {}
+    for keep in (False, True):
+        process = Px4Process(build, 1, {}, {}, keep_log=keep)
+        process.wait_ready(10.0)
+        assert (process.log_folder / "2026-12-25" / "flight.ulg").exists()
+        process.stop()
+        kept[keep] = process.log_folder.exists()
+        assert process.ready() and "Ready for takeoff" in process.console_tail()  # the console stays
+    assert kept == {False: False, True: True}

@@ -168,6 +168,9 @@ class FirmwarePx4:
         sensors) to after :meth:`stop`.
     avoid_ports
         UDP ports PX4's instance must not use as its onboard port (the fleet's other ground ports).
+    keep_log
+        Keep PX4's own ULogs (its working folder's ``log/``) after it stops; ``flightops sim px4`` does, the
+        API by default does not (:class:`~.process.Px4Process`).
     """
 
     def __init__(self, build, *, port: int = 14540, host: str = "127.0.0.1", listen: bool = False,
@@ -175,10 +178,11 @@ class FirmwarePx4:
                  origin: GeoOrigin = GeoOrigin(), faults: FaultPlan | None = None, params: dict | None = None,
                  environment: dict | None = None, noise: hil.HilNoise | None = hil.HilNoise(),
                  boot_timeout: float = 120.0, max_catch_up: float = 0.05, stepped_externally: bool = False,
-                 avoid_ports=()):
+                 avoid_ports=(), keep_log: bool = False):
         from flightops.sim.quadrotor import build_quadrotor
 
         self.build = find_build(build)
+        self._keep_log = keep_log  # PX4's ULogs kept after it stops (Px4Process)
         self.faults = faults or FaultPlan()
         self.faults.require_only(FIRMWARE_PX4_FAULTS, "PX4 SITL on our physics")
         self._physics = build_quadrotor(profile, seed, PHYSICS_RATE_HZ, uncertainty,
@@ -247,7 +251,8 @@ class FirmwarePx4:
             if not self._stepped_externally:  # (a fleet's world steps it, and warms it before its clock starts)
                 with self._lock:  # the first step loads the compiled physics: not inside the real-time loop
                     self._physics.advance(self._dt)
-            self._process = Px4Process(self.build, self.instance, self._environment, self._params)
+            self._process = Px4Process(self.build, self.instance, self._environment, self._params,
+                                       keep_log=self._keep_log)
             if not self._stepped_externally:
                 self._thread = threading.Thread(target=self._run, name="px4-firmware-lockstep", daemon=True)
                 self._thread.start()

@@ -15,6 +15,7 @@ variables, which its start-up script applies after the airframe's defaults.
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -89,10 +90,15 @@ class Px4Process:
     """``bin/px4 -i INSTANCE`` of a build in its own working folder; its console goes to ``console.log`` there.
 
     ``environment``: PX4's start-up variables (``PX4_SIM_MODEL``, ``PX4_SIMULATOR``, ...); ``params``:
-    {NAME: value} given as ``PX4_PARAM_<NAME>``.
+    {NAME: value} given as ``PX4_PARAM_<NAME>``. ``keep_log``: keep PX4's own flight logs (``log/``, its ULogs:
+    tens of MB a flight) when it stops; otherwise they are deleted then and only the small rest of the folder
+    (the console, parameters, mission storage) is left (a test suite started hundreds of PX4s, 1.2 GB in the
+    temporary folder).
     """
 
-    def __init__(self, build: Path, instance: int, environment: dict[str, str], params: dict[str, float]):
+    def __init__(self, build: Path, instance: int, environment: dict[str, str], params: dict[str, float],
+                 keep_log: bool = False):
+        self.keep_log = bool(keep_log)
         self.build = Path(build)
         self.instance = int(instance)
         self.workdir = Path(tempfile.mkdtemp(prefix=f"flightops-px4-{self.instance}-"))
@@ -126,18 +132,25 @@ class Px4Process:
         """Whether PX4 said it is ready for take-off (every pre-flight check passed)."""
         return READY in self.console()
 
+    @property
+    def log_folder(self) -> Path:
+        """Where PX4 writes its ULogs (kept after :meth:`stop` only with ``keep_log``)."""
+        return self.workdir / "log"
+
     def stop(self, timeout: float = 10.0) -> None:
-        """SIGTERM to PX4's process group, SIGKILL if it lingers (idempotent)."""
-        if self._process.poll() is not None:
-            return
-        try:
-            os.killpg(self._process.pid, signal.SIGTERM)
-            self._process.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            os.killpg(self._process.pid, signal.SIGKILL)
-            self._process.wait(timeout=5.0)
-        except ProcessLookupError:
-            pass
+        """SIGTERM to PX4's process group, SIGKILL if it lingers (idempotent); then its ULogs are deleted
+        unless ``keep_log``."""
+        if self._process.poll() is None:
+            try:
+                os.killpg(self._process.pid, signal.SIGTERM)
+                self._process.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(self._process.pid, signal.SIGKILL)
+                self._process.wait(timeout=5.0)
+            except ProcessLookupError:
+                pass
+        if not self.keep_log:
+            shutil.rmtree(self.log_folder, ignore_errors=True)
 
     def wait_ready(self, timeout: float, alive_check=lambda: None) -> None:
         """Block until :meth:`ready`; RuntimeError with PX4's last words if it exits or ``timeout`` passes.

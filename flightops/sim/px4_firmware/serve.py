@@ -33,7 +33,7 @@ def build_firmware_px4(args):
     return FirmwarePx4(args.firmware, port=config.port, host=config.host, listen=config.listen, profile=args.profile,
                        seed=args.seed, uncertainty=args.uncertainty, start=start[:2],
                        heading=math.radians(args.heading), origin=config.origin, faults=fault_plan_from(args),
-                       params=dict(config.params))
+                       params=dict(config.params), keep_log=True)
 
 
 def serve_firmware_px4(args, console=None) -> int:
@@ -46,7 +46,8 @@ def serve_firmware_px4(args, console=None) -> int:
     peer.start()
     where = (f"listening on {args.host}:{args.port}" if args.listen else f"sending to {args.host}:{args.port}")
     say(f"PX4 instance {peer.instance} ready for take-off, {where} (connect with --link "
-        f"px4:udpin://0.0.0.0:{args.port}); its console: {peer.console_path}; Ctrl-C stops it")
+        f"px4:udpin://0.0.0.0:{args.port}); its console: {peer.console_path}, its ULogs kept in "
+        f"{peer.console_path.parent / 'log'}; Ctrl-C stops it")
     stop = threading.Event()
     previous = signal.getsignal(signal.SIGTERM) if threading.current_thread() is threading.main_thread() else None
     if previous is not None:
@@ -96,7 +97,7 @@ def build_firmware_px4_fleet(args):
     return FirmwarePx4Fleet(build, homes, port=config.port, host=config.host, listen=config.listen,
                             profile=args.profile, seed=args.seed, uncertainty=args.uncertainty,
                             origin=fleet_origin(args, config.origin), faults={k: plan for k in range(len(homes))},
-                            params=dict(config.params), heading=math.radians(args.heading))
+                            params=dict(config.params), heading=math.radians(args.heading), keep_log=True)
 
 
 def serve_firmware_px4_fleet(args, console=None) -> int:
@@ -114,7 +115,8 @@ def serve_firmware_px4_fleet(args, console=None) -> int:
         for k, (v, home) in enumerate(zip(fleet.vehicles, fleet.homes)):
             yield (f"PX4 instance {v.instance} (vehicle {k + 1} of {len(fleet.vehicles)}, MAVLink system "
                    f"{v.instance + 1}) ready for take-off at home ({home[0]:g}, {home[1]:g}), sending to "
-                   f"{args.host}:{fleet.ports[k]}; its console: {v.console_path}")
+                   f"{args.host}:{fleet.ports[k]}; its console: {v.console_path}, its ULogs kept in "
+                   f"{v.console_path.parent / 'log'}")
         yield (f"fly it with --link {fleet.link_spec('px4', '0.0.0.0')} (MAVSDK) or --link "
                f"{fleet.link_spec('mavlink', '0.0.0.0')} (pymavlink)")
 
