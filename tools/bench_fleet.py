@@ -79,6 +79,17 @@ def _spec(document: dict, vehicles: int, folder: Path, label: str = "scene", mix
     return load_mission(path)
 
 
+def _planned(plan_fleet, spec, **options):
+    """(the fleet plan, None), or (None, why) for a fleet the deconfliction refuses: its last step, so the time
+    to the refusal is the planning time all the same (the legs, the routes, the offset search)."""
+    from flightops.errors import PlanningError
+
+    try:
+        return plan_fleet(spec, **options), None
+    except PlanningError as refusal:
+        return None, str(refusal)
+
+
 def planning_rows(document: dict, counts, repeats: int, folder: Path, mixed: bool = False,
                   workers: int = 1) -> list[dict]:
     from flightops.planning.fleet import plan_fleet, shared_spec
@@ -87,23 +98,25 @@ def planning_rows(document: dict, counts, repeats: int, folder: Path, mixed: boo
     rows = []
     for n in counts:
         spec = _spec(document, n, folder)
-        base_s, fleet_s, parallel_s, fp = [], [], [], None
+        base_s, fleet_s, parallel_s, fp, refused = [], [], [], None, None
         for _ in range(repeats):
             start = time.perf_counter()
             p = plan(spec, seed=0)
             base_s.append(time.perf_counter() - start)
             if n > 1:
                 start = time.perf_counter()
-                fp = plan_fleet(spec, seed=0, base=p)
+                fp, refused = _planned(plan_fleet, spec, seed=0, base=p)
                 fleet_s.append(time.perf_counter() - start)
                 if workers > 1:  # the same plan with the legs in worker processes, as flightops plan does
                     start = time.perf_counter()
-                    plan_fleet(spec, seed=0, base=p, workers=workers)
+                    _planned(plan_fleet, spec, seed=0, base=p, workers=workers)
                     parallel_s.append(time.perf_counter() - start)
         base, share = min(base_s), (min(fleet_s) if fleet_s else 0.0)
         row = {"vehicles": n, "one_vehicle_plan_s": base, "fleet_s": share, "total_s": base + share,
                "ratio_to_one_vehicle": (base + share) / base,
                "makespan_s": fp.summary.get("makespan_s") if fp is not None else None}
+        if n > 1 and refused:
+            row["not_deconflicted"] = refused
         if parallel_s:
             row.update({"workers": workers, "fleet_parallel_s": min(parallel_s),
                         "parallel_speedup": share / min(parallel_s)})
@@ -113,10 +126,10 @@ def planning_rows(document: dict, counts, repeats: int, folder: Path, mixed: boo
             mixed_s = []
             for _ in range(repeats):
                 start = time.perf_counter()
-                mp = plan_fleet(spec, seed=0, base=p)
+                mp, _ = _planned(plan_fleet, spec, seed=0, base=p)
                 mixed_s.append(time.perf_counter() - start)
             row.update({"mixed_fleet_s": min(mixed_s), "mixed_ratio": min(mixed_s) / share,
-                        "mixed_makespan_s": mp.summary["makespan_s"]})
+                        "mixed_makespan_s": mp.summary["makespan_s"] if mp is not None else None})
         rows.append(row)
     return rows
 
@@ -268,12 +281,15 @@ def main() -> int:
                     else "- | -")
         print(f"| {r['vehicles']} | {r['one_vehicle_plan_s']:.2f} | {r['fleet_s']:.2f} | {r['total_s']:.2f} | "
               f"{r['ratio_to_one_vehicle']:.2f} | {parallel} |")
+    for r in rows:
+        if "not_deconflicted" in r:
+            print(f"{r['vehicles']} vehicles: planned to the deconfliction, which refused: {r['not_deconflicted']}")
     if args.mixed:
         print("mixed fleets (paper and px4_x500 in turn): fleet share s, its ratio to vehicles: N's, makespan s")
         for r in rows:
             if "mixed_fleet_s" in r:
-                print(f"| {r['vehicles']} | {r['mixed_fleet_s']:.2f} | {r['mixed_ratio']:.2f} | "
-                      f"{r['mixed_makespan_s']:.1f} |")
+                makespan = "refused" if r["mixed_makespan_s"] is None else f"{r['mixed_makespan_s']:.1f}"
+                print(f"| {r['vehicles']} | {r['mixed_fleet_s']:.2f} | {r['mixed_ratio']:.2f} | {makespan} |")
     print("in-process fleet flight (lock-step clock): host cost per vehicle cycle")
     print("| vehicles | fleet time s | wall s | vehicle cycles | host ms / vehicle cycle | x real time | loop Hz |")
     print("|---|---|---|---|---|---|---|")
