@@ -48,8 +48,11 @@ FLIGHT_BOUND = 240.0
 #: PX4: the executor stops a vehicle 1.5-2.6 s into a cut on link_lost, but within 0.5 s on tracking_error when the cut
 #: catches it fast (1.7 m/s: its state, no longer measured, drifts from the plan); so the imitation's (2.35 m, 1.5 s)
 #: held once 8.6 s in (1.4 m), and (2.0 m, 0 s) twice 3.4-3.5 s in (0.3 m). Vehicle 1 passes 2.35 m ~4.3 s in,
-#: slowing to its dwell at 5 s: cut 0.2 s after, the hold comes 4.8-7.4 s in
-CUT_WHEN = (2.35, 0.2)
+#: slowing to its dwell at 5 s: cut 0.2 s after, the hold came 4.8-7.4 s in while vehicle 2 started with vehicle 1.
+#: With the per-pair vertical separations vehicle 2 starts 1.0 s later (its mission time is the fleet's less 1 s),
+#: and that cut held it 4.0 s into its mission (0.75 m planned: the check failed); so the cut comes 1.0 s later,
+#: in vehicle 1's dwell
+CUT_WHEN = (2.35, 1.2)
 #: m from home (horizontally) a landed vehicle's TRUE position may be (its estimate is GNSS-grade)
 AT_HOME = 0.3
 
