@@ -23,10 +23,12 @@ class Clock(Protocol):
 class MonotonicClock:
     """The host's monotonic clock. Sleeps to the deadline in one ``time.sleep``.
 
-    It used to sleep to 1 ms before the deadline and yield (``time.sleep(0)``) until it: 0.04 ms late at the
-    median instead of ~0.2 ms, but each loop spun a tenth of its 10 ms period, and a fleet runs one loop per
-    vehicle in one interpreter, where eight spinning loops took ~0.3 of a core and the GIL from the threads
-    with work to do (a 100 Hz loop does not need the 0.15 ms: its jitter budget is milliseconds).
+    It used to sleep to 1 ms before the deadline and yield (``time.sleep(0)``) until it: measured here, 0.04 ms
+    late at the median instead of 0.18 ms (p99 0.12 against 0.22 ms), but one 100 Hz loop then took 3.7 % of
+    a core against 0.8 %, and a fleet runs one loop per vehicle in one interpreter, where the spinning also
+    passes the GIL to and fro (eight vehicles over cflib: the ``fly`` process 0.46-0.54 cores against 0.44,
+    ``tools/bench_fleet.py --realtime 8``). A 100 Hz loop does not need the 0.15 ms: its jitter budget is
+    milliseconds.
     """
 
     def now(self) -> float:

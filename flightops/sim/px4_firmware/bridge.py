@@ -322,6 +322,11 @@ class FirmwarePx4:
     def console_path(self):
         return None if self._process is None else self._process.console_path
 
+    @property
+    def log_folder(self):
+        """Where PX4 writes its ULogs (:attr:`~.process.Px4Process.log_folder`); None before it starts."""
+        return None if self._process is None else self._process.log_folder
+
     def console_tail(self, lines: int = 20) -> str:
         return "" if self._process is None else self._process.console_tail(lines)
 

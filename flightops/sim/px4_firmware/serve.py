@@ -47,7 +47,7 @@ def serve_firmware_px4(args, console=None) -> int:
     where = (f"listening on {args.host}:{args.port}" if args.listen else f"sending to {args.host}:{args.port}")
     say(f"PX4 instance {peer.instance} ready for take-off, {where} (connect with --link "
         f"px4:udpin://0.0.0.0:{args.port}); its console: {peer.console_path}, its ULogs kept in "
-        f"{peer.console_path.parent / 'log'}; Ctrl-C stops it")
+        f"{peer.log_folder}; Ctrl-C stops it")
     stop = threading.Event()
     previous = signal.getsignal(signal.SIGTERM) if threading.current_thread() is threading.main_thread() else None
     if previous is not None:
@@ -116,7 +116,7 @@ def serve_firmware_px4_fleet(args, console=None) -> int:
             yield (f"PX4 instance {v.instance} (vehicle {k + 1} of {len(fleet.vehicles)}, MAVLink system "
                    f"{v.instance + 1}) ready for take-off at home ({home[0]:g}, {home[1]:g}), sending to "
                    f"{args.host}:{fleet.ports[k]}; its console: {v.console_path}, its ULogs kept in "
-                   f"{v.console_path.parent / 'log'}")
+                   f"{v.log_folder}")
         yield (f"fly it with --link {fleet.link_spec('px4', '0.0.0.0')} (MAVSDK) or --link "
                f"{fleet.link_spec('mavlink', '0.0.0.0')} (pymavlink)")
 
