@@ -5,7 +5,7 @@
   :data:`X500_LAB_SCALE` (so its times are the lab's): an x500's body radius (0.41 m) is six Crazyflies', and
   in the 2 m lab its roadmap does not connect;
 - :func:`plan_short_paper_sil_fleet`: ``missions/paper_sil.yaml`` (10 x 10 x 5 m) for x500s with a larger
-  sensor radius, so that a fleet of two covers it in about half a minute.
+  sensor radius, so that a fleet of two covers it in about half a minute (or as shipped: 16 targets, 63 s).
 """
 
 from __future__ import annotations
@@ -68,10 +68,12 @@ def plan_x500_lab_fleet(out: Path, vehicles: int = 2, fleet: dict | None = None)
     return plan_fleet(out, spec, "x500_lab")
 
 
-def plan_short_paper_sil_fleet(out: Path, vehicles: int = 2) -> Path:
-    """paper_sil for ``vehicles`` x500s with fewer targets (module docstring); the fleet manifest."""
+def plan_short_paper_sil_fleet(out: Path, vehicles: int = 2, short: bool = True) -> Path:
+    """paper_sil for ``vehicles`` x500s, with fewer targets (module docstring) unless not ``short``; the fleet
+    manifest."""
     spec = _shipped("paper_sil")
     spec["vehicles"] = vehicles
     spec["vehicle"]["profile"] = "px4_x500"
-    spec["sensor"]["radius"] = SHORT_PAPER_SIL_SENSOR
-    return plan_fleet(out, spec, "paper_sil_short")
+    if short:
+        spec["sensor"]["radius"] = SHORT_PAPER_SIL_SENSOR
+    return plan_fleet(out, spec, "paper_sil_short" if short else "paper_sil_fleet")

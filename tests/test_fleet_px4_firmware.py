@@ -27,7 +27,7 @@ import pytest
 from crazyflie_flights import fly_command
 from fleet_flights import (REALTIME_FLEET, FleetTruth, assert_a_cut_holds_the_other_and_ctrl_c_lands_both,
                            assert_the_px4_fleet_flew_the_mission, manifest_homes)
-from fleet_plans import plan_x500_lab_fleet
+from fleet_plans import plan_short_paper_sil_fleet, plan_x500_lab_fleet
 
 pytestmark = [pytest.mark.px4_sitl, pytest.mark.timeout(600), REALTIME_FLEET]
 
@@ -60,6 +60,12 @@ AT_HOME = 0.3
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory):
     return plan_x500_lab_fleet(tmp_path_factory.mktemp("x500lab_firmware"))
+
+
+@pytest.fixture(scope="module", params=["short", "shipped"])
+def paper_sil(request, tmp_path_factory):
+    """paper_sil for two x500s: the imitation's short flight (3 targets), and with the shipped sensor (16)."""
+    return plan_short_paper_sil_fleet(tmp_path_factory.mktemp("paper_sil_firmware"), short=request.param == "short")
 
 
 def _free_ground_ports(count: int) -> int:
@@ -122,14 +128,13 @@ def _disarmed(fleet) -> bool:
     return not any(v.snapshot().armed for v in fleet.vehicles)
 
 
-@pytest.mark.parametrize("kind", ["px4", "mavlink"])
-def test_two_real_px4s_fly_the_lab_fleet_end_to_end(px4_sitl_path, lab, tmp_path, kind):
-    """Over MAVSDK (``px4``) and pymavlink (``mavlink``)."""
-    document = json.loads(lab.read_text())
-    with _fleet(px4_sitl_path, lab) as fleet:
+def _flies_to_the_end(build: str, manifest: Path, kind: str, tmp_path: Path) -> dict:
+    """Two real PX4s at ``manifest``'s homes fly it over ``kind`` to the end; the figures measured."""
+    document = json.loads(manifest.read_text())
+    with _fleet(build, manifest) as fleet:
         truth = FleetTruth(fleet, document["vertical_separation_m"])
         boot_overruns, steps0 = fleet.overruns, fleet.time
-        result = _fly(lab, fleet, kind, tmp_path)
+        result = _fly(manifest, fleet, kind, tmp_path)
         overruns = fleet.overruns - boot_overruns
         assert result.returncode == 0, (f"world overruns {overruns}\n" + result.stderr[-3000:]
                                         + "\n--- PX4 1:\n" + fleet.vehicles[0].console_tail())
@@ -140,11 +145,25 @@ def test_two_real_px4s_fly_the_lab_fleet_end_to_end(px4_sitl_path, lab, tmp_path
         assert all(v.snapshot().firmware_alive for v in fleet.vehicles)
         world_s = fleet.time - steps0
     assert _disarmed(fleet)
-    figures = assert_the_px4_fleet_flew_the_mission(lab, kind, result, finals, truth, fleet.profile.body_radius,
+    figures = assert_the_px4_fleet_flew_the_mission(manifest, kind, result, finals, truth, fleet.profile.body_radius,
                                                     SEPARATION_TOLERANCE, AT_HOME)
     figures.update(world_overruns=overruns, world_pace=round(world_s / result.elapsed, 3), lockstep=lockstep,
                    tracking_rms_m=[round(v["flights"][0]["tracking_rms_m"], 3) for v in result.report["vehicles"]])
-    print(f"two real PX4s, {lab.name} over {kind}: {figures}; load {os.getloadavg()[0]:.1f}")
+    print(f"two real PX4s, {manifest.name} over {kind}: {figures}; load {os.getloadavg()[0]:.1f}")
+    return figures
+
+
+@pytest.mark.parametrize("kind", ["px4", "mavlink"])
+def test_two_real_px4s_fly_the_lab_fleet_end_to_end(px4_sitl_path, lab, tmp_path, kind):
+    """Over MAVSDK (``px4``) and pymavlink (``mavlink``)."""
+    _flies_to_the_end(px4_sitl_path, lab, kind, tmp_path)
+
+
+def test_two_real_px4s_fly_a_paper_sil_sized_fleet_end_to_end_over_pymavlink(px4_sitl_path, paper_sil, tmp_path):
+    """The imitation fleet's paper_sil-sized flight (``test_fleet_px4.py``): ``missions/paper_sil.yaml``'s
+    10 x 10 x 5 m area, its obstacles and its route speeds, shared by two x500s (``fleet_plans.py``); and the
+    shipped mission's 16 targets (the two fly 63 s)."""
+    _flies_to_the_end(px4_sitl_path, paper_sil, "mavlink", tmp_path)
 
 
 def test_a_link_cut_on_one_real_px4_holds_the_other_and_ctrl_c_lands_both(px4_sitl_path, lab, tmp_path):
