@@ -91,9 +91,11 @@ def fly_fleet(planned: Path, fleet, tmp_path: Path, *options, timeout: float = 1
     return run_fly(fly_command(planned, fleet_link(fleet), tmp_path / "logs", *QUIET_FLIGHT, *options), timeout=timeout)
 
 
-def assert_the_fleet_flew_the_mission(planned: Path, result, finals, truth: FleetTruth) -> None:
-    """Every vehicle completed, covered the targets between them, landed at home; the separation flown (true)
-    kept the planned bound within :data:`SEPARATION_TOLERANCE`; the fleet log is whole. ``finals``: the
+def assert_the_fleet_flew_the_mission(planned: Path, result, finals, truth: FleetTruth, target_within: float = 0.15,
+                                      flew_above: float = 0.6) -> None:
+    """Every vehicle completed, covered the targets between them (each passed within ``target_within`` m), flew
+    its route (above ``flew_above`` m: the lab's take-off height is 0.4 m), landed at home; the separation flown
+    (true) kept the planned bound within :data:`SEPARATION_TOLERANCE`; the fleet log is whole. ``finals``: the
     true positions at the end."""
     manifest = json.loads(planned.read_text())
     homes = manifest_homes(planned)
@@ -104,8 +106,8 @@ def assert_the_fleet_flew_the_mission(planned: Path, result, finals, truth: Flee
         off = math.hypot(final[0] - home[0], final[1] - home[1])
         assert off < AT_HOME and final[2] < 0.03, (v["index"], off, final)
         assert v["loop"][0]["cycles"] > 1000
-    assert all(t["closest_m"] <= 0.15 for t in report["targets"])
-    assert min(truth.max_heights) > 0.6  # every one flew its route (above the 0.4 m take-off height)
+    assert all(t["closest_m"] <= target_within for t in report["targets"]), report["targets"]
+    assert min(truth.max_heights) > flew_above  # every one flew its route (above its take-off height)
     bound = manifest["separation_m"]
     assert truth.min_horizontal >= bound - SEPARATION_TOLERANCE, (truth.min_horizontal, bound)
     print("true landing offsets from home " + ", ".join(f"{math.hypot(f[0] - h[0], f[1] - h[1]):.3f} m"

@@ -5,7 +5,8 @@
   :data:`X500_LAB_SCALE` (so its times are the lab's): an x500's body radius (0.41 m) is six Crazyflies', and
   in the 2 m lab its roadmap does not connect;
 - :func:`plan_short_paper_sil_fleet`: ``missions/paper_sil.yaml`` (10 x 10 x 5 m) for x500s with a larger
-  sensor radius, so that a fleet of two covers it in about half a minute (or as shipped: 16 targets, 63 s).
+  sensor radius, so that a fleet of two covers it in about half a minute (or as shipped: 16 targets, 63 s);
+- :func:`plan_paper_sil_crazyflie_fleet`: the same area for three Crazyflies at 1 m/s (9 targets, 50 s).
 """
 
 from __future__ import annotations
@@ -22,6 +23,9 @@ X500_LAB_SCALE = 3.0
 #: m: paper_sil's sensor radius is 2.5 m (16 targets, a fleet of two x500s flies 63 s); 6.0 m gives 3 targets (29 s;
 #: the two pass 1.24 m apart 1.5 s in, against the bound 1.12 m)
 SHORT_PAPER_SIL_SENSOR = 6.0
+#: m: paper_sil's sensor radius for three Crazyflies: 9 targets (3, 2 and 4), 50 s (the shipped 2.5 m: 16, 68 s;
+#: 6.0 m: one target each)
+CRAZYFLIE_PAPER_SIL_SENSOR = 3.5
 
 
 def plan_fleet(out: Path, spec: dict, name: str) -> Path:
@@ -77,3 +81,15 @@ def plan_short_paper_sil_fleet(out: Path, vehicles: int = 2, short: bool = True)
     if short:
         spec["sensor"]["radius"] = SHORT_PAPER_SIL_SENSOR
     return plan_fleet(out, spec, "paper_sil_short" if short else "paper_sil_fleet")
+
+
+def plan_paper_sil_crazyflie_fleet(out: Path, vehicles: int = 3) -> Path:
+    """paper_sil's 10 x 10 x 5 m area, obstacles and arrival rule for ``vehicles`` Crazyflie 2.1s at the lab's
+    tilt, at 1 m/s and 1 m/s^2 (paper_sil's 2 m/s is its x500-sized vehicle's), with the sensor radius
+    :data:`CRAZYFLIE_PAPER_SIL_SENSOR`; the fleet manifest."""
+    spec = _shipped("paper_sil")
+    spec["vehicles"] = vehicles
+    spec["vehicle"] = {"profile": "crazyflie21", "max_speed": 1.0, "max_acceleration": 1.0,
+                       "max_tilt_deg": _shipped("crazyflie_lab")["vehicle"]["max_tilt_deg"]}
+    spec["sensor"]["radius"] = CRAZYFLIE_PAPER_SIL_SENSOR
+    return plan_fleet(out, spec, "paper_sil_crazyflies")

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fleet_plans import plan_lab_fleet
+from fleet_plans import plan_lab_fleet, plan_paper_sil_crazyflie_fleet
 from crazyflie_flights import QUIET_FLIGHT, fly_command, run_fly
 from fleet_flights import (REALTIME_FLEET, FleetTruth, assert_one_stop_held_the_others,
                            assert_the_fleet_flew_the_mission, fleet_link, fly_fleet, manifest_homes)
@@ -127,8 +127,12 @@ def planned(tmp_path_factory):
     return plan_lab_fleet(tmp_path_factory.mktemp("cffleet"))
 
 
-@realtime
-def test_three_crazyflies_fly_the_lab_fleet_end_to_end_over_cflib(planned, tmp_path):
+@pytest.fixture(scope="module")
+def paper_sil(tmp_path_factory):
+    return plan_paper_sil_crazyflie_fleet(tmp_path_factory.mktemp("cfsil"))
+
+
+def _flies_to_the_end(planned: Path, tmp_path: Path, **expected) -> None:
     manifest = json.loads(planned.read_text())
     with SimulatedCrazyflieFleet(manifest_homes(planned), port=0) as fleet:
         truth = FleetTruth(fleet, manifest["vertical_separation_m"])
@@ -138,7 +142,19 @@ def test_three_crazyflies_fly_the_lab_fleet_end_to_end_over_cflib(planned, tmp_p
         assert not fleet.world.collisions and not fleet.errors
         assert all(not v.physics.state.crashed and not v.bridge.motors_running for v in fleet.vehicles)
     print(f"physics overruns {fleet.overruns}")
-    assert_the_fleet_flew_the_mission(planned, result, finals, truth)
+    assert_the_fleet_flew_the_mission(planned, result, finals, truth, **expected)
+
+
+@realtime
+def test_three_crazyflies_fly_the_lab_fleet_end_to_end_over_cflib(planned, tmp_path):
+    _flies_to_the_end(planned, tmp_path)
+
+
+@realtime
+def test_three_crazyflies_fly_a_paper_sil_sized_fleet_end_to_end_over_cflib(paper_sil, tmp_path):
+    """paper_sil's 10 x 10 x 5 m area for three Crazyflies (``fleet_plans.py``: 9 targets, 50 s): its arrival
+    distance is 0.3 m and its take-off height 1.0 m."""
+    _flies_to_the_end(paper_sil, tmp_path, target_within=0.3, flew_above=1.2)
 
 
 @realtime
