@@ -413,6 +413,32 @@ def test_the_review_counts_near_misses_by_each_pairs_own_bound():
     assert [m["vehicles"] for m in one_bound["near_misses"]] == [[1, 2], [1, 3]]
 
 
+def test_the_review_measures_each_pair_by_its_own_vertical_separation_and_draws_each_bound():
+    """Vehicle 3 passes 0.7 m above vehicle 1 and 0.6 m from it horizontally: a near miss of their rule (two large
+    bodies: 0.8 m bound, 1.1 m vertically), not of the Crazyflie pairs' (0.5 m, 0.5 m): the largest vertical
+    separation for every pair would also count vehicle 2, 0.7 m below vehicle 3 and 0.4 m from it."""
+    from flightops.review.fleet import _bound_lines, separation_flown, separation_series, summary_lines
+
+    grid = np.arange(5) * 0.1
+    positions = np.stack([np.tile([0.0, 0.0, 1.0], (5, 1)), np.tile([0.6, 0.4, 1.0], (5, 1)),
+                          np.tile([0.6, 0.0, 1.7], (5, 1))])
+    bounds = [[0, 0.5, 0.8], [0.5, 0, 0.5], [0.8, 0.5, 0]]
+    verticals = [[0, 0.5, 1.1], [0.5, 0, 0.5], [1.1, 0.5, 0]]
+    flown = separation_flown(grid, positions, 0.8, 1.1, pair_bounds=bounds, pair_verticals=verticals)
+    assert [m["vehicles"] for m in flown["near_misses"]] == [[1, 3]]
+    assert [p["vertical_separation_m"] for p in flown["pairs"]] == [0.5, 1.1, 0.5]
+    assert [p["horizontal_m"] for p in flown["pairs"][:2]] == pytest.approx([0.721, 0.6], abs=1e-3)
+    assert flown["pairs"][2]["horizontal_m"] is None  # 2-3 are 0.7 m apart vertically: apart by their rule
+    largest = separation_flown(grid, positions, 0.8, 1.1, pair_bounds=bounds)  # one vertical separation for all
+    assert [m["vehicles"] for m in largest["near_misses"]] == [[1, 3], [2, 3]]
+    series = separation_series(grid, positions, flown)
+    assert np.isnan(series[(2, 3)]).all() and np.allclose(series[(1, 3)], 0.6)
+    assert sorted(bound for _, bound in _bound_lines(flown).values()) == [0.5, 0.8]
+    assert list(_bound_lines(separation_flown(grid, positions, 0.5, 0.5))) == ["bound"]
+    text = "\n".join(summary_lines({"mission": "m", "vehicles": 3, "separation": flown}))
+    assert "each pair's own vertical separation" in text and "(bound 0.800 m, within 1.1 m vertically)" in text
+
+
 def test_after_the_shortest_swap_a_later_sortie_begins_at_its_planned_time_on_the_fleet_clock(tmp_path):
     """swap_time 0: the gap is the turnaround alone (landing, its detection, the next preflight, take-off). It
     counted no preflight nor landing detection, so the second sortie began 1.1 s late (6.1 s flown in a 5.0 s

@@ -114,25 +114,33 @@ def positions_on_grid(tracks, grid: np.ndarray) -> np.ndarray:
     return out
 
 
-def separation_flown(grid: np.ndarray, positions: np.ndarray, separation: float, vertical_separation: float,
-                     labels=None, pair_bounds=None) -> dict:
-    """Per pair (``labels``, the vehicles' indices; default 1, 2, ...) and overall: the least horizontal distance while vertically within
-    ``vertical_separation`` (and when), the least 3D distance, and the near misses (intervals breaking the rule).
+def _pair_value(matrix, labels, a: int, b: int, default: float) -> float:
+    """Pair (a, b)'s entry (positions in ``labels``) of a V x V matrix by vehicle index - 1, else ``default``."""
+    return float(matrix[labels[a] - 1][labels[b] - 1]) if matrix is not None else default
 
-    pair_bounds: m, a V x V matrix by vehicle index - 1 (the manifest's ``pair_separations_m``, a fleet of
-    different vehicles), each pair's bound; else ``separation`` for every pair."""
+
+def separation_flown(grid: np.ndarray, positions: np.ndarray, separation: float, vertical_separation: float,
+                     labels=None, pair_bounds=None, pair_verticals=None) -> dict:
+    """Per pair (``labels``, the vehicles' indices; default 1, 2, ...) and overall: the least horizontal distance
+    while vertically within the pair's vertical separation (and when), the least 3D distance, and the near misses
+    (intervals breaking the rule).
+
+    pair_bounds, pair_verticals: m, V x V matrices by vehicle index - 1 (the manifest's ``pair_separations_m`` and
+    ``pair_vertical_separations_m``: the pairs of a fleet of different vehicles differ), each pair's bound and
+    vertical separation; else ``separation`` and ``vertical_separation`` for every pair."""
     pairs, misses = [], []
     count = positions.shape[0]
     labels = list(labels) if labels is not None else list(range(1, count + 1))
     for a in range(count):
         for b in range(a + 1, count):
-            bound = float(pair_bounds[labels[a] - 1][labels[b] - 1]) if pair_bounds is not None else separation
+            bound = _pair_value(pair_bounds, labels, a, b, separation)
+            vertical = _pair_value(pair_verticals, labels, a, b, vertical_separation)
             d = positions[a] - positions[b]
             horizontal = np.hypot(d[:, 0], d[:, 1])
-            close = np.abs(d[:, 2]) < vertical_separation
+            close = np.abs(d[:, 2]) < vertical
             distance = np.linalg.norm(d, axis=1)
-            entry = {"vehicles": [labels[a], labels[b]], "planned_bound_m": bound, "horizontal_m": None,
-                     "horizontal_t": None, "distance_m": float(distance.min()),
+            entry = {"vehicles": [labels[a], labels[b]], "planned_bound_m": bound, "vertical_separation_m": vertical,
+                     "horizontal_m": None, "horizontal_t": None, "distance_m": float(distance.min()),
                      "distance_t": float(grid[int(distance.argmin())])}
             if close.any():
                 masked = np.where(close, horizontal, np.inf)
@@ -153,14 +161,18 @@ def separation_flown(grid: np.ndarray, positions: np.ndarray, separation: float,
             "near_misses": sorted(misses, key=lambda x: x["start_s"])}
 
 
-def separation_series(grid: np.ndarray, positions: np.ndarray, vertical_separation: float, labels=None) -> dict:
-    """(A, B) -> horizontal distance over ``grid``, NaN where the pair is vertically apart by the rule."""
+def separation_series(grid: np.ndarray, positions: np.ndarray, separation: dict, labels=None) -> dict:
+    """(A, B) -> horizontal distance over ``grid``, NaN where the pair is vertically apart by its rule
+    (``separation``: :func:`separation_flown`'s result, whose pairs say their vertical separations)."""
     out = {}
     labels = list(labels) if labels is not None else list(range(1, positions.shape[0] + 1))
+    verticals = {tuple(p["vehicles"]): p.get("vertical_separation_m", separation["vertical_separation_m"])
+                 for p in separation["pairs"]}
     for a in range(positions.shape[0]):
         for b in range(a + 1, positions.shape[0]):
             d = positions[a] - positions[b]
-            out[(labels[a], labels[b])] = np.where(np.abs(d[:, 2]) < vertical_separation, np.hypot(d[:, 0], d[:, 1]), np.nan)
+            vertical = verticals.get((labels[a], labels[b]), separation["vertical_separation_m"])
+            out[(labels[a], labels[b])] = np.where(np.abs(d[:, 2]) < vertical, np.hypot(d[:, 0], d[:, 1]), np.nan)
     return out
 
 
@@ -187,6 +199,13 @@ def _tracks(flights, vehicles):
         order = np.argsort(t, kind="stable")
         out.append((index, t[order], p[order]))
     return out
+
+
+def _manifest_matrix(manifest: dict, key: str, count: int):
+    """The manifest's V x V matrix ``key`` when it covers vehicles 1..``count``, else None (an older manifest)."""
+    matrix = manifest.get(key)
+    return matrix if isinstance(matrix, list) and len(matrix) >= count and all(
+        isinstance(row, list) and len(row) >= count for row in matrix) else None
 
 
 def fleet_metrics(flights, vehicles, manifest: dict, grid_step: float = GRID):
@@ -218,11 +237,10 @@ def fleet_metrics(flights, vehicles, manifest: dict, grid_step: float = GRID):
             "reached_indices", [])}) for k in reached}
         metrics["coverage"] = {"targets": totals[0], "reached": len(reached), "fraction": len(reached) / totals[0],
                                "reached_indices": reached, "reached_by": {str(k): v for k, v in by.items()}}
-    bounds = manifest.get("pair_separations_m")
     count = max(labels)
-    bounds = bounds if isinstance(bounds, list) and len(bounds) >= count and all(
-        isinstance(row, list) and len(row) >= count for row in bounds) else None
-    metrics["separation"] = separation_flown(grid, positions, separation, vertical, labels, bounds)
+    bounds, verticals = (_manifest_matrix(manifest, key, count)
+                         for key in ("pair_separations_m", "pair_vertical_separations_m"))
+    metrics["separation"] = separation_flown(grid, positions, separation, vertical, labels, bounds, verticals)
     return metrics, grid, positions, labels
 
 
@@ -282,16 +300,29 @@ def write_fleet_recording(review: FleetReview, rrd_path=None, *, spawn: bool = F
                          columns=rr.TextLog.columns(text=texts, level=["INFO"] * len(texts)))
     sep = review.metrics["separation"]
     time = [rr.TimeColumn(TIMELINE, duration=review.grid)]
-    for (a, b), series in separation_series(review.grid, review.positions, sep["vertical_separation_m"],
-                                                review.labels).items():
+    for (a, b), series in separation_series(review.grid, review.positions, sep, review.labels).items():
         path = f"plots/separation/{a}-{b}"
         rec.log(path, rr.SeriesLines(names=f"v{a}-v{b} horizontal (m)"), static=True)
         rec.send_columns(path, indexes=time, columns=rr.Scalars.columns(scalars=series))
-    rec.log("plots/separation/bound", rr.SeriesLines(names="planned bound (m)", colors=[(200, 0, 0)]), static=True)
-    rec.send_columns("plots/separation/bound", indexes=time,
-                     columns=rr.Scalars.columns(scalars=np.full(len(review.grid), sep["planned_bound_m"])))
+    for name, (label, bound) in _bound_lines(sep).items():
+        path = f"plots/separation/{name}"
+        rec.log(path, rr.SeriesLines(names=label, colors=[(200, 0, 0)]), static=True)
+        rec.send_columns(path, indexes=time, columns=rr.Scalars.columns(scalars=np.full(len(review.grid), bound)))
     rec.flush()
     rec.disconnect()
+
+
+def _bound_lines(separation: dict) -> dict:
+    """The bounds to draw: name -> (label, m). One line when every pair has the one bound, else one per bound with
+    the pairs it holds for (a fleet of different vehicles)."""
+    by_bound: dict = {}
+    for p in separation["pairs"]:
+        by_bound.setdefault(round(float(p["planned_bound_m"]), 9), []).append(p["vehicles"])
+    if len(by_bound) <= 1:
+        bound = next(iter(by_bound), separation["planned_bound_m"])
+        return {"bound": ("planned bound (m)", bound)}
+    return {"bound/" + "_".join(f"{a}-{b}" for a, b in pairs): (
+        "bound of " + ", ".join(f"v{a}-v{b}" for a, b in pairs) + " (m)", bound) for bound, pairs in by_bound.items()}
 
 
 def separation_png(review: FleetReview) -> bytes:
@@ -305,14 +336,16 @@ def separation_png(review: FleetReview) -> bytes:
 
     sep = review.metrics["separation"]
     fig, ax = plt.subplots(figsize=(9, 4.5))
-    for (a, b), series in separation_series(review.grid, review.positions, sep["vertical_separation_m"],
-                                                review.labels).items():
+    for (a, b), series in separation_series(review.grid, review.positions, sep, review.labels).items():
         ax.plot(review.grid, series, lw=1.2, label=f"v{a}-v{b}")
-    ax.axhline(sep["planned_bound_m"], color="tab:red", ls="--", label=f"bound {sep['planned_bound_m']:.3f} m")
+    for style, (label, bound) in zip(("--", ":", "-.", (0, (5, 1))) * 16, _bound_lines(sep).values()):
+        ax.axhline(bound, color="tab:red", ls=style, label=f"{label.replace(' (m)', '')} {bound:.3f} m")
     for miss in sep["near_misses"]:
         ax.axvspan(miss["start_s"], miss["end_s"], color="tab:red", alpha=0.2)
     ax.set_xlabel("fleet time (s)")
-    ax.set_ylabel(f"horizontal distance (m), while within {sep['vertical_separation_m']:g} m vertically")
+    verticals = sorted({p.get("vertical_separation_m", sep["vertical_separation_m"]) for p in sep["pairs"]})
+    ax.set_ylabel("horizontal distance (m), while within " + (f"{verticals[0]:g} m vertically" if len(verticals) <= 1
+                                                              else "the pair's vertical separation"))
     ax.set_title(f"{review.metrics['mission']}: separation flown")
     ax.legend(loc="upper right", fontsize=8)
     ax.grid(alpha=0.3)
@@ -352,11 +385,15 @@ def summary_lines(metrics: dict) -> list[str]:
         lines.append(f"  coverage: {c['reached']} of {c['targets']} targets reached by some vehicle ({c['fraction']:.0%})")
     s = metrics["separation"]
     flown = "none" if s["min_horizontal_m"] is None else f"{s['min_horizontal_m']:.3f} m"
-    lines.append(f"  separation flown (logged positions, horizontal while within {s['vertical_separation_m']:g} m "
-                 f"vertically): {flown}; planned bound {s['planned_bound_m']:.3f} m; least 3D {s['min_distance_m']:.3f} m")
+    own = len({(p["planned_bound_m"], p.get("vertical_separation_m")) for p in s["pairs"]}) > 1  # pairs differ
+    within = "each pair's own vertical separation" if own else f"{s['vertical_separation_m']:g} m vertically"
+    lines.append(f"  separation flown (logged positions, horizontal while within {within}): {flown}; planned bound "
+                 f"{s['planned_bound_m']:.3f} m; least 3D {s['min_distance_m']:.3f} m")
     for p in s["pairs"]:
         h = "-" if p["horizontal_m"] is None else f"{p['horizontal_m']:.3f} m at {p['horizontal_t']:.2f} s"
-        lines.append(f"    v{p['vehicles'][0]}-v{p['vehicles'][1]}: {h}; 3D {p['distance_m']:.3f} m")
+        rule = (f" (bound {p['planned_bound_m']:.3f} m, within {p.get('vertical_separation_m', 0.0):g} m vertically)"
+                if own else "")
+        lines.append(f"    v{p['vehicles'][0]}-v{p['vehicles'][1]}: {h}{rule}; 3D {p['distance_m']:.3f} m")
     lines.append(f"  near misses: {len(s['near_misses'])}")
     for miss in s["near_misses"][:10]:
         lines.append(f"    v{miss['vehicles'][0]}-v{miss['vehicles'][1]} {miss['start_s']:.2f}-{miss['end_s']:.2f} s, "
