@@ -32,6 +32,9 @@ SEPARATION_TOLERANCE = 0.08
 #: m from home (horizontally) a landed vehicle's TRUE position may be: its estimate says within 0.01 m, but the
 #: truth was seen 0.101 m off once (vehicle 3, whose home is 0.05 m inside the workspace's edge), so 0.15 m
 AT_HOME = 0.15
+#: s by which the vehicles' setpoints may begin further apart, or closer, than the plan's start offsets say: each
+#: vehicle arms in its turn on the fleet clock, then its arming and take-off take about the same time as the others'
+START_TOLERANCE = 0.25
 #: s of world time between two samples of the true positions (at the lab mission's 0.8 m/s two vehicles
 #: close at most 16 mm between samples)
 TRUTH_PERIOD = 0.01
@@ -91,6 +94,16 @@ def fly_fleet(planned: Path, fleet, tmp_path: Path, *options, timeout: float = 1
     return run_fly(fly_command(planned, fleet_link(fleet), tmp_path / "logs", *QUIET_FLIGHT, *options), timeout=timeout)
 
 
+def assert_the_starts_kept_the_offsets(manifest: dict, report: dict) -> list[float]:
+    """Every vehicle's setpoints began its plan's start offset after vehicle 1's, within :data:`START_TOLERANCE`
+    (the plan's deconfliction holds only on that clock); the differences measured (s, flown less planned)."""
+    starts = [v["mission_starts_s"][0] for v in report["vehicles"]]
+    planned = [float(v.get("start_offset_s") or 0.0) for v in manifest["vehicles"]]
+    errors = [round((s - starts[0]) - (p - planned[0]), 3) for s, p in zip(starts, planned)]
+    assert all(abs(e) <= START_TOLERANCE for e in errors), (errors, starts, planned)
+    return errors
+
+
 def assert_the_fleet_flew_the_mission(planned: Path, result, finals, truth: FleetTruth, target_within: float = 0.15,
                                       flew_above: float = 0.6) -> None:
     """Every vehicle completed, covered the targets between them (each passed within ``target_within`` m), flew
@@ -115,6 +128,7 @@ def assert_the_fleet_flew_the_mission(planned: Path, result, finals, truth: Flee
     print(f"separation flown (true) {truth.min_horizontal:.3f} m, planned bound {bound:.3f} m; loops "
           + "; ".join(f"{v['loop'][0]['achieved_rate_hz']:.1f} Hz p99 {v['loop'][0]['jitter_p99_s'] * 1e3:.1f} ms "
                       f"late {v['loop'][0]['late_cycles']}" for v in report["vehicles"]))
+    print(f"setpoints began, flown less planned offsets: {assert_the_starts_kept_the_offsets(manifest, report)} s")
     log_dir = Path(report["log_dir"])
     kinds = [json.loads(line)["kind"] for line in (log_dir / "fleet.jsonl").read_text().splitlines()]
     assert kinds[0] == "manifest" and kinds[-1] == "end" and kinds.count("landed") == len(homes)
@@ -154,7 +168,8 @@ def assert_the_px4_fleet_flew_the_mission(manifest: Path, kind: str, result, fin
     assert all(t["closest_m"] <= 0.5 for t in report["targets"])  # every target passed (arrival distance 0.3-0.6 m)
     assert min(truth.max_heights) > 1.5  # each flew its route (above the take-off height)
     bound = document["separation_m"]
-    assert truth.min_horizontal >= bound - separation_tolerance, (truth.min_horizontal, truth.min_at, bound)
+    starts = assert_the_starts_kept_the_offsets(document, report)
+    assert truth.min_horizontal >= bound - separation_tolerance, (truth.min_horizontal, truth.min_at, bound, starts)
     kinds = [json.loads(line)["kind"] for line in (Path(report["log_dir"]) / "fleet.jsonl").read_text().splitlines()]
     assert kinds[0] == "manifest" and kinds[-1] == "end" and kinds.count("landed") == len(homes)
     assert sorted(p.parent.name for p in Path(report["log_dir"]).glob("v*/*.mcap")) == [f"v{k + 1}"
@@ -164,7 +179,7 @@ def assert_the_px4_fleet_flew_the_mission(manifest: Path, kind: str, result, fin
             "distance_3d_true_m": round(truth.min_distance, 3),
             "planned_closest_m": round(document["closest_approach"]["horizontal_m"], 3),
             "estimated_m": round(report["separation"]["flown_min_horizontal_m"], 3),
-            "landed_from_home_m": [round(d, 3) for d in offsets],
+            "landed_from_home_m": [round(d, 3) for d in offsets], "start_errors_s": starts,
             "loops": [(round(v["loop"][0]["achieved_rate_hz"], 1), round(v["loop"][0]["jitter_p99_s"] * 1e3, 1),
                        v["loop"][0]["late_cycles"]) for v in report["vehicles"]],
             "wall_s": round(result.elapsed, 1)}

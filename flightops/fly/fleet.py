@@ -73,6 +73,7 @@ import numpy as np
 from flightops.errors import FlightopsError, InputError
 from flightops.fly.manifest_file import load_manifest
 from flightops.fly.phases import Outcome, Phase
+from flightops.fly.preflight import PreflightRefused
 from flightops.fly.references import braking_advance
 from flightops.setpoints import read_setpoints
 
@@ -90,8 +91,17 @@ AT_HOME = 0.3
 BRAKING_FACTOR = 2.0
 #: s after the braking of a fleet's hold before its landing plan is made from where the vehicles are
 LANDING_SETTLE = 0.5
+#: s over real links a vehicle with a start offset begins its flight (connect, preflight) before its turn to arm, so
+#: that a connect slower than the first vehicles' does not make it late (connect and preflight took 1.6-2.6 s to real
+#: PX4s over MAVSDK): it waits unarmed for its turn (FleetFlight._arm_in_turn)
+ARM_LEAD = 2.0
 
 logger = logging.getLogger(__name__)
+
+
+class _NotArmed(PreflightRefused):
+    """A vehicle waiting for its turn to arm when the fleet stopped (Ctrl-C, landing all, the vehicle stopped): it
+    does not fly, and nothing was armed (:meth:`FleetFlight._arm_in_turn`)."""
 
 
 @dataclass(frozen=True)
@@ -306,10 +316,12 @@ class FleetFlight:
         self.lockstep = self.links.scheduler
         self.vehicles = [_Vehicle(v, pid) for pid, v in enumerate(manifest.vehicles)]
         self._interrupts = 0
-        # over real links: the vehicles starting at fleet time 0 arm only when all passed preflight
+        # over real links: the vehicles starting at fleet time 0 arm only when all passed preflight, the others in
+        # turn after them (_arm_in_turn)
         self.gate = (PreflightGate({v.pid: f"vehicle {v.spec.index} ({self.links.request_link(v).partition(':')[2]})"
                                     for v in self.vehicles if v.spec.offset == 0.0},
-                                   timeout=self.options.connect_timeout + 60.0, interrupted=self._interrupted)
+                                   timeout=self.options.connect_timeout + 60.0, interrupted=self._interrupted,
+                                   clock=self.links.scheduler)
                      if self.links.real_time else None)
         self._lock = threading.Lock()
         self.holding_since: float | None = None
@@ -435,6 +447,33 @@ class FleetFlight:
                 return True
             clock.sleep_until(clock.now() + 0.05)
 
+    def _arm_in_turn(self, v: _Vehicle) -> None:
+        """Over real links, as vehicle ``v``'s first flight enters ARM: the fleet arms on one clock. The vehicles
+        without a start offset arm together once all passed preflight (the gate), and the gate's opening is the
+        fleet's arming epoch; a vehicle with offset d arms d s after it (moved by the fleet's holds), whatever its
+        own connect and preflight took, so that its setpoints begin d s after theirs as the plan's deconfliction
+        has it (each vehicle's arming and take-off then take the same time). Before, each vehicle's clock started
+        with its connect: vehicle 1's MAVSDK connect to a real PX4 took 0.9 s longer than vehicle 2's, vehicle 2
+        armed 0.1 s after vehicle 1 instead of 1.0 s, and the two passed 0.78 m apart against a bound of 1.12 m.
+        Raises :class:`_NotArmed` (it does not fly) when the fleet stops first."""
+        if v.spec.offset == 0.0:
+            self.gate.arrive(v.pid)
+            return
+        clock = self.links.clock(v)
+        while True:
+            if self.gate.failure is not None:
+                raise PreflightRefused(f"the fleet is not armed: {self.gate.failure}")
+            if self._interrupted() or self.landing_all or v.stopped:
+                raise _NotArmed(f"vehicle {v.spec.index}: the fleet stopped before its turn to arm")
+            epoch = self.gate.opened_at
+            if (epoch is not None and self.holding_since is None
+                    and clock.now() - self.paused >= epoch + v.spec.offset - 1e-9):
+                break
+            clock.sleep_until(clock.now() + 0.01)
+        now = clock.now()
+        self._event("arming", now, vehicle=v.spec.index, slot_s=epoch + v.spec.offset + self.paused,
+                    late_s=round(now - self.paused - epoch - v.spec.offset, 3))
+
     def _fly_vehicle(self, v: _Vehicle) -> None:
         from flightops.fly.session import run_flight
 
@@ -443,15 +482,17 @@ class FleetFlight:
         try:
             planned = v.spec.offset
             for sortie in v.spec.sorties:
-                if not self._wait_for(v, planned):
+                # over real links a vehicle with an offset connects ARM_LEAD s early, then waits for its turn to arm
+                early = ARM_LEAD if self.gate is not None and sortie.index == 1 and planned > 0.0 else 0.0
+                if not self._wait_for(v, max(0.0, planned - early)):
                     break
                 now = self.links.clock(v).now()
                 v.session = self._prepare(v, sortie, now, log=True)  # its t = 0 is now
                 v.executor = v.session.executor
                 v.flown = v.session.link
                 if self.gate is not None and sortie.index == 1:
-                    v.executor.on_phase = lambda phase, why, pid=v.pid: (
-                        self.gate.arrive(pid) if phase == Phase.ARM else None)
+                    v.executor.on_phase = lambda phase, why, v=v: (
+                        self._arm_in_turn(v) if phase == Phase.ARM else None)
                 if self._interrupted():
                     v.executor.request_stop()
                 v.run_starts.append(now)
@@ -459,6 +500,8 @@ class FleetFlight:
                 v.flying = True
                 try:
                     report = run_flight(v.session)
+                except _NotArmed:  # the fleet stopped before its turn: it stays on the ground, as a waiting one
+                    break
                 except BaseException as exc:
                     if self.gate is not None and sortie.index == 1:  # refused or unreachable: nobody arms
                         self.gate.fail(v.pid, f"{type(exc).__name__}: {exc}")

@@ -142,10 +142,13 @@ class PreflightGate:
     A member calls :meth:`arrive` on entering ARM (blocks; raises PreflightRefused when the fleet is
     refused) or :meth:`fail` when its connect or preflight failed."""
 
-    def __init__(self, members: dict[int, str], timeout: float, interrupted=lambda: False):
+    def __init__(self, members: dict[int, str], timeout: float, interrupted=lambda: False, clock=None):
         self._members = dict(members)  # pid -> "vehicle K (URI)"
         self._arrived: set[int] = set()
         self.failure: str | None = None
+        self._clock = clock  # its ``now`` (fleet time) stamps the opening
+        #: fleet time the members were all through preflight (None: not yet; 0 without members)
+        self.opened_at: float | None = None if self._members else 0.0
         self._cond = threading.Condition()
         self._timeout = timeout
         self._interrupted = interrupted
@@ -164,6 +167,8 @@ class PreflightGate:
         deadline = time.monotonic() + self._timeout
         with self._cond:
             self._arrived.add(pid)
+            if self._arrived == set(self._members) and self.opened_at is None:
+                self.opened_at = self._clock.now if self._clock is not None else 0.0
             self._cond.notify_all()
             while self.failure is None and self._arrived != set(self._members):
                 if self._interrupted():
