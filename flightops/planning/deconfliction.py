@@ -27,20 +27,27 @@ speed), so :func:`deconflict` asks for ``s + v_rel dt / 2`` (and ``v`` likewise)
 
 **Enforcement** (:func:`deconflict`), simplest robust first: priority order, vehicle 1 starts at
 0; each next vehicle gets the smallest start offset (a multiple of ``step``) at which it keeps
-the rule with every vehicle before it. A vehicle whose home is within ``s`` of another's cannot
-be helped by waiting (both stand on the ground): then no offset works and the error names the
-pair, the time and the place of their closest approach at the best offset tried. Altitude layers
-and replanning the later vehicle's route around the earlier ones are not built.
+the rule with every vehicle before it (the pairs among those are kept already, so a candidate is
+compared with them only). A vehicle on the ground at its home is a fixed point while it waits,
+between its sorties and after its last landing, so before trying offsets one by one
+:mod:`.ground_conflicts` marks every offset at which the later vehicle would stand at its home
+while an earlier one passes over it, or would pass over an earlier one's home while that one
+stands there; those are skipped (exactly: each fails the check), and when none is left the fleet
+is refused at once, saying which route passes over which home, when, and why no delay helps
+(a home within ``s`` of another's is one such case). Otherwise the error names the pair, the time
+and the place of the closest approach at the best offset tried, and the offsets ruled out and why.
+``prune=False`` is the plain search, the reference the pruned one is tested against.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from flightops.errors import PlanningError
+from flightops.planning import ground_conflicts as gc
 from flightops.separation import Approach, closest_approach, pair_separations  # noqa: F401 (the check)
 
 #: the executor's defaults (flightops/fly/preflight.py, executor.py), written from them
@@ -93,12 +100,10 @@ def gap_between(swap_time: float, height: float) -> float:
     return max(float(swap_time), landing_time(height) + TURNAROUND + takeoff_time(height))
 
 
-def vehicle_track(flight: Flight, offset: float, times: np.ndarray) -> np.ndarray:
-    """Where the vehicle is (m, shape (len(times), 3)) at each fleet time, with its start delayed by ``offset`` s.
-
-    Linear between the knots: ground -> first setpoint (take-off), the setpoints, last setpoint ->
-    the ground below it (landing); on the ground at home outside its flights.
-    """
+def track_knots(flight: Flight, offset: float):
+    """The knots ``(kt s (K,), kp m (K, 3))`` of the vehicle's track with its start delayed by ``offset`` s, or None
+    if it does not fly: ground -> first setpoint (take-off), the setpoints, last setpoint -> the ground below it
+    (landing), per sortie; :func:`vehicle_track` is linear between them and on the ground at home outside them."""
     ground = np.array([flight.home[0], flight.home[1], 0.0])
     knots_t, knots_p = [], []
     begin = float(offset)
@@ -116,9 +121,22 @@ def vehicle_track(flight: Flight, offset: float, times: np.ndarray) -> np.ndarra
         knots_p.append([np.array([last[0], last[1], 0.0])])
         begin = end + flight.gap
     if not knots_t:
-        return np.broadcast_to(ground, (len(times), 3)).copy()
+        return None
     kt = np.concatenate([np.atleast_1d(np.asarray(k, dtype=float)) for k in knots_t])
     kp = np.vstack([np.atleast_2d(np.asarray(k, dtype=float)) for k in knots_p])
+    return kt, kp
+
+
+def vehicle_track(flight: Flight, offset: float, times: np.ndarray) -> np.ndarray:
+    """Where the vehicle is (m, shape (len(times), 3)) at each fleet time, with its start delayed by ``offset`` s.
+
+    Linear between the knots (:func:`track_knots`); on the ground at home outside its flights.
+    """
+    ground = np.array([flight.home[0], flight.home[1], 0.0])
+    knots = track_knots(flight, offset)
+    if knots is None:
+        return np.broadcast_to(ground, (len(times), 3)).copy()
+    kt, kp = knots
     out = np.empty((len(times), 3))
     for axis in range(3):
         out[:, axis] = np.interp(times, kt, kp[:, axis], left=ground[axis], right=kp[-1, axis])
@@ -142,10 +160,13 @@ def check_fleet(flights, offsets, separation, vertical_separation: float, rate_h
 
 
 def deconflict(flights, separation, vertical_separation: float, rate_hz: float, max_speed: float,
-               step: float = 0.5, source: str = "<mission>") -> tuple[list[float], Approach]:
+               step: float = 0.5, source: str = "<mission>", prune: bool = True) -> tuple[list[float], Approach]:
     """Start offsets (s) that keep the rule, in priority order, and the check's closest approach.
 
     separation: m, one number or the pairs' (V, V) matrix; max_speed: m/s, the fastest vehicle's limit.
+    ``prune``: skip the offsets :mod:`.ground_conflicts` proves hopeless (a vehicle on the ground in the way)
+    and compare each candidate with the earlier vehicles only; False is the plain search (every offset,
+    the whole fleet's check each time), kept as the reference: both give the same offsets.
     Raises PlanningError naming the pair, the time and the place when a vehicle fits no offset.
     """
     count = len(flights)
@@ -157,14 +178,20 @@ def deconflict(flights, separation, vertical_separation: float, rate_hz: float, 
                   for f in flights) + step
     longest = [0.0] + [horizon] * (count - 1)
     times = fleet_clock(flights, longest, rate_hz)
+    candidates = np.arange(0.0, horizon + step, step)
     offsets = [0.0]
     tracks = [vehicle_track(flights[0], 0.0, times)]
     for k in range(1, count):
         chosen, least_bad = None, None
-        for offset in np.arange(0.0, horizon + step, step):
+        hopeless, causes = (_hopeless(flights, offsets, tracks, k, times, candidates, need_h, need_v) if prune
+                            else (np.zeros(len(candidates), bool), []))
+        if hopeless.all():
+            _refuse_hopeless(source, k, causes, candidates, pairs, verticals)
+        for offset in candidates[~hopeless]:
             candidate = vehicle_track(flights[k], float(offset), times)
-            approach = closest_approach(times, np.stack(tracks + [candidate]), need_h[:k + 1, :k + 1],
-                                        need_v[:k + 1, :k + 1])
+            approach = (_against_earlier(times, tracks, candidate, need_h, need_v) if prune else
+                        closest_approach(times, np.stack(tracks + [candidate]), need_h[:k + 1, :k + 1],
+                                         need_v[:k + 1, :k + 1]))
             if approach.ok():
                 chosen = float(offset)
                 break
@@ -175,8 +202,8 @@ def deconflict(flights, separation, vertical_separation: float, rate_hz: float, 
             raise PlanningError(
                 f"{source}: the fleet cannot be deconflicted by delaying vehicle {k + 1}'s start: closest, "
                 f"{least_bad.describe()} (their separation {pairs[a, b]:g} m, vertical separation "
-                f"{verticals[a, b]:g} m); move their homes apart (fleet.homes, or vehicles[k].home) or lower the "
-                "separations")
+                f"{verticals[a, b]:g} m){_ruled_out(causes, candidates, '; no other start offset can help: ')}; move "
+                "their homes apart (fleet.homes, or vehicles[k].home) or lower the separations")
         offsets.append(chosen)
         tracks.append(vehicle_track(flights[k], chosen, times))
     final = check_fleet(flights, offsets, pairs, verticals, rate_hz)
@@ -184,6 +211,85 @@ def deconflict(flights, separation, vertical_separation: float, rate_hz: float, 
         raise PlanningError(f"{source}: the deconflicted fleet fails its check ({final.describe()}); "
                             "report this as a bug")
     return offsets, final
+
+
+def _against_earlier(times, tracks, candidate, need_h, need_v) -> Approach:
+    """The check of a candidate track (the vehicle ``k = len(tracks)``) against each earlier vehicle's: the pairs
+    among the earlier ones keep the rule already. When it fails, the Approach is the one the whole fleet's check
+    would report (the pair with the least slack, the first on a tie); ``min_distance`` and ``conflicts`` are the
+    candidate's pairs' only."""
+    k = len(tracks)
+    best = None
+    for j, track in enumerate(tracks):
+        found = closest_approach(times, np.stack([track, candidate]), float(need_h[j, k]), float(need_v[j, k]))
+        found = replace(found, pair=(j, k))
+        key = (found.horizontal - found.required, 0.0) if math.isfinite(found.horizontal) else \
+            (math.inf, float(np.linalg.norm(found.positions[0] - found.positions[1])))
+        if best is None or key < best[0]:
+            best = (key, found)
+    return best[1]
+
+
+def _hopeless(flights, offsets, tracks, k, times, candidates, need_h, need_v):
+    """Per candidate offset of vehicle ``k``, whether a vehicle standing on the ground rules it out
+    (:mod:`.ground_conflicts`, cases A and B), and the causes (one per run) that do."""
+    own = track_knots(flights[k], 0.0)
+    mine = gc.spells(own, flights[k].home)
+    hopeless = np.zeros(len(candidates), dtype=bool)
+    causes = []
+    for j, track in enumerate(tracks):
+        h, v = float(need_h[j, k]), float(need_v[j, k])
+        for spell in mine:  # A: j passes over k's ground point while k stands on it
+            close = gc.near_point(track, spell.point, h, v)
+            for run in gc.runs(close):
+                marked = gc.blocked(candidates, times, run, spell.start, spell.end)
+                if marked.any():
+                    i = run[0] + int(np.argmin(np.hypot(*(track[run[0]:run[1] + 1, :2] - spell.point[:2]).T)))
+                    causes.append((marked & ~hopeless, _cause(k, j, False, times[i], track[i], spell)))
+                    hopeless |= marked
+        for spell in gc.spells(track_knots(flights[j], offsets[j]), flights[j].home):  # B: k over j's ground point
+            standing = np.all(track == spell.point, axis=1) & (times > spell.start) & (times < spell.end)
+            intervals = gc.path_intervals(own, flights[k].home, spell.point, h, v)
+            for run in gc.runs(standing):
+                for start, end in intervals:
+                    marked = gc.blocked(candidates, times, run, start, end)
+                    if marked.any():
+                        first, last = max(start, times[0] - candidates[-1]), min(end, times[-1])
+                        at = np.linspace(first, last, 41)[1:-1]
+                        path = vehicle_track(flights[k], 0.0, at)
+                        i = int(np.argmin(np.hypot(*(path[:, :2] - spell.point[:2]).T)))
+                        causes.append((marked & ~hopeless, _cause(k, j, True, at[i], path[i], spell)))
+                        hopeless |= marked
+    return hopeless, causes
+
+
+def _cause(later, earlier, moving, time, flying, spell) -> gc.Cause:
+    d = flying - spell.point
+    return gc.Cause(later=later, earlier=earlier, moving=moving, time=float(time), flying=np.asarray(flying),
+                    standing=spell.point, horizontal=float(np.hypot(d[0], d[1])), vertical=float(abs(d[2])),
+                    kind=spell.kind)
+
+
+def _ruled_out(causes, candidates, lead: str) -> str:
+    """The offsets each cause rules out, in words ('' without any): ``lead`` then 'at offsets a to b s, why; ...'."""
+    parts = [f"at offsets {candidates[m][0]:g} to {candidates[m][-1]:g} s, {cause.describe()}"
+             for m, cause in causes if m.any()]
+    return f"{lead}{'; '.join(parts)}" if parts else ""
+
+
+def _refuse_hopeless(source, k, causes, candidates, pairs, verticals) -> None:
+    """Raise the PlanningError of a vehicle no start offset can help: each cause, with the offsets it rules out."""
+    worst = min((c for m, c in causes if m.any()), key=lambda c: c.horizontal - pairs[c.earlier, c.later])
+    a, b = worst.earlier, worst.later
+    positions = np.array([worst.flying, worst.standing] if not worst.moving else [worst.standing, worst.flying])
+    raise PlanningError(
+        f"{source}: the fleet cannot be deconflicted by delaying vehicle {k + 1}'s start: no start offset from "
+        f"{candidates[0]:g} to {candidates[-1]:g} s can help, because at each one vehicle {k + 1} would meet a "
+        f"vehicle standing on the ground at its home{_ruled_out(causes, candidates, ': ')}. Closest, vehicles "
+        f"{a + 1} and {b + 1}: {worst.horizontal:.3f} m apart horizontally, {worst.vertical:.3f} m vertically, at "
+        f"({', '.join(f'{c:.2f}' for c in positions[0])}) and ({', '.join(f'{c:.2f}' for c in positions[1])}) "
+        f"(their separation {pairs[a, b]:g} m, vertical separation {verticals[a, b]:g} m); move the homes apart "
+        "or away from the other vehicles' routes (fleet.homes, or vehicles[k].home), or lower the separations")
 
 
 @dataclass(frozen=True)
