@@ -37,6 +37,12 @@ is refused at once, saying which route passes over which home, when, and why no 
 (a home within ``s`` of another's is one such case). Otherwise the error names the pair, the time
 and the place of the closest approach at the best offset tried, and the offsets ruled out and why.
 ``prune=False`` is the plain search, the reference the pruned one is tested against.
+
+What keeps the ground case rare is upstream: each fleet vehicle's route keeps out of the column
+above every other vehicle's home (:mod:`.home_columns`, in :func:`~flightops.planning.fleet.plan_fleet`),
+so a vehicle standing at its home is never flown over within the rule. Not built: altitude
+layers, replanning a later vehicle's route around the earlier ones' flights in time, and holds at
+rest points; the offsets are the only timing the deconfliction changes.
 """
 
 from __future__ import annotations
@@ -159,6 +165,13 @@ def check_fleet(flights, offsets, separation, vertical_separation: float, rate_h
     return closest_approach(times, tracks, separation, vertical_separation)
 
 
+def sampled_separations(separation, vertical_separation, rate_hz: float, max_speed: float):
+    """The pairs' (V, V) separations and vertical separations (m, matrices) as the samples on a clock at ``rate_hz``
+    must keep them: grown by ``max_speed / rate_hz`` (2 v_max dt / 2: what the distance may lose between samples)."""
+    margin = max_speed * (1.0 / rate_hz)
+    return np.asarray(separation, dtype=float) + margin, np.asarray(vertical_separation, dtype=float) + margin
+
+
 def deconflict(flights, separation, vertical_separation: float, rate_hz: float, max_speed: float,
                step: float = 0.5, source: str = "<mission>", prune: bool = True) -> tuple[list[float], Approach]:
     """Start offsets (s) that keep the rule, in priority order, and the check's closest approach.
@@ -172,8 +185,7 @@ def deconflict(flights, separation, vertical_separation: float, rate_hz: float, 
     count = len(flights)
     pairs = pair_separations(separation, count)
     verticals = pair_separations(vertical_separation, count)
-    margin = max_speed * (1.0 / rate_hz)  # 2 v_max dt / 2: what the distance may lose between samples
-    need_h, need_v = pairs + margin, verticals + margin
+    need_h, need_v = sampled_separations(pairs, verticals, rate_hz, max_speed)
     horizon = sum(f.span() + takeoff_time(f.first_height()) + landing_time(f.first_height()) + f.gap
                   for f in flights) + step
     longest = [0.0] + [horizon] * (count - 1)

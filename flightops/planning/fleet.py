@@ -15,10 +15,15 @@ is *route first, cut second*, as the battery sorties (:mod:`.sorties`):
    trajectory stage plans them -- and, with ``vehicle.endurance``, the chunk split into battery
    sorties (:func:`~flightops.planning.sorties.split_order`) with ``vehicle.swap_time`` between
    them. Exact min-max for the given order and leg times: O(N T^2) chunk times;
-4. each vehicle's own route is re-planned from its home: its chunk's order re-optimised by the
-   tour stage (kept only if its trajectory is shorter in time than the chunk's order), its
-   trajectory planned, and split into sorties (:func:`~flightops.planning.planner.plan_sorties`);
-5. the vehicles are deconflicted by start offsets and checked (:func:`.deconfliction.deconflict`).
+4. each vehicle's own route is re-planned from its home, out of the column above every other vehicle's
+   home (:mod:`.home_columns`: within the pair's separation of it and lower than the pair's vertical
+   separation, plus the sampling margin): its roadmap without the links that enter one, its shortcuts
+   and trajectory clear of them too (the legs of step 3 likewise). A target inside another vehicle's
+   home column is reached by that vehicle only: the cut gives it to that vehicle or the plan is refused,
+   naming the target. Its chunk's order is re-optimised by the tour stage (kept only if its
+   trajectory is shorter in time than the chunk's order), its trajectory planned, and split into sorties (:func:`~flightops.planning.planner.plan_sorties`);
+5. the vehicles are deconflicted by start offsets and checked (:func:`.deconfliction.deconflict`; offsets a
+   vehicle standing on the ground rules out are skipped, and a fleet none can help is refused at once).
    The makespan reported includes the offsets.
 
 **Vehicles of their own.** With a list of vehicles (``vehicles: [{home, profile, ...}]``) each vehicle has
@@ -51,6 +56,7 @@ import numpy as np
 
 from flightops.errors import PlanningError
 from flightops.planning import deconfliction as dc
+from flightops.planning import home_columns as hc
 from flightops.planning import planner as pl
 from flightops.planning.fleet_legs import leg_durations
 from flightops.planning.sorties import budget as sortie_budget
@@ -176,15 +182,42 @@ def _join_homes(spec, p, config):
     return replace(p.targets, roadmap=_augmented(p.targets.roadmap, extra, edges)), home_nodes
 
 
-def _vehicle_tour(p, targets, home_node: int) -> TourPlan:
-    """A TourPlan from ``home_node`` over every target (source 0 the home, 1..T the targets)."""
+def _vehicle_tour(p, targets, home_node: int, columns: hc.Columns) -> TourPlan:
+    """A TourPlan from ``home_node`` over every target (source 0 the home, 1..T the targets), on the roadmap
+    without the links that enter ``columns`` (the other homes'): a target only reached through them is at an
+    infinite distance (:func:`_check_reachable`)."""
     sources = np.concatenate([[home_node], np.asarray(targets.node_index, dtype=int)])
-    all_distances, predecessors = shortest_paths(targets.roadmap.adjacency(), sources)
+    roadmap = targets.roadmap
+    nodes, edges = np.asarray(roadmap.nodes), np.asarray(roadmap.edges, dtype=int).reshape(-1, 2)
+    keep = ~columns.crossing(nodes[edges[:, 0]], nodes[edges[:, 1]])
+    all_distances, predecessors = shortest_paths(roadmap.adjacency(keep), sources)
     distances = all_distances[:, sources]
-    if not np.isfinite(distances).all():
-        raise PlanningError(f"{p.spec.source}: a target cannot be reached from a fleet home on the roadmap")
     distances = 0.5 * (distances + distances.T)
     return replace(p.tour, distances=distances, sources=sources, predecessors=predecessors.astype(np.int32))
+
+
+def _check_reachable(spec, p, tours, columns) -> None:
+    """Raise the PlanningError of a target no vehicle reaches from its home on the roadmap, naming the homes whose
+    keep-out columns (:mod:`.home_columns`) are in the way, if any."""
+    points = np.asarray(p.targets.points)
+    for k in range(len(points)):
+        if any(np.isfinite(t.distances[0, k + 1]) for t in tours):
+            continue
+        where = ", ".join(f"{c:.2f}" for c in points[k])
+        inside = sorted({columns[v].owners[c] for v in range(len(columns))
+                         for c in np.flatnonzero(columns[v].containing(points[k][None])[0])})
+        if len(inside) == 1:
+            u = inside[0]
+            raise PlanningError(
+                f"{spec.source}: target {k} ({where}) is inside the keep-out column above vehicle {u + 1}'s home "
+                f"(within the separation of it and lower than the vertical separation) and vehicle {u + 1} cannot "
+                "reach it on the roadmap; move the home (fleet.homes, or vehicles[k].home) or the target's region")
+        why = (f"; it lies in the keep-out columns above vehicles {', '.join(str(u + 1) for u in inside)}'s homes, "
+               "which only each home's own vehicle may enter") if inside else (
+            " without entering another vehicle's home keep-out column (within the pair's separation of the home "
+            "and lower than its vertical separation)")
+        raise PlanningError(f"{spec.source}: target {k} ({where}) cannot be reached from any fleet home on the "
+                            f"roadmap{why}; move the homes apart or away from it (fleet.homes, or vehicles[k].home)")
 
 
 def plan_fleet(spec, seed: int | None = None, progress=None, base=None, workers: int = 1,
@@ -214,20 +247,27 @@ def plan_fleet(spec, seed: int | None = None, progress=None, base=None, workers:
     config = pl.roadmap_config(spec, p.inflated)
     targets, home_nodes = _join_homes(spec, p, config)
     nodes = np.asarray(targets.roadmap.nodes)
-    tours = [_vehicle_tour(p, targets, h) for h in home_nodes]
+    separations = fleet.separations if fleet.separations is not None else fleet.separation
+    columns = hc.keep_outs(fleet.homes, *dc.sampled_separations(
+        dc.pair_separations(separations, count), dc.pair_separations(fleet.verticals(), count), spec.setpoint_rate,
+        max(m.max_speed for m in members)))
+    tours = [_vehicle_tour(p, targets, h, c) for h, c in zip(home_nodes, columns)]
+    _check_reachable(spec, p, tours, columns)
     order = [int(k) + 1 for k in p.tour.result.order]
     between = _between_times(spec, p, members, order)
 
-    def key(v: int, a: int, b: int) -> tuple:  # vehicles of one home and one set of limits share their legs
-        return home_nodes[v], _limits_key(members[v]), a, b
+    def key(v: int, a: int, b: int) -> tuple:  # vehicles of one home, keep-outs and limits share their legs
+        return home_nodes[v], columns[v].key(), _limits_key(members[v]), a, b
 
     planner_of = {}
     for v in range(count):
-        planner_of.setdefault(key(v, 0, 0)[:2], v)
+        planner_of.setdefault(key(v, 0, 0)[:3], v)
 
     def plan_leg(k: tuple) -> float:
-        v = planner_of[k[:2]]
-        return pl.route_plan(vspecs[v], tours[v], nodes, [k[2], k[3]], config, p.inflated)[1].duration
+        v = planner_of[k[:3]]
+        if not np.isfinite(tours[v].distances[k[3], k[4]]):  # a target only others may reach (a home's column)
+            return math.inf
+        return pl.route_plan(vspecs[v], tours[v], nodes, [k[3], k[4]], config, p.inflated, columns[v])[1].duration
 
     wanted = [key(v, *ends) for v in range(count) for t in order for ends in ((0, t), (t, 0))]
     legs = leg_durations(wanted, plan_leg, workers, leg_progress)
@@ -240,7 +280,9 @@ def plan_fleet(spec, seed: int | None = None, progress=None, base=None, workers:
             return 0.0
         if (v, i, j) not in chunks:
             inner = between[v]
-            if limits[v] is None:
+            if not np.all(np.isfinite(out[v][i:j])):  # a target in another vehicle's home column
+                chunks[v, i, j] = math.inf
+            elif limits[v] is None:
                 chunks[v, i, j] = float(out[v][i] + np.sum(inner[i:j - 1]) + back[v][j - 1])
             elif np.any(out[v][i:j] + back[v][i:j] > limits[v]):  # a target beyond this vehicle's battery
                 chunks[v, i, j] = math.inf
@@ -271,13 +313,12 @@ def plan_fleet(spec, seed: int | None = None, progress=None, base=None, workers:
     for v in range(count):
         i, j = chunk_of[v]
         trajectories, tables, visited, routes = _vehicle_route(vspecs[v], p, tours[v], targets, nodes, config,
-                                                               order[i:j], rng_streams[v], tp, v, count)
+                                                               order[i:j], rng_streams[v], tp, v, count, columns[v])
         plans.append(VehiclePlan(index=v + 1, home=homes[v], targets=visited, trajectories=trajectories,
                                  setpoints=tables, offset=0.0, gap=gaps[v], vehicle=members[v], routes=routes))
 
     flights = [dc.Flight(home=fleet.homes[v], sorties=tuple((s.t, s.position) for s in plans[v].setpoints),
                          gap=gaps[v]) for v in range(count)]
-    separations = fleet.separations if fleet.separations is not None else fleet.separation
     offsets, approach = dc.deconflict(flights, separations, fleet.verticals(), spec.setpoint_rate,
                                       max(m.max_speed for m in members), source=spec.source)
     plans = [replace(vp, offset=float(o)) for vp, o in zip(plans, offsets)]
@@ -310,8 +351,8 @@ def plan_fleet(spec, seed: int | None = None, progress=None, base=None, workers:
 
 
 def _unreachable(spec, p, order, out, back, limits) -> None:
-    """Raise the PlanningError of a fleet whose batteries cannot share the targets: the target no vehicle
-    reaches on one battery, if there is one, else the cut's own limit."""
+    """Raise the PlanningError of a fleet whose batteries or homes' keep-out columns cannot share the targets: the
+    target no vehicle reaches on one battery, if there is one, else the cut's own limit, else the columns'."""
     for position, k in enumerate(order):
         alone = [out[v][position] + back[v][position] for v in range(len(limits))]
         if all(lim is not None and a > lim for a, lim in zip(alone, limits)):
@@ -320,6 +361,17 @@ def _unreachable(spec, p, order, out, back, limits) -> None:
             raise PlanningError(f"{spec.source}: target {k - 1} ({point}) is beyond every vehicle's battery: the "
                                 f"nearest round trip, vehicle {v + 1}'s, needs {alone[v]:.1f} s, more than its "
                                 f"{limits[v]:.1f} s (endurance less reserve); raise an endurance or move a home closer")
+    only = {k: [v for v in range(len(limits)) if np.isfinite(out[v][position])] for position, k in enumerate(order)}
+    if any(len(vs) < len(limits) for vs in only.values()):
+        held = [(k, vs) for k, vs in only.items() if len(vs) < len(limits)][:3]
+        text = "; ".join(f"target {k - 1} ({', '.join(f'{c:.2f}' for c in np.asarray(p.targets.points)[k - 1])}) "
+                         f"only by vehicle{'s' if len(vs) > 1 else ''} {', '.join(str(v + 1) for v in vs)}"
+                         for k, vs in held)
+        raise PlanningError(f"{spec.source}: the targets in the tour's order cannot be cut into one consecutive run "
+                            "per vehicle: some can be reached only by some vehicles, the others' routes being kept "
+                            "out of the column above each other vehicle's home (within the pair's separation of the "
+                            f"home, lower than its vertical separation): {text}; move the homes (fleet.homes, or "
+                            "vehicles[k].home) away from those targets")
     raise PlanningError(f"{spec.source}: the vehicles' batteries cannot share the targets in the tour's order (each "
                         "vehicle a consecutive run of it): a target only a short-endurance vehicle's home is near "
                         "lies between targets only another vehicle reaches; raise the endurances or move the homes")
@@ -384,8 +436,9 @@ def _min_max_partition(count: int, assignment: list[int], chunk_time) -> tuple[l
     return chunks[::-1], float(best[n, count])
 
 
-def _vehicle_route(vspec, p, tour, targets, nodes, config, chunk, rng, tp, v, count):
-    """One vehicle's trajectories and setpoint tables over ``chunk`` (source indices), from its home."""
+def _vehicle_route(vspec, p, tour, targets, nodes, config, chunk, rng, tp, v, count, columns):
+    """One vehicle's trajectories and setpoint tables over ``chunk`` (source indices), from its home, out of the
+    other homes' keep-out ``columns``."""
     if not chunk:
         return (), (), np.zeros(0, dtype=int), ()
     candidates = [list(chunk)]
@@ -400,14 +453,14 @@ def _vehicle_route(vspec, p, tour, targets, nodes, config, chunk, rng, tp, v, co
             candidates.append(reordered)
     best = None
     for visit in candidates:
-        leg_plan, flown = pl.route_plan(vspec, tour, nodes, [0] + visit + [0], config, p.inflated)
+        leg_plan, flown = pl.route_plan(vspec, tour, nodes, [0] + visit + [0], config, p.inflated, columns)
         if best is None or flown.duration < best[2].duration - 1e-9:
             best = (visit, leg_plan, flown)
     visit, leg_plan, flown = best
     visited = np.array([k - 1 for k in visit], dtype=int)
     whole = replace(leg_plan, result=replace(leg_plan.result, order=visited))
     tag = {"plan_hash": p.plan_hash, "seed": str(p.seed), "fleet_vehicle": f"{v + 1}/{count}"}
-    split = pl.plan_sorties(vspec, whole, flown, targets, config, p.inflated) \
+    split = pl.plan_sorties(vspec, whole, flown, targets, config, p.inflated, columns) \
         if vspec.vehicle.endurance is not None else ()
     if not split:
         return ((flown,), (pl._table(vspec, pl._samples(flown, vspec.setpoint_rate), tag),), visited,

@@ -43,7 +43,7 @@ from flightops.errors import PlanningError
 from flightops.planning import risk as risk_model
 from flightops.planning import roadmap as rm
 from flightops.planning.shortcut import shortcut_indices
-from flightops.planning import coverage
+from flightops.planning import coverage, home_columns
 from flightops.planning.coverage import Coverage
 from flightops.planning.targets import Targets, find_targets, with_coverage_targets
 from flightops.planning.sorties import Sortie, rest_to_rest_time, split_order
@@ -267,12 +267,15 @@ def _table(spec: MissionSpec, samples: tuple, extra: dict) -> SetpointTable:
 
 
 def route_plan(spec: MissionSpec, tour: TourPlan, nodes: np.ndarray, visit: list[int], config: rm.RoadmapConfig,
-               inflated) -> tuple[TourPlan, Trajectory]:
+               inflated, keep_out=None) -> tuple[TourPlan, Trajectory]:
     """The waypoints and Theorem 1 trajectory through ``visit`` (indices into ``tour.sources``: 0 the start).
 
     The same steps as the whole tour's: the shortest paths' nodes, shortcut if the spec says so,
-    the trajectory within the limits and clear of the obstacles.
+    the trajectory within the limits and clear of the obstacles. ``keep_out``: a fleet vehicle's
+    :class:`~flightops.planning.home_columns.Columns` (the other homes' columns), kept out of by the
+    shortcuts and the trajectory too (the tour's shortest paths must already avoid them); None for none.
     """
+    config = home_columns.confined(config, keep_out)
     waypoint_nodes, held = route_nodes(tour.predecessors, tour.sources, visit)
     order = np.array([k - 1 for k in visit[1:] if k > 0], dtype=int)
     result = replace(tour.result, order=order, cost=float(np.sum(tour.distances[visit[:-1], visit[1:]])),
@@ -281,18 +284,19 @@ def route_plan(spec: MissionSpec, tour: TourPlan, nodes: np.ndarray, visit: list
                   waypoint_targets=held)
     if spec.planner.shortcut_path:
         leg = shortcut_tour(leg, config.link_valid)
+    clear = home_columns.clear_of(clearance_check(spec, inflated), keep_out)
     trajectory = plan_trajectory(leg.waypoints, leg.waypoint_targets >= 0, spec.hold_time,
                                  spec.trajectory.effort_weight, spec.vehicle.max_speed, spec.vehicle.max_acceleration,
-                                 clearance_check(spec, inflated), leg.waypoint_targets)
+                                 clear, leg.waypoint_targets)
     return leg, trajectory
 
 
 def plan_sorties(spec: MissionSpec, tour: TourPlan, trajectory: Trajectory, targets: Targets,
-                 config: rm.RoadmapConfig, inflated) -> tuple[Sortie, ...]:
+                 config: rm.RoadmapConfig, inflated, keep_out=None) -> tuple[Sortie, ...]:
     """The tour split into battery sorties (:mod:`~flightops.planning.sorties`); () if one flight fits.
 
     Every sortie starts at the start and ends there (whatever ``planner.return_home`` says: the
-    battery is swapped at home).
+    battery is swapped at home). ``keep_out``: as :func:`route_plan`'s.
     """
     limit = sortie_budget(spec.vehicle.endurance, spec.vehicle.reserve)
     nodes = np.asarray(targets.roadmap.nodes)
@@ -315,7 +319,7 @@ def plan_sorties(spec: MissionSpec, tour: TourPlan, trajectory: Trajectory, targ
 
     def leg(a: int, b: int) -> float:
         if (a, b) not in exact:
-            exact[(a, b)] = route_plan(spec, tour, nodes, [a, b], config, inflated)[1].duration
+            exact[(a, b)] = route_plan(spec, tour, nodes, [a, b], config, inflated, keep_out)[1].duration
             scale[0] = max(scale[0], exact[(a, b)] / max(model(a, b), 1e-9))
         return exact[(a, b)]
 
@@ -345,7 +349,8 @@ def plan_sorties(spec: MissionSpec, tour: TourPlan, trajectory: Trajectory, targ
             continue
         sorties = []
         for index, (first, last) in enumerate(cuts, start=1):
-            leg_plan, flown = route_plan(spec, tour, nodes, [0] + order[first:last + 1] + [0], config, inflated)
+            leg_plan, flown = route_plan(spec, tour, nodes, [0] + order[first:last + 1] + [0], config, inflated,
+                                         keep_out)
             sorties.append(Sortie(index=index, targets=leg_plan.result.order, tour=leg_plan, trajectory=flown,
                                   setpoints=None))
         over = [s for s in sorties if s.duration > limit * (1.0 + 1e-9)]

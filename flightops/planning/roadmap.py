@@ -176,9 +176,13 @@ class Roadmap:
         """Link lengths (m), shape (E,)."""
         return np.linalg.norm(self.nodes[self.edges[:, 1]] - self.nodes[self.edges[:, 0]], axis=1)
 
-    def adjacency(self) -> sp.csr_matrix:
-        """Symmetric sparse adjacency weighted by link length (m), shape (N, N)."""
-        return _adjacency(len(self.nodes), self.edges, self.lengths)
+    def adjacency(self, keep: np.ndarray | None = None) -> sp.csr_matrix:
+        """Symmetric sparse adjacency weighted by link length (m), shape (N, N); ``keep``: bool (E,), the links to
+        include (default all; a fleet vehicle leaves out those entering another vehicle's home column)."""
+        if keep is None:
+            return _adjacency(len(self.nodes), self.edges, self.lengths)
+        keep = np.asarray(keep, dtype=bool)
+        return _adjacency(len(self.nodes), self.edges[keep].reshape(-1, 2), self.lengths[keep])
 
 
 def _adjacency(n: int, edges: np.ndarray, weights: np.ndarray | None = None) -> sp.csr_matrix:
