@@ -69,7 +69,7 @@ def test_every_offset_the_pruning_rules_out_fails_the_check(seed):
         track = dc.vehicle_track(flights[1], float(offset), times)
         fails = not dc.closest_approach(times, np.stack([tracks[0], track]), need[0, 1], need[0, 1]).ok()
         assert fails or not marked, f"offset {offset} ruled out but it keeps the rule"
-    assert all(cause.horizontal < need[0, 1] for _, cause in causes)
+    assert all(cause.horizontal < need[0, 1] for _, cause, _ in causes)
 
 
 def _low_pass_fleet():
@@ -102,7 +102,7 @@ def test_the_later_vehicle_over_an_earlier_ones_home_rules_out_the_offsets_while
     tracks = [dc.vehicle_track(flights[0], 0.0, times)]
     candidates = np.arange(0.0, 40.5, 0.5)
     hopeless, causes = dc._hopeless(flights, [0.0], tracks, 1, times, candidates, need, need)
-    assert causes and all(cause.moving for _, cause in causes)
+    assert causes and all(cause.moving for _, cause, _ in causes)
     assert not hopeless[0] and hopeless[-1]  # early on vehicle 1 is away; once it has landed, every offset fails
     offsets, approach = dc.deconflict(flights, 0.8, 0.8, RATE, 1.0)
     assert offsets == dc.deconflict(flights, 0.8, 0.8, RATE, 1.0, prune=False)[0] and approach.ok()

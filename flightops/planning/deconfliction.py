@@ -40,9 +40,10 @@ and the place of the closest approach at the best offset tried, and the offsets 
 
 What keeps the ground case rare is upstream: each fleet vehicle's route keeps out of the column
 above every other vehicle's home (:mod:`.home_columns`, in :func:`~flightops.planning.fleet.plan_fleet`),
-so a vehicle standing at its home is never flown over within the rule. Not built: altitude
-layers, replanning a later vehicle's route around the earlier ones' flights in time, and holds at
-rest points; the offsets are the only timing the deconfliction changes.
+so a vehicle standing at its home is never flown over within the rule. When a vehicle fits no
+offset, a ``rescue`` may be asked for: in a fleet plan, holds at its rest points
+(:mod:`.holds`: it dwells longer at a target before a conflict). Not built: altitude layers and
+replanning a later vehicle's route around the earlier ones' flights in time.
 """
 
 from __future__ import annotations
@@ -173,15 +174,20 @@ def sampled_separations(separation, vertical_separation, rate_hz: float, max_spe
 
 
 def deconflict(flights, separation, vertical_separation: float, rate_hz: float, max_speed: float,
-               step: float = 0.5, source: str = "<mission>", prune: bool = True) -> tuple[list[float], Approach]:
+               step: float = 0.5, source: str = "<mission>", prune: bool = True,
+               rescue=None) -> tuple[list[float], Approach]:
     """Start offsets (s) that keep the rule, in priority order, and the check's closest approach.
 
     separation: m, one number or the pairs' (V, V) matrix; max_speed: m/s, the fastest vehicle's limit.
     ``prune``: skip the offsets :mod:`.ground_conflicts` proves hopeless (a vehicle on the ground in the way)
     and compare each candidate with the earlier vehicles only; False is the plain search (every offset,
     the whole fleet's check each time), kept as the reference: both give the same offsets.
+    ``rescue``: the second enforcement, asked when a vehicle fits no offset (:func:`.holds.hold_rescue`):
+    ``rescue(k, flights, tracks, times, offsets_to_try, need_h, need_v)`` returns ``(offset, flight)`` (vehicle
+    ``k``'s flight changed, e.g. with longer holds) that keeps the rule with the earlier ones, or None.
     Raises PlanningError naming the pair, the time and the place when a vehicle fits no offset.
     """
+    flights = list(flights)
     count = len(flights)
     pairs = pair_separations(separation, count)
     verticals = pair_separations(vertical_separation, count)
@@ -190,6 +196,9 @@ def deconflict(flights, separation, vertical_separation: float, rate_hz: float, 
                   for f in flights) + step
     longest = [0.0] + [horizon] * (count - 1)
     times = fleet_clock(flights, longest, rate_hz)
+    if rescue is not None:  # room for what a rescue may add to a day (the same grid, longer)
+        times = times[0] + np.arange(len(times) + int(math.ceil(getattr(rescue, "most", 0.0) * rate_hz))) * (
+            1.0 / float(rate_hz))
     candidates = np.arange(0.0, horizon + step, step)
     offsets = [0.0]
     tracks = [vehicle_track(flights[0], 0.0, times)]
@@ -197,8 +206,6 @@ def deconflict(flights, separation, vertical_separation: float, rate_hz: float, 
         chosen, least_bad = None, None
         hopeless, causes = (_hopeless(flights, offsets, tracks, k, times, candidates, need_h, need_v) if prune
                             else (np.zeros(len(candidates), bool), []))
-        if hopeless.all():
-            _refuse_hopeless(source, k, causes, candidates, pairs, verticals)
         for offset in candidates[~hopeless]:
             candidate = vehicle_track(flights[k], float(offset), times)
             approach = (_against_earlier(times, tracks, candidate, need_h, need_v) if prune else
@@ -209,6 +216,16 @@ def deconflict(flights, separation, vertical_separation: float, rate_hz: float, 
                 break
             if least_bad is None or approach.horizontal - approach.required > least_bad.horizontal - least_bad.required:
                 least_bad = approach
+        if chosen is None and rescue is not None:  # never before take-off: a hold cannot move the waiting
+            waiting = np.zeros(len(candidates), dtype=bool)
+            for _, cause, marked in causes:
+                if not cause.moving and cause.kind == "before its take-off":
+                    waiting |= marked
+            found = rescue(k, flights, tracks, times, candidates[~waiting], need_h, need_v)
+            if found is not None:
+                chosen, flights[k] = float(found[0]), found[1]
+        if chosen is None and hopeless.all():
+            _refuse_hopeless(source, k, causes, candidates, pairs, verticals)
         if chosen is None:
             a, b = least_bad.pair
             raise PlanningError(
@@ -223,6 +240,19 @@ def deconflict(flights, separation, vertical_separation: float, rate_hz: float, 
         raise PlanningError(f"{source}: the deconflicted fleet fails its check ({final.describe()}); "
                             "report this as a bug")
     return offsets, final
+
+
+def first_conflict(times, tracks, candidate, need_h, need_v) -> int | None:
+    """The first sample at which a candidate track (vehicle ``len(tracks)``) breaks the rule with an earlier
+    vehicle's track (the arithmetic of :func:`closest_approach`), or None."""
+    k = len(tracks)
+    first = None
+    for j, track in enumerate(tracks):
+        d = track - candidate
+        bad = np.flatnonzero((np.abs(d[:, 2]) < need_v[j, k]) & (np.hypot(d[:, 0], d[:, 1]) < need_h[j, k]))
+        if len(bad) and (first is None or bad[0] < first):
+            first = int(bad[0])
+    return first
 
 
 def _against_earlier(times, tracks, candidate, need_h, need_v) -> Approach:
@@ -244,7 +274,8 @@ def _against_earlier(times, tracks, candidate, need_h, need_v) -> Approach:
 
 def _hopeless(flights, offsets, tracks, k, times, candidates, need_h, need_v):
     """Per candidate offset of vehicle ``k``, whether a vehicle standing on the ground rules it out
-    (:mod:`.ground_conflicts`, cases A and B), and the causes (one per run) that do."""
+    (:mod:`.ground_conflicts`, cases A and B), and the causes that do: (the offsets it rules out first, the
+    cause, all the offsets it rules out), one per run."""
     own = track_knots(flights[k], 0.0)
     mine = gc.spells(own, flights[k].home)
     hopeless = np.zeros(len(candidates), dtype=bool)
@@ -257,7 +288,7 @@ def _hopeless(flights, offsets, tracks, k, times, candidates, need_h, need_v):
                 marked = gc.blocked(candidates, times, run, spell.start, spell.end)
                 if marked.any():
                     i = run[0] + int(np.argmin(np.hypot(*(track[run[0]:run[1] + 1, :2] - spell.point[:2]).T)))
-                    causes.append((marked & ~hopeless, _cause(k, j, False, times[i], track[i], spell)))
+                    causes.append((marked & ~hopeless, _cause(k, j, False, times[i], track[i], spell), marked))
                     hopeless |= marked
         for spell in gc.spells(track_knots(flights[j], offsets[j]), flights[j].home):  # B: k over j's ground point
             standing = np.all(track == spell.point, axis=1) & (times > spell.start) & (times < spell.end)
@@ -270,7 +301,7 @@ def _hopeless(flights, offsets, tracks, k, times, candidates, need_h, need_v):
                         at = np.linspace(first, last, 41)[1:-1]
                         path = vehicle_track(flights[k], 0.0, at)
                         i = int(np.argmin(np.hypot(*(path[:, :2] - spell.point[:2]).T)))
-                        causes.append((marked & ~hopeless, _cause(k, j, True, at[i], path[i], spell)))
+                        causes.append((marked & ~hopeless, _cause(k, j, True, at[i], path[i], spell), marked))
                         hopeless |= marked
     return hopeless, causes
 
@@ -285,13 +316,13 @@ def _cause(later, earlier, moving, time, flying, spell) -> gc.Cause:
 def _ruled_out(causes, candidates, lead: str) -> str:
     """The offsets each cause rules out, in words ('' without any): ``lead`` then 'at offsets a to b s, why; ...'."""
     parts = [f"at offsets {candidates[m][0]:g} to {candidates[m][-1]:g} s, {cause.describe()}"
-             for m, cause in causes if m.any()]
+             for m, cause, _ in causes if m.any()]
     return f"{lead}{'; '.join(parts)}" if parts else ""
 
 
 def _refuse_hopeless(source, k, causes, candidates, pairs, verticals) -> None:
     """Raise the PlanningError of a vehicle no start offset can help: each cause, with the offsets it rules out."""
-    worst = min((c for m, c in causes if m.any()), key=lambda c: c.horizontal - pairs[c.earlier, c.later])
+    worst = min((c for m, c, _ in causes if m.any()), key=lambda c: c.horizontal - pairs[c.earlier, c.later])
     a, b = worst.earlier, worst.later
     positions = np.array([worst.flying, worst.standing] if not worst.moving else [worst.standing, worst.flying])
     raise PlanningError(

@@ -23,7 +23,9 @@ is *route first, cut second*, as the battery sorties (:mod:`.sorties`):
    naming the target. Its chunk's order is re-optimised by the tour stage (kept only if its
    trajectory is shorter in time than the chunk's order), its trajectory planned, and split into sorties (:func:`~flightops.planning.planner.plan_sorties`);
 5. the vehicles are deconflicted by start offsets and checked (:func:`.deconfliction.deconflict`; offsets a
-   vehicle standing on the ground rules out are skipped, and a fleet none can help is refused at once).
+   vehicle standing on the ground rules out are skipped, and a fleet none can help is refused at once);
+   a vehicle no offset fits may still pass by dwelling longer at some of its targets (:mod:`.holds`, the
+   second enforcement: its trajectories and tables are re-made with the holds, ``summary["holds"]``).
    The makespan reported includes the offsets.
 
 **Vehicles of their own.** With a list of vehicles (``vehicles: [{home, profile, ...}]``) each vehicle has
@@ -56,6 +58,7 @@ import numpy as np
 
 from flightops.errors import PlanningError
 from flightops.planning import deconfliction as dc
+from flightops.planning import holds
 from flightops.planning import home_columns as hc
 from flightops.planning import planner as pl
 from flightops.planning.fleet_legs import leg_durations
@@ -319,8 +322,14 @@ def plan_fleet(spec, seed: int | None = None, progress=None, base=None, workers:
 
     flights = [dc.Flight(home=fleet.homes[v], sorties=tuple((s.t, s.position) for s in plans[v].setpoints),
                          gap=gaps[v]) for v in range(count)]
+    rescue, held = holds.hold_rescue([vp.trajectories for vp in plans], fleet.homes, gaps, limits,
+                                     spec.setpoint_rate)
     offsets, approach = dc.deconflict(flights, separations, fleet.verticals(), spec.setpoint_rate,
-                                      max(m.max_speed for m in members), source=spec.source)
+                                      max(m.max_speed for m in members), source=spec.source, rescue=rescue)
+    for v, (trajectories, _) in held.items():  # the holds' tables, sampled as the deconfliction checked them
+        tables = tuple(pl._table(vspecs[v], pl._samples(t, spec.setpoint_rate), dict(table.meta.extra))
+                       for t, table in zip(trajectories, plans[v].setpoints))
+        plans[v] = replace(plans[v], trajectories=tuple(trajectories), setpoints=tables)
     plans = [replace(vp, offset=float(o)) for vp, o in zip(plans, offsets)]
     makespan = max(vp.offset + vp.span for vp in plans)
     single = one_vehicle_figures(p)
@@ -333,6 +342,7 @@ def plan_fleet(spec, seed: int | None = None, progress=None, base=None, workers:
         "speedup": float(single["makespan_s"] / makespan) if makespan > 0 else None,
         "profiles": [vp.vehicle.profile for vp in plans],
         "start_offsets_s": [vp.offset for vp in plans],
+        "holds": [h.document() for v in sorted(held) for h in held[v][1]],
         "targets_per_vehicle": [int(len(vp.targets)) for vp in plans],
         "sorties_per_vehicle": [len(vp.trajectories) for vp in plans],
         "idle_vehicles": sorted(idle, key=lambda x: x["vehicle"]),
