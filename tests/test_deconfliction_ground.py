@@ -1,6 +1,7 @@
 """The deconfliction's pruning (flightops/planning/ground_conflicts.py): offsets ruled out by a vehicle standing on
 the ground are skipped, exactly, and a fleet no offset can help is refused at once, saying why."""
 
+from pathlib import Path
 from unittest import mock
 
 import numpy as np
@@ -9,6 +10,10 @@ import pytest
 from flightops.errors import PlanningError
 from flightops.planning import deconfliction as dc
 from flightops.planning import ground_conflicts as gc
+from flightops.planning.fleet import plan_fleet
+from flightops.world import load_mission, parse_mission
+
+MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 
 RATE = 50.0
 
@@ -122,14 +127,11 @@ def test_ground_spells_and_path_intervals():
 
 
 def _planned(mission, vehicles, **vehicle):
-    from flightops.planning.fleet import plan_fleet
-    from flightops.world import load_mission, parse_mission
-
-    path = dc.__file__.rsplit("/flightops/", 1)[0] + f"/missions/{mission}.yaml"
+    path = MISSIONS / f"{mission}.yaml"
     document = load_mission(path).document
     document["vehicles"] = vehicles
     document["vehicle"].update(vehicle)
-    return plan_fleet(parse_mission(document, path))
+    return plan_fleet(parse_mission(document, str(path)))
 
 
 @pytest.mark.parametrize("mission, vehicles, vehicle", [

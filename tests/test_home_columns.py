@@ -1,10 +1,21 @@
 """Home keep-outs (flightops/planning/home_columns.py): each fleet vehicle's route keeps out of the column above
 every other vehicle's home, so that no vehicle flies within the rule of a neighbour standing on the ground."""
 
+from pathlib import Path
+from unittest import mock
+
 import numpy as np
 import pytest
 
+from flightops.errors import PlanningError
+from flightops.planning import deconfliction as dc
 from flightops.planning import home_columns as hc
+from flightops.planning import planner as pl
+from flightops.planning.fleet import plan_fleet
+from flightops.planning.roadmap import RoadmapConfig
+from flightops.world import load_mission, parse_mission
+
+MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 
 
 def _columns():
@@ -40,8 +51,6 @@ def test_keep_outs_are_the_other_homes_with_the_margins_and_none_for_a_home_insi
 
 
 def test_the_confined_link_rule_and_clearance_also_refuse_the_columns():
-    from flightops.planning.roadmap import RoadmapConfig
-
     columns = _columns()
     config = RoadmapConfig(name="open", sampler=None, node_valid=lambda p: np.ones(len(p), bool),
                            link_valid=lambda a, b: np.ones(len(a), bool), node_rule="any")
@@ -58,13 +67,10 @@ def test_the_confined_link_rule_and_clearance_also_refuse_the_columns():
 CROWDED_HOMES = [[0.04, -0.79], [-0.56, -0.46], [-0.1, -0.32]]
 
 
-def _lab(homes):
-    from flightops.world import load_mission, parse_mission
-
-    path = hc.__file__.rsplit("/flightops/", 1)[0] + "/missions/crazyflie_lab.yaml"
-    document = load_mission(path).document
+def _lab(homes, **fleet):
+    document = load_mission(MISSIONS / "crazyflie_lab.yaml").document
     document["vehicles"] = len(homes)
-    document["fleet"] = {"homes": homes}
+    document["fleet"] = {"homes": homes, **fleet}
     return parse_mission(document, "lab.yaml")
 
 
@@ -73,12 +79,6 @@ def _no_keep_outs(homes, need_h, need_v):
 
 
 def test_a_fleet_whose_routes_pass_low_over_a_neighbours_home_plans_with_the_keep_outs():
-    from unittest import mock
-
-    from flightops.errors import PlanningError
-    from flightops.planning import deconfliction as dc
-    from flightops.planning.fleet import plan_fleet
-
     spec = _lab(CROWDED_HOMES)
     with mock.patch.object(hc, "keep_outs", _no_keep_outs):
         with pytest.raises(PlanningError, match="no start offset from 0 to .* can help") as caught:
@@ -100,12 +100,7 @@ def test_a_fleet_whose_routes_pass_low_over_a_neighbours_home_plans_with_the_kee
 
 
 def test_the_one_vehicle_plan_takes_the_path_without_keep_outs_and_empty_columns_change_nothing():
-    from unittest import mock
-
-    from flightops.planning import planner as pl
-    from flightops.world import load_mission
-
-    spec = load_mission(hc.__file__.rsplit("/flightops/", 1)[0] + "/missions/crazyflie_lab.yaml")
+    spec = load_mission(MISSIONS / "crazyflie_lab.yaml")
     with mock.patch.object(hc, "keep_outs", side_effect=AssertionError("a one-vehicle plan builds no keep-outs")):
         p = pl.plan(spec, seed=1)
     visit = [0] + [int(k) + 1 for k in p.tour.result.order] + [0]
@@ -117,3 +112,20 @@ def test_the_one_vehicle_plan_takes_the_path_without_keep_outs_and_empty_columns
     assert np.array_equal(plain[0].waypoints, kept[0].waypoints)
     assert np.array_equal(plain[1].sample(100.0)[1], kept[1].sample(100.0)[1])
     assert np.array_equal(plain[1].sample(100.0)[1], p.trajectory.sample(100.0)[1])  # the plan's own route
+
+
+def _lab_fleet(homes, **fleet):
+    return plan_fleet(_lab(homes, **fleet))
+
+
+def test_a_target_inside_another_vehicles_home_column_is_that_vehicles_or_refused_naming_it():
+    # with a 0.7 m vertical separation the lab's targets 0 (-0.41, -0.44, 0.66) and 2 (0.77, -0.84, 0.71) are
+    # inside the columns of homes right below them: only those homes' vehicles may visit them
+    fp = _lab_fleet([[-0.8, -0.8], [-0.41, -0.44], [0.77, -0.84]], vertical_separation=0.7)
+    assert 0 in fp.vehicles[1].targets.tolist() and 2 in fp.vehicles[2].targets.tolist()
+    # two homes 0.3 m either side of target 0: it is inside both columns, so neither vehicle may reach it
+    with pytest.raises(PlanningError) as caught:
+        _lab_fleet([[-0.71, -0.44], [-0.11, -0.44]], vertical_separation=0.7)
+    text = str(caught.value)
+    assert "lab.yaml: target 0 (-0.41, -0.44, 0.66)" in text and "the homes of vehicles 1 and 2" in text
+    assert "fleet.homes" in text

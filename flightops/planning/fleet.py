@@ -215,8 +215,10 @@ def _check_reachable(spec, p, tours, columns) -> None:
                 f"{spec.source}: target {k} ({where}) is inside the keep-out column above vehicle {u + 1}'s home "
                 f"(within the separation of it and lower than the vertical separation) and vehicle {u + 1} cannot "
                 "reach it on the roadmap; move the home (fleet.homes, or vehicles[k].home) or the target's region")
-        why = (f"; it lies in the keep-out columns above vehicles {', '.join(str(u + 1) for u in inside)}'s homes, "
-               "which only each home's own vehicle may enter") if inside else (
+        owners = " and ".join(str(u + 1) for u in inside)
+        why = (f"; it lies in the keep-out columns above the homes of vehicles {owners} (within the pair's "
+               "separation of each and lower than its vertical separation), and a vehicle may enter only its own "
+               "home's column") if inside else (
             " without entering another vehicle's home keep-out column (within the pair's separation of the home "
             "and lower than its vertical separation)")
         raise PlanningError(f"{spec.source}: target {k} ({where}) cannot be reached from any fleet home on the "
