@@ -48,7 +48,7 @@ def captured_flights(vehicles: int, folder: Path) -> tuple:
     scene.write_text(yaml.safe_dump(document))
     seen = {}
 
-    def capture(*args, **kwargs):
+    def capture(*args, rescue=None, **kwargs):  # the offsets alone: the holds' rescue is not compared
         seen["call"] = (args, kwargs)
         raise _Captured
 

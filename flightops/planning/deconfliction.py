@@ -33,8 +33,8 @@ between its sorties and after its last landing, so before trying offsets one by 
 :mod:`.ground_conflicts` marks every offset at which the later vehicle would stand at its home
 while an earlier one passes over it, or would pass over an earlier one's home while that one
 stands there; those are skipped (exactly: each fails the check), and when none is left the fleet
-is refused at once, saying which route passes over which home, when, and why no delay helps
-(a home within ``s`` of another's is one such case). Otherwise the error names the pair, the time
+is refused at once (after the rescue below, if one is given), saying which route passes over which
+home, when, and why no delay helps (a home within ``s`` of another's is one such case). Otherwise the error names the pair, the time
 and the place of the closest approach at the best offset tried, and the offsets ruled out and why.
 ``prune=False`` is the plain search, the reference the pruned one is tested against.
 
