@@ -75,3 +75,14 @@ def test_extend_hold_lengthens_one_hold_and_delays_the_rest():
     assert held.waypoint_times[-1] == pytest.approx(trajectory.waypoint_times[-1] + 2.0)
     with pytest.raises(ValueError):
         holds.extend_hold(trajectory, index + 1, 1.0)  # a move is not a hold
+
+
+def test_the_held_flight_checked_is_the_setpoint_table_plan_fleet_makes():
+    from flightops.planning import planner as pl
+
+    trajectory = _trajectory([[0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 0, 1]], [-1, 0, 1, -1])
+    index = next(k for k, s in enumerate(trajectory.segments) if s.kind == "hold")
+    held = holds.extend_hold(trajectory, index, 1.5)
+    t, position = holds.flight_of([held], 100.0, [0.0, 0.0], 10.0).sorties[0]
+    samples = pl._samples(held, 100.0)  # what plan_fleet's tables are made of
+    assert np.array_equal(t, samples[0]) and np.array_equal(position, samples[1])
