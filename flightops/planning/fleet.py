@@ -306,9 +306,8 @@ def plan_fleet(spec, seed: int | None = None, progress=None, base=None, workers:
     assignment, estimate, cuts = best
     if not math.isfinite(estimate):
         _unreachable(spec, p, order, out, back, limits)
-    idle = [{"vehicle": v + 1, "why": "its battery reaches no target"
-             if limits[v] is not None and bool(np.all(out[v] + back[v] > limits[v]))
-             else "the fleet ends soonest without it"} for v, (i, j) in zip(assignment, cuts) if i == j]
+    idle = [{"vehicle": v + 1, "why": _idle_why(out[v], back[v], limits[v])}
+            for v, (i, j) in zip(assignment, cuts) if i == j]
 
     rng_streams = [np.random.default_rng(s) for s in np.random.SeedSequence([p.seed, 13]).spawn(count)]
     chunk_of = {v: chunk for v, chunk in zip(assignment, cuts)}
@@ -387,6 +386,15 @@ def _unreachable(spec, p, order, out, back, limits) -> None:
     raise PlanningError(f"{spec.source}: the vehicles' batteries cannot share the targets in the tour's order (each "
                         "vehicle a consecutive run of it): a target only a short-endurance vehicle's home is near "
                         "lies between targets only another vehicle reaches; raise the endurances or move the homes")
+
+
+def _idle_why(out, back, limit) -> str:
+    """Why a vehicle got no targets, from its legs (s) from and to its home and its sortie budget (s or None)."""
+    if not np.isfinite(out).any():
+        return "its home reaches no target without entering another vehicle's home keep-out column"
+    if limit is not None and bool(np.all(out + back > limit)):
+        return "its battery reaches no target"
+    return "the fleet ends soonest without it"
 
 
 def _limits_key(vehicle) -> tuple:
