@@ -294,5 +294,9 @@ def format_summary(summary: dict) -> str:
         lines.insert(3, f"  closest approach {horizontal} horizontally ({near['vertical_m']:.2f} m vertically) of "
                         f"vehicles {near['vehicles'][0]} and {near['vehicles'][1]} at t = {near['time_s']:.1f} s; "
                         f"separation {f['separation_m']:.3g} m, vertical {f['vertical_separation_m']:.3g} m")
+        if f.get("holds"):  # the deconfliction's second enforcement (planning/holds.py)
+            lines.insert(4, "  longer holds: " + "; ".join(
+                f"vehicle {h['vehicle']} +{h['extra_s']:g} s at target {h['target']} (sortie {h['sortie']})"
+                for h in f["holds"]))
     lines += [f"  wrote {path}" for path in summary["files"].values()]
     return "\n".join(lines)
