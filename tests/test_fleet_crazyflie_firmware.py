@@ -17,7 +17,7 @@ import pytest
 
 from fleet_flights import (REALTIME_FLEET, FleetTruth, assert_one_stop_held_the_others,
                            assert_the_fleet_flew_the_mission, fly_fleet, manifest_homes)
-from fleet_plans import plan_lab_fleet
+from fleet_plans import plan_lab_fleet, plan_paper_sil_crazyflie_fleet
 from flightops.sim.crazyflie_firmware.fleet import FirmwareCrazyflieFleet
 from flightops.sim.faults import FaultPlan, Window
 
@@ -26,18 +26,23 @@ pytestmark = [pytest.mark.cf_firmware, pytest.mark.timeout(400), REALTIME_FLEET]
 
 @pytest.fixture(scope="module")
 def planned(tmp_path_factory):
-    # two vehicles, not the imitation's three: each cf2 process takes 20-30 % of a core here and the bridges'
-    # world 37 % for three, so three firmwares with their cflib links and executors take ~1.6 of the 2 cores
-    return plan_lab_fleet(tmp_path_factory.mktemp("fwfleet"), vehicles=2)
+    # the imitation's three vehicles: each cf2 process takes 20-30 % of a core here and the bridges' world 37 %
+    # for three, so three firmwares with their cflib links and executors need the 2 cores free (docs/fleet.md)
+    return plan_lab_fleet(tmp_path_factory.mktemp("fwfleet"), vehicles=3)
 
 
 def _motors_still(fleet) -> bool:
     return all(max(v.snapshot().motor_commands) == 0 for v in fleet.vehicles)
 
 
-def test_two_firmware_crazyflies_fly_the_lab_fleet_end_to_end_over_cflib(cf_firmware_path, planned, tmp_path):
+@pytest.fixture(scope="module")
+def paper_sil(tmp_path_factory):
+    return plan_paper_sil_crazyflie_fleet(tmp_path_factory.mktemp("fwfleet_sil"))
+
+
+def _flies_to_the_end(firmware: str, planned, tmp_path, **expected) -> None:
     manifest = json.loads(planned.read_text())
-    with FirmwareCrazyflieFleet(cf_firmware_path, manifest_homes(planned), port=0, seed=4) as fleet:
+    with FirmwareCrazyflieFleet(firmware, manifest_homes(planned), port=0, seed=4) as fleet:
         truth = FleetTruth(fleet, manifest["vertical_separation_m"])
         result = fly_fleet(planned, fleet, tmp_path, timeout=200.0)
         paces = [v.firmware_pace() for v in fleet.vehicles]  # a host too busy for the SITL shows here first
@@ -47,7 +52,17 @@ def test_two_firmware_crazyflies_fly_the_lab_fleet_end_to_end_over_cflib(cf_firm
         assert not fleet.world.collisions and not fleet.errors
         assert all(not v.physics.state.crashed for v in fleet.vehicles) and _motors_still(fleet)
     print(f"physics overruns {fleet.overruns}; firmware clocks " + ", ".join(f"{p:.2f}x" for p in paces))
-    assert_the_fleet_flew_the_mission(planned, result, finals, truth)
+    assert_the_fleet_flew_the_mission(planned, result, finals, truth, **expected)
+
+
+def test_three_firmware_crazyflies_fly_the_lab_fleet_end_to_end_over_cflib(cf_firmware_path, planned, tmp_path):
+    _flies_to_the_end(cf_firmware_path, planned, tmp_path)
+
+
+def test_three_firmware_crazyflies_fly_a_paper_sil_sized_fleet_end_to_end_over_cflib(cf_firmware_path, paper_sil,
+                                                                                     tmp_path):
+    """The imitation's paper_sil-sized fleet (``test_fleet_crazyflie.py``)."""
+    _flies_to_the_end(cf_firmware_path, paper_sil, tmp_path, target_within=0.3, flew_above=1.2)
 
 
 def test_a_link_cut_on_one_firmware_crazyflie_holds_the_others(cf_firmware_path, planned, tmp_path):
@@ -59,9 +74,9 @@ def test_a_link_cut_on_one_firmware_crazyflie_holds_the_others(cf_firmware_path,
         truth.up_callbacks[1] = (0.6, lambda: fleet.vehicles[1].set_faults(FaultPlan(cuts=(Window(0.0, 60.0),))))
         result = fly_fleet(planned, fleet, tmp_path, timeout=200.0)
         stopped = fleet.vehicles[1].physics.state
-        others = [fleet.vehicles[0].physics.state]
+        others = [fleet.vehicles[k].physics.state for k in (0, 2)]
         assert not fleet.world.collisions
-    assert_one_stop_held_the_others(result, stopped=2, count=2)
+    assert_one_stop_held_the_others(result, stopped=2, count=3)
     assert stopped.position[2] < 0.05 and all(o.position[2] < 0.05 and not o.crashed for o in others)
 
 
@@ -69,12 +84,12 @@ def test_the_fleet_command_line_serves_n_firmwares_at_their_homes(cf_firmware_pa
     import subprocess
     import sys
 
-    done = subprocess.run([sys.executable, "-m", "flightops", "sim", "crazyflie", "--count", "2", "--port", "0",
+    done = subprocess.run([sys.executable, "-m", "flightops", "sim", "crazyflie", "--count", "3", "--port", "0",
                            "--firmware", cf_firmware_path, "--fleet", str(planned), "--duration", "2", "--json"],
                           capture_output=True, text=True, cwd=tmp_path, timeout=120)
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout.strip().splitlines()[-1])
-    assert out["homes"] == [list(h) for h in manifest_homes(planned)] and len(set(out["uris"])) == 2
+    assert out["homes"] == [list(h) for h in manifest_homes(planned)] and len(set(out["uris"])) == 3
     assert out["collisions"] == [] and out["errors"] == []
     assert "the Crazyflie firmware" in done.stdout + done.stderr
     bad = subprocess.run([sys.executable, "-m", "flightops", "sim", "crazyflie", "--count", "2", "--firmware",
