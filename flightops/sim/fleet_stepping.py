@@ -27,6 +27,7 @@ import threading
 import time
 
 from flightops.sim.fleet_world import FleetWorld
+from flightops.sim.gc_pauses import freeze_for_real_time
 
 logger = logging.getLogger(__name__)
 
@@ -93,6 +94,7 @@ class SteppedFleet:
             for v in started:
                 v.stop()
             raise
+        freeze_for_real_time()
         self._start_clock()
         return self
 

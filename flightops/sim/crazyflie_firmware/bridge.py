@@ -46,6 +46,7 @@ from flightops.sim.crazyflie_firmware.client_queue import ClientQueue
 from flightops.sim.crazyflie_firmware.process import FirmwareProcess, find_firmware
 from flightops.sim.crazyflie_firmware.resend import RequestResend
 from flightops.sim.faults import FaultPlan
+from flightops.sim.gc_pauses import freeze_for_real_time
 from flightops.vehicle.dynamics import world_to_body
 
 logger = logging.getLogger(__name__)
@@ -209,6 +210,7 @@ class FirmwareCrazyflie:
         self._process = FirmwareProcess(self.binary, firmware.getsockname()[1])
         self._origin = time.monotonic() - self._steps * self._dt
         if not self._stepped_externally:
+            freeze_for_real_time()
             self._threads = [threading.Thread(target=self._bridge_loop, name="firmware-crazyflie-bridge",
                                               daemon=True)]
             self._threads[0].start()

@@ -21,6 +21,7 @@ import time
 
 from flightops.sim.crazyflie_firmware.bridge import DEFAULT_PORT, IMU_RATE_HZ, FirmwareCrazyflie
 from flightops.sim.fleet_world import FleetWorld
+from flightops.sim.gc_pauses import freeze_for_real_time
 
 logger = logging.getLogger(__name__)
 
@@ -59,6 +60,7 @@ class FirmwareCrazyflieFleet:
     # --- lifecycle ---------------------------------------------------------------------------------
     def start(self) -> "FirmwareCrazyflieFleet":
         """Start the world's clock, then boot every firmware in turn (a failure stops them all)."""
+        freeze_for_real_time()
         self._stopping.clear()
         self._origin = time.monotonic() - self._steps * self._dt
         self._thread = threading.Thread(target=self._loop, name="firmware-crazyflie-fleet-world", daemon=True)
