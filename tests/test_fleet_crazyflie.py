@@ -17,9 +17,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
-from fleet_plans import plan_fleet, plan_lab_fleet, plan_paper_sil_crazyflie_fleet
+from fleet_plans import plan_lab_fleet, plan_paper_sil_crazyflie_fleet
 from crazyflie_flights import QUIET_FLIGHT, fly_command, run_fly
 from fleet_flights import (REALTIME_FLEET, FleetTruth, assert_one_stop_held_the_others,
                            assert_the_fleet_flew_the_mission, fleet_link, fly_fleet, manifest_homes)
@@ -160,35 +159,34 @@ def test_three_crazyflies_fly_a_paper_sil_sized_fleet_end_to_end_over_cflib(pape
 
 
 @pytest.fixture(scope="module")
-def offset_pair(tmp_path_factory):
-    """Two Crazyflies of the lab at neighbouring homes 0.5 m apart: the deconfliction starts vehicle 2 1.0 s later."""
-    spec = yaml.safe_load((ROOT / "missions" / "crazyflie_lab.yaml").read_text())
-    spec.update(vehicles=2, fleet={"homes": [[-0.8, -0.8], [-0.8, -0.3]]})
-    manifest = plan_fleet(tmp_path_factory.mktemp("cfoffset"), spec, "lab_offset")
-    assert [v["start_offset_s"] for v in json.loads(manifest.read_text())["vehicles"]] == [0.0, 1.0]
+def four(tmp_path_factory):
+    """The lab for four Crazyflies at the default homes: the deconfliction starts vehicle 4 later (7.5 s)."""
+    manifest = plan_lab_fleet(tmp_path_factory.mktemp("cffour"), vehicles=4)
+    offsets = [v["start_offset_s"] for v in json.loads(manifest.read_text())["vehicles"]]
+    assert offsets[:3] == [0.0, 0.0, 0.0] and offsets[3] > 2.0, offsets
     return manifest
 
 
 @realtime
-def test_a_vehicle_that_connects_late_holds_back_the_later_ones_so_the_plans_start_offsets_hold(offset_pair,
-                                                                                                 tmp_path):
+def test_a_vehicle_that_connects_late_holds_back_the_later_ones_so_the_plans_start_offsets_hold(four, tmp_path):
     """Vehicle 1's link is slow for its first 8 s (every datagram 25 ms late each way, from before the ground
-    starts), so its connect (cflib's table-of-contents download, one request at a time) ends late: vehicle 2,
-    planned to start 1.0 s after it, must arm 1.0 s after it all the same (it armed before vehicle 1 when each
-    vehicle's clock began with its own connect)."""
-    manifest = json.loads(offset_pair.read_text())
-    with SimulatedCrazyflieFleet(manifest_homes(offset_pair), port=0) as fleet:
+    starts), so its connect (cflib's table-of-contents download, one request at a time) ends late and with it the
+    preflight gate of vehicles 1-3: vehicle 4, planned to start its offset after them, must arm that long after
+    the gate all the same (it armed ~3 s early when each vehicle's clock began with its own connect)."""
+    manifest = json.loads(four.read_text())
+    offset = manifest["vehicles"][3]["start_offset_s"]
+    with SimulatedCrazyflieFleet(manifest_homes(four), port=0) as fleet:
         truth = FleetTruth(fleet, manifest["vertical_separation_m"])
         fleet.vehicles[0].set_faults(FaultPlan(latency=0.025, delay_during=Window(0.0, 8.0)))
-        result = fly_fleet(offset_pair, fleet, tmp_path)
+        result = fly_fleet(four, fleet, tmp_path)
         finals = [np.asarray(v.physics.state.position) for v in fleet.vehicles]
         assert not fleet.world.collisions
     assert result.returncode == 0, result.stderr[-3000:]
     arming = [e for e in result.report["events"] if e["kind"] == "arming"]
-    assert [e["vehicle"] for e in arming] == [2] and arming[0]["late_s"] < 0.1, arming
+    assert [e["vehicle"] for e in arming] == [4] and arming[0]["late_s"] < 0.1, arming
     flights = {e["vehicle"]: e["t"] for e in result.report["events"] if e["kind"] == "start" and "vehicle" in e}
-    assert flights[2] == pytest.approx(max(0.0, 1.0 - ARM_LEAD), abs=0.1)  # it connected early
-    assert_the_fleet_flew_the_mission(offset_pair, result, finals, truth)  # which checks the starts' offsets
+    assert flights[4] == pytest.approx(max(0.0, offset - ARM_LEAD), abs=0.1)  # it connected early
+    assert_the_fleet_flew_the_mission(four, result, finals, truth)  # which checks the starts' offsets
 
 
 @realtime
