@@ -257,8 +257,9 @@ def test_a_fleet_keeps_every_px4_in_lockstep_on_one_clock_and_they_collide_in_it
         deadline = time.monotonic() + 20.0
         while not fleet.world.collisions and time.monotonic() < deadline:
             time.sleep(0.05)
-        snapshots = [v.snapshot() for v in fleet.vehicles]
-        collisions = list(fleet.world.collisions)
+    # read once the clock has stopped: read while it steps, the second vehicle was one step on (354 against 355)
+    snapshots = [v.snapshot() for v in fleet.vehicles]
+    collisions = list(fleet.world.collisions)
     assert not fleet.errors and not fleet.errors_of_vehicles()
     assert len(set(fleet.instances)) == 2
     assert len(collisions) == 1 and collisions[0].vehicles == (0, 1) and collisions[0].t > 1.0
